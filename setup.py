@@ -1,0 +1,13 @@
+"""Build the optional compiled kernels (plain C, loaded with ctypes; no numpy headers needed)."""
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "spacearm._kernels",
+            sources=["src/spacearm/_kernels.c", "src/spacearm/_svd.c"],
+            extra_compile_args=["-O2", "-std=c99"],
+            optional=True,
+        )
+    ]
+)
