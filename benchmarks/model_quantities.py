@@ -1,0 +1,63 @@
+"""Benchmark: all momentum quantities (I_S, I_S^-1, I_M, J_S, J_M, J_G, CoM, end-effector) at
+a state, median over >= 10,000 random states of the shipped robot.
+
+Baseline in the same run: the same quantities through the numpy reference path (Pinocchio for
+the rigid-body parts, numpy for the rest). Prints ratios, since the machine is shared.
+Last line: ``model_quantities median_us=X``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from spacearm.model import SpaceRobot
+from spacearm.momentum import Workspace
+
+
+def _states(robot: SpaceRobot, count: int, seed: int) -> list:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        s = robot.state(q=rng.uniform(-np.pi, np.pi, robot.n))
+        s.base_pos_world[:] = rng.normal(size=3)
+        qq = rng.normal(size=4)
+        s.base_quat_wxyz[:] = qq / np.linalg.norm(qq)
+        out.append(s)
+    return out
+
+
+def _median_us(fn, states, repeat: int = 1) -> float:
+    times = np.empty(len(states))
+    clock = time.perf_counter_ns
+    for i, s in enumerate(states):
+        t0 = clock()
+        for _ in range(repeat):
+            fn(s)
+        times[i] = (clock() - t0) / repeat
+    return float(np.median(times)) / 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--states", type=int, default=10_000)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    robot = SpaceRobot.builtin("zhou2017")
+    states = _states(robot, args.states, args.seed)
+    fast = robot.workspace()
+    ref = Workspace(robot, use_kernels=False)
+    for s in states[:200]:  # warm up
+        fast.compute(s)
+        ref.compute(s)
+    base_us = _median_us(ref.compute, states[: max(1000, args.states // 10)])
+    fast_us = _median_us(fast.compute, states)
+    print(f"numpy reference path median_us={base_us:.2f}")
+    print(f"kernel path          median_us={fast_us:.2f}  speedup={base_us / fast_us:.1f}x")
+    print(f"model_quantities median_us={fast_us:.2f}")
+
+
+if __name__ == "__main__":
+    main()

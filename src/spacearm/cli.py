@@ -1,0 +1,133 @@
+"""The ``spacearm`` command line. Bad input: one line on stderr, exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError, RunFailure
+
+
+def _load_robot(args: argparse.Namespace):
+    from .model import SpaceRobot
+
+    if args.urdf is None:
+        if args.base_link is not None or args.ee_link is not None:
+            kw = {}
+            if args.base_link is not None:
+                kw["base_link"] = args.base_link
+            if args.ee_link is not None:
+                kw["ee_link"] = args.ee_link
+            return SpaceRobot.builtin("zhou2017", **kw)
+        return SpaceRobot.builtin("zhou2017")
+    return SpaceRobot.from_urdf(args.urdf, base_link=args.base_link, ee_link=args.ee_link)
+
+
+def robot_info(robot) -> dict:
+    """The description printed by ``spacearm robot info`` (SI except the *_mm, *_deg keys)."""
+    ws = robot.workspace()
+    s = robot.state()
+    ws.compute(s)
+    I_M, J_M = ws.I_M.copy(), ws.J_M.copy()
+    P = np.eye(robot.n) - np.linalg.pinv(I_M) @ I_M
+    sv = lambda A: [float(v) for v in np.linalg.svd(A, compute_uv=False)]  # noqa: E731
+    return {
+        "name": robot.name,
+        "urdf": robot.urdf_path,
+        "dof": robot.n,
+        "base_link": robot.base_link,
+        "ee_link": robot.ee_link,
+        "ee_offset_m": list(robot.ee_offset),
+        "joints": list(robot.joint_names),
+        "q0_deg": [float(np.degrees(v)) for v in robot.q0],
+        "link_masses_kg": robot.link_masses,
+        "total_mass_kg": robot.total_mass,
+        "ee_position_mm": [float(v) * 1000.0 for v in ws.p_ee_world],
+        "com_position_mm": [float(v) * 1000.0 for v in ws.r_com_world],
+        "velocity_limits_rad_s": list(robot.velocity_limits),
+        "singular_values": {
+            "I_S_kg_m2": sv(ws.I_S),
+            "I_M_kg_m2": sv(I_M),
+            "J_M_m": sv(J_M),
+            "J_M_P_m": sv(J_M @ P),
+        },
+        "notes": list(robot.notes),
+    }
+
+
+def _cmd_robot_info(args: argparse.Namespace) -> int:
+    robot = _load_robot(args)
+    info = robot_info(robot)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    f3 = lambda v: "(" + ", ".join(f"{x:.1f}" for x in v) + ")"  # noqa: E731
+    g = lambda v: ", ".join(f"{x:.4g}" for x in v)  # noqa: E731
+    print(f"robot           {info['name']}  ({info['urdf']})")
+    print(f"dof             {info['dof']}  joints: {', '.join(info['joints'])}")
+    print(f"base / ee link  {info['base_link']} / {info['ee_link']}", end="")
+    print(f"  offset {info['ee_offset_m']} m")
+    print("link masses     " + ", ".join(f"{k} {v:g}" for k, v in info["link_masses_kg"].items()))
+    print(f"total mass      {info['total_mass_kg']:.3f} kg")
+    print(f"q0              {f3(info['q0_deg'])} deg")
+    print(f"ee at q0        {f3(info['ee_position_mm'])} mm (world; base at rest at the origin)")
+    print(f"CoM at q0       {f3(info['com_position_mm'])} mm")
+    sv = info["singular_values"]
+    print(f"sv(I_S)         {g(sv['I_S_kg_m2'])} kg m^2")
+    print(f"sv(I_M)         {g(sv['I_M_kg_m2'])} kg m^2")
+    print(f"sv(J_M)         {g(sv['J_M_m'])} m")
+    print(f"sv(J_M P)       {g(sv['J_M_P_m'])} m")
+    for note in info["notes"]:
+        print(f"note            {note}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="spacearm", description=__doc__)
+    p.add_argument("--version", action="version", version=f"spacearm {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    robot = sub.add_parser("robot", help="describe a robot model")
+    rsub = robot.add_subparsers(dest="robot_command", required=True)
+    info = rsub.add_parser("info", help="DOF, masses, end-effector at q0, singular values")
+    info.add_argument("--urdf", help="URDF file (default: the built-in zhou2017 robot)")
+    info.add_argument("--base-link", help="base link (default: the URDF's root link)")
+    info.add_argument("--ee-link", help="end-effector link (default: the end of the arm)")
+    info.add_argument("--json", action="store_true", help="print one JSON object")
+    info.set_defaults(func=_cmd_robot_info)
+
+    _extend_parser(sub)
+    return p
+
+
+_EXTENSIONS: list[Callable[[argparse._SubParsersAction], None]] = []
+
+
+def _extend_parser(sub: argparse._SubParsersAction) -> None:
+    for ext in _EXTENSIONS:
+        ext(sub)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"spacearm: error: {exc}", file=sys.stderr)
+        return 2
+    except RunFailure as exc:
+        print(f"spacearm: run failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("spacearm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
