@@ -80,7 +80,7 @@ def test_structure(robot):
     assert model.existFrame("tcp")
     np.testing.assert_allclose(model.upperPositionLimit[7:], 4.7124)
     np.testing.assert_allclose(model.lowerPositionLimit[7:], -4.7124)
-    np.testing.assert_allclose(model.velocityLimit[6:], 0.5)
+    np.testing.assert_allclose(model.velocityLimit[6:], 2.0)
     np.testing.assert_allclose(model.effortLimit[6:], 200.0)
 
 

@@ -87,6 +87,52 @@ def _cmd_robot_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from .run import plan_scenario
+    from .scenario import load_scenario
+
+    overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
+    scen = load_scenario(args.scenario, overrides=overrides)
+    _check_out(args.out)
+    res = plan_scenario(scen, args.out)
+    s = res.summary
+    print(
+        f"{scen.name}: {s['algorithm']} {res.status}"
+        + (f" ({res.reason})" if res.reason else "")
+        + f"; final attitude error {s['final_attitude_error_deg']:.4f} deg"
+        f" (max {s['max_attitude_error_deg']:.4f}), final ee error "
+        f"{s['final_ee_error_mm']:.2f} mm (max {s['max_ee_error_mm']:.2f}), peak joint rate "
+        f"{s['peak_joint_rate_rad_s']:.3f} rad/s, singularity {s['singularity']}"
+        + (f", joint-rate limit engaged in {s['rate_limit_engaged_cycles']} cycles "
+           f"(min scale {s['min_rate_scale']:.3f})" if s["rate_limit_engaged_cycles"] else "")
+        + f" -> {args.out}"
+    )
+    return 0 if res.status == "completed" else 1
+
+
+def _check_out(out: str) -> None:
+    from pathlib import Path
+
+    p = Path(out)
+    if p.suffix != ".csv":
+        raise InputError(f"{out}: --out must name a .csv file")
+    if p.parent.exists() and not p.parent.is_dir():
+        raise InputError(f"{out}: {p.parent} is not a directory")
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .reproduce import format_table, reproduce
+
+    out = Path(args.out)
+    rows = reproduce(out, Path(args.scenarios) if args.scenarios else None,
+                     figures=not args.no_figures)
+    print(format_table(rows))
+    print(f"results in {out}/ (summary.json, exampleN*/ALGORITHM.csv, figures)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="spacearm", description=__doc__)
     p.add_argument("--version", action="version", version=f"spacearm {__version__}")
@@ -100,6 +146,18 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--ee-link", help="end-effector link (default: the end of the arm)")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=_cmd_robot_info)
+
+    plan = sub.add_parser("plan", help="plan and simulate a scenario kinematically")
+    plan.add_argument("scenario", help="scenario TOML file")
+    plan.add_argument("--out", required=True, help="run log CSV to write (+ .json, .urdf)")
+    plan.add_argument("--algorithm", help="override planner.algorithm")
+    plan.set_defaults(func=_cmd_plan)
+
+    rep = sub.add_parser("reproduce", help="the paper's three examples x algorithms")
+    rep.add_argument("--out", default="results", help="output directory (default results/)")
+    rep.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
+    rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    rep.set_defaults(func=_cmd_reproduce)
 
     _extend_parser(sub)
     return p

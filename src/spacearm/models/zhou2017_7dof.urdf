@@ -41,7 +41,7 @@
     <child link="link1"/>
     <origin xyz="-0.30 0 0.55" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-4.7124" upper="4.7124" velocity="0.5" effort="200"/>
+    <limit lower="-4.7124" upper="4.7124" velocity="2.0" effort="200"/>
   </joint>
   <link name="link1">
     <inertial>
@@ -61,7 +61,7 @@
     <child link="link2"/>
     <origin xyz="0 0 0.25" rpy="1.5707963267948966 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-4.7124" upper="4.7124" velocity="0.5" effort="200"/>
+    <limit lower="-4.7124" upper="4.7124" velocity="2.0" effort="200"/>
   </joint>
   <link name="link2">
     <inertial>
@@ -81,7 +81,7 @@
     <child link="link3"/>
     <origin xyz="0.20 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-4.7124" upper="4.7124" velocity="0.5" effort="200"/>
+    <limit lower="-4.7124" upper="4.7124" velocity="2.0" effort="200"/>
   </joint>
   <link name="link3">
     <!-- mass is the 0.70 m z cylinder at y = +0.20; the 0.20 m y offset is massless -->
@@ -102,7 +102,7 @@
     <child link="link4"/>
     <origin xyz="0 0.20 0.70" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-4.7124" upper="4.7124" velocity="0.5" effort="200"/>
+    <limit lower="-4.7124" upper="4.7124" velocity="2.0" effort="200"/>
   </joint>
   <link name="link4">
     <inertial>
@@ -122,7 +122,7 @@
     <child link="link5"/>
     <origin xyz="0.90 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-4.7124" upper="4.7124" velocity="0.5" effort="200"/>
+    <limit lower="-4.7124" upper="4.7124" velocity="2.0" effort="200"/>
   </joint>
   <link name="link5">
     <inertial>
@@ -142,7 +142,7 @@
     <child link="link6"/>
     <origin xyz="0 -0.20 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-4.7124" upper="4.7124" velocity="0.5" effort="200"/>
+    <limit lower="-4.7124" upper="4.7124" velocity="2.0" effort="200"/>
   </joint>
   <link name="link6">
     <inertial>
@@ -162,7 +162,7 @@
     <child link="link7"/>
     <origin xyz="0 0 0.15" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-4.7124" upper="4.7124" velocity="0.5" effort="200"/>
+    <limit lower="-4.7124" upper="4.7124" velocity="2.0" effort="200"/>
   </joint>
   <link name="link7">
     <inertial>

@@ -1,0 +1,153 @@
+"""What every planner shares: the task command, the step result, residuals and flags.
+
+A planner maps the two tasks' velocities to joint rates at a state whose momentum quantities
+are already in a :class:`~spacearm.momentum.Workspace` (``ws.compute(state)`` first):
+
+* base task (l = 3): the base angular velocity ``w_b`` (world, rad/s), with the total angular
+  momentum ``L0`` about the system CoM (world, kg m^2/s; 0 for a robot starting at rest);
+* end-effector task (m = 3): the end-effector point velocity ``x_dot`` (world, m/s), with the
+  system-CoM velocity ``x0_dot = P / M`` (world, m/s; 0 here, ERRATA 3).
+
+Residuals (eqs. 42-43 as corrected in ERRATA 17-18), for the rates actually returned:
+``R1 = I_S w_b - L0 + I_M dq`` (kg m^2/s: the angular momentum equation (4) missed by the
+base task) and ``R2 = x_dot - J_S w_b - J_M dq - x0_dot`` (m/s: eq. 5 missed by the
+end-effector task if the base did follow ``w_b``). The true end-effector velocity error is
+``R2 + J_S I_S^-1 R1`` (ERRATA 18).
+
+Singularity flags (ERRATA 7): *dynamic* when ``I_M`` or ``J_M`` loses rank, *algorithmic* when
+``J_M P`` loses rank while both have full rank, ``P = I - I_M^+ I_M``. "Loses rank" means a
+smallest singular value below ``rank_tol`` times the largest (a relative test: the blocks
+carry different units).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..inverse import InverseSpec
+
+SINGULARITY_NONE = 0
+SINGULARITY_DYNAMIC = 1
+SINGULARITY_ALGORITHMIC = 2
+SINGULARITY_NAMES = {0: "none", 1: "dynamic", 2: "algorithmic"}
+
+
+@dataclass
+class PlannerParams:
+    """Parameters shared by the planners (SI). Defaults are the paper's (sec. 4.2).
+
+    ``inverse`` is the robust inverse for ``I_M`` (sigma0_I) and, with ``sigma0_J``, for the
+    end-effector blocks; ``lambda_b``/``lambda_x`` weight EJ's rows (eq. 18); ``rank_tol`` is
+    the relative threshold of the singularity flags; ``ctp_lambda_max``/``ctp_epsilon`` set the
+    variable damping of our planner's projected inverse.
+    """
+
+    inverse: str = "svf"
+    sigma0: float = 5e-7
+    sigma0_J: float | None = None  # None: same as sigma0
+    nu: float = 15.0
+    damping: float = 1e-3
+    lambda_max: float = 0.05
+    epsilon: float = 0.05
+    lambda_b: float = 1.0
+    lambda_x: float = 1.0
+    rank_tol: float = 1e-3
+    ctp_lambda_max: float = 0.1
+    ctp_epsilon: float = 0.1
+
+    def spec_I(self) -> InverseSpec:
+        return InverseSpec(self.inverse, sigma0=self.sigma0, nu=self.nu, damping=self.damping,
+                           lambda_max=self.lambda_max, epsilon=self.epsilon)
+
+    def spec_J(self) -> InverseSpec:
+        s0 = self.sigma0 if self.sigma0_J is None else self.sigma0_J
+        return InverseSpec(self.inverse, sigma0=s0, nu=self.nu, damping=self.damping,
+                           lambda_max=self.lambda_max, epsilon=self.epsilon)
+
+
+@dataclass
+class PlanResult:
+    """One planning step. Arrays are owned by the planner and overwritten by its next step."""
+
+    dq: np.ndarray  # (n,) rad/s
+    R1: np.ndarray  # (3,) kg m^2/s
+    R2: np.ndarray  # (3,) m/s
+    sv_I_M: np.ndarray  # (3,) singular values of I_M, kg m^2
+    sv_J_M: np.ndarray  # (3,) singular values of J_M, m
+    sv_J_M_P: np.ndarray  # (3,) singular values of J_M P (exact projector), m
+    singularity: int = SINGULARITY_NONE
+    inverse_engaged: bool = False  # some robust inverse filtered or damped noticeably
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def singularity_name(self) -> str:
+        return SINGULARITY_NAMES[self.singularity]
+
+
+def classify(sv_I: np.ndarray, sv_J: np.ndarray, sv_JP: np.ndarray, rank_tol: float) -> int:
+    """ERRATA 7: dynamic if I_M or J_M loses rank, else algorithmic if J_M P does."""
+    if sv_I[-1] <= rank_tol * sv_I[0] or sv_J[-1] <= rank_tol * sv_J[0]:
+        return SINGULARITY_DYNAMIC
+    if sv_JP[-1] <= rank_tol * max(sv_J[0], 1e-300):
+        return SINGULARITY_ALGORITHMIC
+    return SINGULARITY_NONE
+
+
+class Planner:
+    """Base of the planners: subclasses implement :meth:`solve` (the paper's equation).
+
+    ``step(ws, w_b, x_dot)`` solves for the joint rates at the state in ``ws`` and adds the
+    residuals (ERRATA 17-18) and the singularity diagnostics (ERRATA 7). ``reactionless``
+    planners ignore ``w_b`` and use ``w_b = 0`` (eqs. 20, 30).
+    """
+
+    name = "base"
+    equation = ""
+
+    def __init__(self, n: int, params: PlannerParams | None = None, *,
+                 reactionless: bool = False) -> None:
+        self.n = n
+        self.params = params or PlannerParams()
+        self.reactionless = reactionless
+        self._zero3 = np.zeros(3)
+        self.result = PlanResult(
+            dq=np.zeros(n), R1=np.zeros(3), R2=np.zeros(3), sv_I_M=np.zeros(3),
+            sv_J_M=np.zeros(3), sv_J_M_P=np.zeros(3),
+        )
+        self._eye = np.eye(n)
+
+    def solve(self, ws, w_b: np.ndarray, x_dot: np.ndarray, L0: np.ndarray,
+              x0_dot: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Return (joint rates, whether a robust inverse engaged)."""
+        raise NotImplementedError
+
+    def step(self, ws, w_b: np.ndarray, x_dot: np.ndarray, L0: np.ndarray | None = None,
+             x0_dot: np.ndarray | None = None) -> PlanResult:
+        """One planning step at the state whose quantities are in ``ws`` (world frame, SI)."""
+        L0 = self._zero3 if L0 is None else L0
+        x0_dot = self._zero3 if x0_dot is None else x0_dot
+        if self.reactionless:
+            w_b = self._zero3
+        dq, engaged = self.solve(ws, w_b, x_dot, L0, x0_dot)
+        res = self.result
+        res.dq[:] = dq
+        res.inverse_engaged = bool(engaged)
+        self.diagnose(ws, w_b, x_dot, L0, x0_dot, res)
+        return res
+
+    def diagnose(self, ws, w_b, x_dot, L0, x0_dot, res: PlanResult) -> None:
+        """Residuals R1, R2 (ERRATA 17-18) and singular values / flags (ERRATA 7)."""
+        dq = res.dq
+        res.R1[:] = ws.I_S @ w_b - L0 + ws.I_M @ dq
+        res.R2[:] = x_dot - ws.J_S @ w_b - ws.J_M @ dq - x0_dot
+        _, sI, VtI = np.linalg.svd(ws.I_M, full_matrices=False)
+        sJ = np.linalg.svd(ws.J_M, compute_uv=False)
+        r = int(np.sum(sI > 1e-12 * max(sI[0], 1e-300)))
+        P = self._eye - VtI[:r].T @ VtI[:r]
+        sJP = np.linalg.svd(ws.J_M @ P, compute_uv=False)
+        res.sv_I_M[:] = sI
+        res.sv_J_M[:] = sJ
+        res.sv_J_M_P[:] = sJP
+        res.singularity = classify(sI, sJ, sJP, self.params.rank_tol)

@@ -1,0 +1,33 @@
+"""Task-priority reaction null-space planner (TP-RNS): eq. 28, robust form eq. 41; with
+``reactionless`` the reactionless form eq. 30 (ERRATA 10, 12, 16, 17).
+
+``dq = I_M^# (L0 - I_S w_b) + (I - I_M^# I_M) J_M^# x_C``, ``x_C = x_dot - x0_dot - J_S w_b``
+(eq. 22). This is Chiaverini's singularity-robust task-priority law (ERRATA 12): no
+algorithmic singularity, but the secondary (end-effector) task keeps a residual unless
+``J_M I_M^+ = 0``; under filtering ``I - I_M^# I_M`` is not a projector, so the secondary
+task leaks into the primary (ERRATA 16-17).
+"""
+
+from __future__ import annotations
+
+from ..inverse import RobustInverse
+from .base import Planner, PlannerParams
+
+
+class TPRNS(Planner):
+    name = "tprns"
+    equation = "eq. 41 (robust form of eq. 28); eq. 30 when reactionless"
+
+    def __init__(self, n: int, params: PlannerParams | None = None, **kw) -> None:
+        super().__init__(n, params, **kw)
+        self.inv_I = RobustInverse(self.params.spec_I(), 3, n)
+        self.inv_J = RobustInverse(self.params.spec_J(), 3, n)
+
+    def solve(self, ws, w_b, x_dot, L0, x0_dot):
+        X_I, e1 = self.inv_I(ws.I_M)
+        X_J, e2 = self.inv_J(ws.J_M)
+        b = L0 - ws.I_S @ w_b
+        x_C = x_dot - x0_dot - ws.J_S @ w_b
+        dq_base = X_I @ b
+        dq_ee = X_J @ x_C
+        return dq_base + dq_ee - X_I @ (ws.I_M @ dq_ee), e1 or e2

@@ -1,0 +1,1 @@
+"""Dynamic simulation: free-floating forward dynamics, computed torque, joint servo."""
