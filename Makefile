@@ -11,9 +11,9 @@ TSTAMP  := $(VENV)/.installed-test
 
 $(VPY):
 	$(PY) -m venv $(VENV)
-	$(PIP) install -q --upgrade "pip>=23" 
+	$(PIP) install -q --upgrade "pip>=23"
 
-$(STAMP): $(VPY) pyproject.toml setup.py $(CONSTR) src/spacearm/_kernels.c
+$(STAMP): $(VPY) pyproject.toml setup.py $(CONSTR) src/spacearm/_kernels.c src/spacearm/_svd.c
 	$(PIP) install -q -c $(CONSTR) -e .
 	touch $@
 
