@@ -49,7 +49,9 @@ def rk4_closed_loop(
     k3 = f(t + 0.5 * dt)
     set_stage(dt, k3)
     k4 = f(t + dt)
-    avg = tuple((a + 2.0 * b + 2.0 * c + d) / 6.0 for a, b, c, d in zip(k1, k2, k3, k4, strict=True))
+    avg = tuple(
+        (a + 2.0 * b + 2.0 * c + d) / 6.0 for a, b, c, d in zip(k1, k2, k3, k4, strict=True)
+    )
     state.x[0:3] = x0[0:3] + dt * avg[0]
     state.x[3:7] = quat_integrate(x0[3:7], avg[1], dt)
     state.x[7 : 7 + n] = x0[7 : 7 + n] + dt * avg[2]
