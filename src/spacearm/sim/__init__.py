@@ -1,1 +1,2 @@
-"""Dynamic simulation: free-floating forward dynamics, computed torque, joint servo."""
+"""Dynamic simulation: free-floating forward dynamics (:mod:`.dynamics`), computed-torque
+control (:mod:`.computed_torque`) and the joint servo (:mod:`.servo`)."""

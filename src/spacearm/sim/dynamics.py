@@ -19,12 +19,12 @@ left-trivialised fields (``integrate(q, u) = q exp(u)``). With ``h = dt``, stage
 ``V1 = v``, ``V2 = v + h/2 a1``, ``V3 = v + h/2 a2``, ``V4 = v + h a3``::
 
     Y1 = q,  Y2 = Y1 exp(h/2 V1),  Y3 = Y1 exp(h/2 V2),  Y4 = Y2 exp(h (V3 - V1/2)),
-    q+ = q exp(h (-V1/12 + V2/6 + V3/6 + V4/4)) exp(h (V1/4 + V2/6 + V3/6 - V4/12)),
+    q+ = q exp(h (V1/4 + V2/6 + V3/6 - V4/12)) exp(h (-V1/12 + V2/6 + V3/6 + V4/4)),
     v+ = v + h/6 (a1 + 2 a2 + 2 a3 + a4),
 
 with ``a_i = aba(Y_i, V_i, ...)``; every stage configuration is on the manifold (unit
 quaternion, exact exponential map via ``pin.integrate``). In terms of the ``a_i`` the two final
-increments are ``h v/2 + h^2 (a1 + a2 + 3 a3)/12`` and ``h v/2 + h^2 (a1 + a2 - a3)/12``. On the
+increments are ``h v/2 + h^2 (a1 + a2 - a3)/12`` then ``h v/2 + h^2 (a1 + a2 + 3 a3)/12``. On the
 joints (abelian) it is exactly classical RK4. Cost: 4 ABA + 5 exponentials per step.
 
 The integrator steps Pinocchio's ``(q, v)`` internally (:meth:`FreeFloatingDynamics.advance`);
@@ -35,7 +35,6 @@ state is ``(q_pin, v_pin, t)``: no hidden globals, one instance per process/thre
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -79,19 +78,19 @@ class FreeFloatingDynamics:
         self.dt = float(dt)
         self.t = 0.0
         self._q = pin.neutral(model)
-        self._v = np.zeros(nv)
+        self._v = np.zeros(nv)  # never rebound: _v6 is a view
+        self._v6 = self._v[:6].reshape(2, 3)
         self._tau = np.zeros(nv)  # [F_b local (6), tau (n)]
         self._tau6 = self._tau[:6].reshape(2, 3)
         self._fb_set = False  # the base part of _tau is nonzero
         h = self.dt
-        # rows: velocity increment, 1st and 2nd configuration increments (minus h v / 2)
         # K = [h/2 a1, h/2 a2, h a3, a4] -> rows: h/6 (a1 + 2 a2 + 2 a3 + a4) (velocity),
-        # h^2/12 (a1 + a2 + 3 a3) and h^2/12 (a1 + a2 - a3) (configuration, plus h v / 2)
+        # h^2/12 (a1 + a2 - a3) then h^2/12 (a1 + a2 + 3 a3) (configuration, plus h v / 2)
         self._C = np.array(
             [
                 [1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, h / 6.0],
-                [h / 6.0, h / 6.0, h / 4.0, 0.0],
                 [h / 6.0, h / 6.0, -h / 12.0, 0.0],
+                [h / 6.0, h / 6.0, h / 4.0, 0.0],
             ]
         )
         self._K = np.zeros((4, nv))
@@ -104,12 +103,14 @@ class FreeFloatingDynamics:
     # -- state ---------------------------------------------------------------------------------
     @property
     def q_pin(self) -> np.ndarray:
-        """Pinocchio configuration ``[p (m), qx, qy, qz, qw, q (rad)]`` (do not modify)."""
+        """Pinocchio configuration ``[p (m), qx, qy, qz, qw, q (rad)]``: the current array (each
+        step makes a new one, so re-read it after stepping; do not modify)."""
         return self._q
 
     @property
     def v_pin(self) -> np.ndarray:
-        """Pinocchio velocity ``[R^T v_world (m/s), R^T w_world (rad/s), dq (rad/s)]``."""
+        """Pinocchio velocity ``[R^T v_world (m/s), R^T w_world (rad/s), dq (rad/s)]`` (one
+        array updated in place; do not modify)."""
         return self._v
 
     def set_pin(self, q_pin: np.ndarray, v_pin: np.ndarray, t: float | None = None) -> None:
@@ -132,11 +133,10 @@ class FreeFloatingDynamics:
         x = out.x
         n = self.n
         q = self._q
-        np.take(q, self._from_pin, out=x[: 7 + n])
+        x[: 7 + n] = q[self._from_pin]
         R = pin.Quaternion(q[3:7]).matrix()
-        v = self._v
-        np.dot(v[:6].reshape(2, 3), R.T, out=x[7 + n : 13 + n].reshape(2, 3))
-        x[13 + n :] = v[6:]
+        np.dot(self._v6, R.T, out=x[7 + n : 13 + n].reshape(2, 3))
+        x[13 + n :] = self._v[6:]
         return out
 
     def pin_q_v(self, state: State, v_out: np.ndarray | None = None) -> np.ndarray:
@@ -145,11 +145,12 @@ class FreeFloatingDynamics:
         x = state.x
         n = self.n
         q = x[self._to_pin]
-        quat = q[3:7]
-        quat *= 1.0 / math.sqrt(quat @ quat)
+        Q = pin.Quaternion(q[3:7])
+        if abs(Q.norm() - 1.0) > 1e-15:
+            Q.normalize()
+            q[3:7] = Q.coeffs()
         if v_out is not None:
-            R = pin.Quaternion(quat).matrix()
-            np.dot(x[7 + n : 13 + n].reshape(2, 3), R, out=v_out[:6].reshape(2, 3))
+            np.dot(x[7 + n : 13 + n].reshape(2, 3), Q.matrix(), out=v_out[:6].reshape(2, 3))
             v_out[6:] = x[13 + n :]
         return q
 
