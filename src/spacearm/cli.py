@@ -110,6 +110,32 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if res.status == "completed" else 1
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+
+    if not args.dynamic:
+        if args.log_every_step:
+            raise InputError("--log-every-step needs --dynamic")
+        return _cmd_plan(args)
+    from .sim.dynamic import simulate_dynamic
+
+    overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
+    scen = load_scenario(args.scenario, overrides=overrides)
+    _check_out(args.out)
+    res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
+    s = res.summary
+    print(
+        f"{scen.name}: dynamic {s['algorithm']} {res.status}"
+        + (f" ({res.reason})" if res.reason else "")
+        + f"; final attitude error {s['final_attitude_error_deg']:.4f} deg"
+        f" (max {s['max_attitude_error_deg']:.4f}), final ee error "
+        f"{s['final_ee_error_mm']:.2f} mm (max {s['max_ee_error_mm']:.2f}), peak joint rate "
+        f"{s['peak_joint_rate_rad_s']:.3f} rad/s, peak torque {s['peak_joint_torque_Nm']:.2f} N m"
+        f", {res.rows} rows -> {args.out}"
+    )
+    return 0 if res.status == "completed" else 1
+
+
 def _check_out(out: str) -> None:
     from pathlib import Path
 
@@ -152,6 +178,16 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--out", required=True, help="run log CSV to write (+ .json, .urdf)")
     plan.add_argument("--algorithm", help="override planner.algorithm")
     plan.set_defaults(func=_cmd_plan)
+
+    sim = sub.add_parser("simulate", help="simulate a scenario (kinematic, or --dynamic)")
+    sim.add_argument("scenario", help="scenario TOML file")
+    sim.add_argument("--out", required=True, help="run log CSV to write (+ .json, .urdf)")
+    sim.add_argument("--dynamic", action="store_true",
+                     help="forward dynamics + computed torque + joint servo")
+    sim.add_argument("--log-every-step", action="store_true",
+                     help="one row per dynamics step instead of per control cycle")
+    sim.add_argument("--algorithm", help="override planner.algorithm")
+    sim.set_defaults(func=_cmd_simulate)
 
     rep = sub.add_parser("reproduce", help="the paper's three examples x algorithms")
     rep.add_argument("--out", default="results", help="output directory (default results/)")

@@ -1,0 +1,142 @@
+"""The virtual bus (paper Fig. 6): one flat float64 buffer shared by the three tasks.
+
+The same layout lives in a numpy array for the offline simulation and in a
+``multiprocessing.shared_memory`` segment for the real-time executive, so both run the very
+same task code. Layout version 1, for ``n`` joints, ``W`` log-row width and ``R`` ring rows
+(offsets in float64 slots, all values SI):
+
+=================  ==========  =====================================================
+block              size        content
+=================  ==========  =====================================================
+header             16          magic, version, n, W, R, P, 0...
+dyn                2 + S       tick, t (s), state x (S = 13 + 2n; see model.State)
+central            4 + 3n + C  cycle, t_cycle (s), status, 0, q_ref, dq_ref, tau_ff, row part
+joint              2 + n       tick, 0, tau (N m, held over the next dynamics steps)
+params             2 + P       seq, 0, P parameter values (see PARAM_NAMES)
+control            8           stop flag, fault code, faulted task, rows written, ...
+ring               R x W       log rows (see runlog.py columns), written by the joint task
+ring_head          2           total rows pushed, 0
+=================  ==========  =====================================================
+
+``C`` = the central controller's part of a log row (ee, cmd, rate_scale, references and the
+standard extras). Writers own their blocks; readers copy out. A version mismatch is refused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MAGIC = 0x5350_4152_4D42  # "SPARMB"
+VERSION = 1
+HEADER = 16
+#: Tunable parameters carried on the bus (issue: monitor), in slot order.
+PARAM_NAMES = (
+    "sigma0", "nu", "k_ee", "k_att", "lambda_b", "lambda_x", "servo_kp_scale", "servo_kd_scale",
+)
+CONTROL = 8
+
+
+@dataclass(frozen=True)
+class BusLayout:
+    n: int
+    row_width: int
+    ring_rows: int
+    central_row: int  # C
+
+    @property
+    def state_size(self) -> int:
+        return 13 + 2 * self.n
+
+    @property
+    def offsets(self) -> dict[str, tuple[int, int]]:
+        n, S, C = self.n, self.state_size, self.central_row
+        blocks = [
+            ("header", HEADER),
+            ("dyn", 2 + S),
+            ("central", 4 + 3 * n + C),
+            ("joint", 2 + n),
+            ("params", 2 + len(PARAM_NAMES)),
+            ("control", CONTROL),
+            ("ring", self.ring_rows * self.row_width),
+            ("ring_head", 2),
+        ]
+        out, off = {}, 0
+        for name, size in blocks:
+            out[name] = (off, size)
+            off += size
+        out["total"] = (off, 0)
+        return out
+
+    @property
+    def nbytes(self) -> int:
+        return self.offsets["total"][0] * 8
+
+
+class Bus:
+    """Named views over a bus buffer (numpy array or shared-memory ``buf``)."""
+
+    def __init__(self, layout: BusLayout, buffer=None, *, create: bool = True) -> None:
+        self.layout = layout
+        total = layout.offsets["total"][0]
+        if buffer is None:
+            self.a = np.zeros(total)
+        else:
+            self.a = np.ndarray((total,), dtype=np.float64, buffer=buffer)
+        o = layout.offsets
+        n, S = layout.n, layout.state_size
+
+        def blk(name: str) -> np.ndarray:
+            off, size = o[name]
+            return self.a[off : off + size]
+
+        self.header = blk("header")
+        if create:
+            self.a[:] = 0.0
+            self.header[:6] = (MAGIC, VERSION, n, layout.row_width, layout.ring_rows,
+                               len(PARAM_NAMES))
+        elif int(self.header[0]) != MAGIC or int(self.header[1]) != VERSION:
+            raise RuntimeError(
+                f"bus layout mismatch (magic {self.header[0]:.0f}, version {self.header[1]:.0f};"
+                f" expected version {VERSION})"
+            )
+        d = blk("dyn")
+        self.dyn_tick, self.dyn_t, self.x = d[0:1], d[1:2], d[2 : 2 + S]
+        c = blk("central")
+        self.cycle, self.t_cycle, self.central_status = c[0:1], c[1:2], c[2:3]
+        self.q_ref = c[4 : 4 + n]
+        self.dq_ref = c[4 + n : 4 + 2 * n]
+        self.tau_ff = c[4 + 2 * n : 4 + 3 * n]
+        self.central_row = c[4 + 3 * n :]
+        j = blk("joint")
+        self.joint_tick, self.tau = j[0:1], j[2 : 2 + n]
+        p = blk("params")
+        self.params_seq, self.params = p[0:1], p[2:]
+        self.control = blk("control")
+        self.ring = blk("ring").reshape(layout.ring_rows, layout.row_width)
+        self.ring_head = blk("ring_head")
+
+    # -- the ring buffer of log rows (single writer: the joint task) -----------------------------
+    def push_row(self, row: np.ndarray) -> None:
+        head = int(self.ring_head[0])
+        self.ring[head % self.layout.ring_rows] = row
+        self.ring_head[0] = head + 1  # publish after the row is written
+
+    def rows_since(self, start: int) -> tuple[np.ndarray, int, int]:
+        """Rows pushed since ``start`` (a copy), the new head, and how many were overwritten
+        before they could be read (a reader that falls behind loses the oldest rows)."""
+        head = int(self.ring_head[0])
+        R = self.layout.ring_rows
+        lost = max(0, head - start - R)
+        start = max(start, head - R)
+        idx = np.arange(start, head) % R
+        return self.ring[idx].copy(), head, lost
+
+    def set_params(self, values: dict[str, float]) -> None:
+        for k, v in values.items():
+            self.params[PARAM_NAMES.index(k)] = float(v)
+        self.params_seq[0] += 1
+
+    def get_params(self) -> dict[str, float]:
+        return {k: float(self.params[i]) for i, k in enumerate(PARAM_NAMES)}

@@ -1,0 +1,186 @@
+"""Offline dynamic simulation: the three tasks of :mod:`spacearm.sim.tasks` run in order on an
+in-process bus, one servo tick at a time (dynamics -> central controller -> joint controller).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import SpaceRobot
+from ..runlog import STANDARD_EXTRAS, RunLogWriter, dynamic_columns
+from ..scenario import Scenario
+from .bus import Bus
+from .tasks import (
+    FAULT_TEXT,
+    CentralTask,
+    DynamicsTask,
+    JointTask,
+    Timing,
+    default_params,
+    log_columns,
+    make_layout,
+)
+
+
+@dataclass
+class DynamicRun:
+    status: str
+    reason: str
+    summary: dict[str, Any]
+    rows: int
+
+
+class DynamicSummary:
+    """Final/max task errors, peak rates and torques from the rows of a dynamic run."""
+
+    def __init__(self, n: int) -> None:
+        cols = log_columns(n)
+        self.i_att = cols.index("att_err_deg")
+        self.i_ee = cols.index("ee_err_mm")
+        self.i_dq = cols.index("dq1")
+        self.i_tau = cols.index("tau1")
+        self.i_scale = cols.index("rate_scale")
+        self.i_sing = cols.index("singularity")
+        self.n = n
+        self.max_att = self.max_ee = self.peak = self.peak_tau = 0.0
+        self.final_att = self.final_ee = 0.0
+        self.limited = 0
+        self.sing: set[int] = set()
+        self.rows = 0
+
+    def update(self, rows: np.ndarray) -> None:
+        if len(rows) == 0:
+            return
+        n = self.n
+        self.max_att = max(self.max_att, float(rows[:, self.i_att].max()))
+        self.max_ee = max(self.max_ee, float(rows[:, self.i_ee].max()))
+        self.final_att = float(rows[-1, self.i_att])
+        self.final_ee = float(rows[-1, self.i_ee])
+        self.peak = max(self.peak, float(np.abs(rows[:, self.i_dq : self.i_dq + n]).max()))
+        self.peak_tau = max(self.peak_tau,
+                            float(np.abs(rows[:, self.i_tau : self.i_tau + n]).max()))
+        self.limited += int(np.sum(rows[:, self.i_scale] < 1.0))
+        self.sing.update(int(v) for v in np.unique(rows[:, self.i_sing]) if v)
+        self.rows += len(rows)
+
+    def summary(self) -> dict[str, Any]:
+        names = {1: "dynamic", 2: "algorithmic"}
+        return {
+            "final_attitude_error_deg": self.final_att,
+            "max_attitude_error_deg": self.max_att,
+            "final_ee_error_mm": self.final_ee,
+            "max_ee_error_mm": self.max_ee,
+            "peak_joint_rate_rad_s": self.peak,
+            "peak_joint_torque_Nm": self.peak_tau,
+            "rate_limit_engaged_rows": self.limited,
+            "singularity": "+".join(names[k] for k in sorted(self.sing)) or "none",
+            "rows": self.rows,
+        }
+
+
+class TaskSet:
+    """The three tasks on one bus, stepped in the paper's order."""
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario, bus: Bus,
+                 log_every_step: bool = False) -> None:
+        self.bus = bus
+        self.dynamics = DynamicsTask(robot, scenario)
+        self.central = CentralTask(robot, scenario)
+        self.joint = JointTask(robot, scenario, log_every_step)
+        bus.set_params(default_params(scenario))
+
+    def start(self, state0) -> int:
+        self.dynamics.start(self.bus, state0)
+        self.central.start(self.bus)
+        self.joint.start(self.bus)
+        return self.tick(0, first=True)
+
+    def tick(self, k: int, first: bool = False) -> tuple[str, int]:
+        """Tick ``k``: returns (task name, fault code) of the first fault, or ("", 0)."""
+        bus = self.bus
+        if not first:
+            f = self.dynamics.step(bus)
+            if f:
+                return "dynamics", f
+        f = self.central.step(bus, k)
+        if f:
+            return "central", f
+        f = self.joint.step(bus, k)
+        if f:
+            return "joint", f
+        return "", 0
+
+
+def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> None:
+    if log_every_step and timing.substeps != 1:
+        raise InputError(
+            f"{where}: --log-every-step needs simulation.dynamics_dt_s equal to the servo "
+            f"period ({timing.servo_dt:g} s)"
+        )
+
+
+def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
+                     log_every_step: bool = False, robot: SpaceRobot | None = None,
+                     algorithm: str | None = None) -> DynamicRun:
+    """Run the closed loop (planner + computed torque + servo + forward dynamics) offline."""
+    from dataclasses import replace
+
+    if algorithm is not None:
+        scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
+    robot = robot or scenario.build_robot()
+    timing = Timing(scenario)
+    check_log_every_step(timing, log_every_step, str(scenario.path))
+    n = robot.n
+    bus = Bus(make_layout(n, ring_rows=64))
+    tasks = TaskSet(robot, scenario, bus, log_every_step)
+    writer = None
+    if out_csv is not None:
+        Path(out_csv).parent.mkdir(parents=True, exist_ok=True)
+        writer = RunLogWriter(
+            out_csv, n, list(STANDARD_EXTRAS) + dynamic_columns(n),
+            robot_urdf_text=robot.urdf_text, base_link=robot.base_link, ee_link=robot.ee_link,
+            ee_offset=robot.ee_offset, joints=robot.joint_names,
+            algorithm=scenario.planner.algorithm, scenario=scenario.to_dict(),
+            meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
+                  "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
+                  "log_every_step": log_every_step},
+        )
+    summ = DynamicSummary(n)
+    head = 0
+    status, reason = "completed", ""
+
+    def drain() -> None:
+        nonlocal head
+        if bus.ring_head[0] == head:
+            return
+        rows, head, _ = bus.rows_since(head)
+        summ.update(rows)
+        if writer is not None and len(rows):
+            writer.write_rows(rows)
+
+    try:
+        task, fault = tasks.start(robot.state())
+        k = 0
+        while not fault and k < timing.ticks:
+            drain()
+            k += 1
+            task, fault = tasks.tick(k)
+        drain()
+        if fault:
+            status = "failed"
+            reason = f"t={k * timing.servo_dt:.3f} s: {task} task: {FAULT_TEXT[fault]}"
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "interrupted by the user"
+        raise
+    finally:
+        s = summ.summary()
+        s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
+        if writer is not None:
+            drain()
+            writer.close(status=status, reason=reason, summary=s)
+    return DynamicRun(status, reason, s, summ.rows)

@@ -1,0 +1,296 @@
+"""The paper's three real-time tasks (sec. 4.1, Figs. 3-5) as step functions over the bus.
+
+* :class:`DynamicsTask` - the forward-dynamics simulator (eq. 1): advances the plant by one
+  servo tick in dynamics sub-steps, holding the joint torque on the bus; publishes the state.
+* :class:`CentralTask` - the central controller (Fig. 4): on control-cycle ticks, plans with
+  the chosen planner on the measured state, integrates the planned joint path and computes
+  the computed-torque feed-forward with the free-floating inertia H* (ERRATA-free: eq. 1 with
+  the base unactuated).
+* :class:`JointTask` - the joint controller (Fig. 5): PD + feed-forward servo with torque limit
+  and actuator lag; publishes the torque and, on logging ticks, the complete log row.
+
+Each task owns its state and touches only its own bus block; the order on every tick is
+dynamics -> central -> joint (the first tick publishes the initial state without stepping).
+The offline simulation and the real-time executive run exactly this code, so a lock-step
+real-time run reproduces an offline run value for value.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..model import SpaceRobot, State
+from ..runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
+from ..scenario import Scenario
+from .bus import PARAM_NAMES, Bus, BusLayout
+from .computed_torque import ComputedTorque
+from .dynamics import FreeFloatingDynamics
+from .servo import JointServo
+
+#: The central controller's part of a log row: cmd(6), rate_scale, ee_ref(3), base_ref_q(4),
+#: R1(3), R2(3), sv_IM(3), sv_JM(3), sv_JMP(3), singularity, inverse_engaged, att_err_deg,
+#: ee_err_mm.
+CENTRAL_ROW = 33
+
+FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
+FAULT_TEXT = {
+    FAULT_NONFINITE: "non-finite state (NaN or inf)",
+    FAULT_RATE: "joint rate beyond the bound simulation.max_joint_rate_rad_s",
+    FAULT_PLANNER: "the planner failed",
+}
+TASK_NAMES = ("dynamics", "central", "joint")
+
+
+def log_columns(n: int) -> list[str]:
+    return base_columns(n) + list(STANDARD_EXTRAS) + dynamic_columns(n)
+
+
+class Timing:
+    """The rates of a dynamic run, from the scenario (SI)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.servo_dt = 1.0 / scenario.servo.rate_hz
+        self.dyn_dt = scenario.simulation.dynamics_dt_s
+        self.control_dt = scenario.planner.dt_s
+        self.substeps = _ratio(self.servo_dt, self.dyn_dt, "servo period", "dynamics step")
+        self.cycle_ticks = _ratio(self.control_dt, self.servo_dt, "control cycle",
+                                  "servo period")
+        self.total_s = scenario.task.total_s
+        self.ticks = int(round(self.total_s / self.servo_dt))
+
+
+def _ratio(a: float, b: float, what_a: str, what_b: str) -> int:
+    k = a / b
+    r = int(round(k))
+    if r < 1 or abs(k - r) > 1e-9 * max(1.0, k):
+        from ..errors import InputError
+
+        raise InputError(f"the {what_a} ({a:g} s) must be a whole multiple of the {what_b} "
+                         f"({b:g} s)")
+    return r
+
+
+def make_layout(n: int, ring_rows: int = 4096) -> BusLayout:
+    return BusLayout(n=n, row_width=len(log_columns(n)), ring_rows=ring_rows,
+                     central_row=CENTRAL_ROW)
+
+
+def default_params(scenario: Scenario) -> dict[str, float]:
+    p = scenario.planner
+    return {"sigma0": p.sigma0, "nu": p.nu, "k_ee": p.k_ee, "k_att": p.k_att,
+            "lambda_b": p.lambda_b, "lambda_x": p.lambda_x, "servo_kp_scale": 1.0,
+            "servo_kd_scale": 1.0}
+
+
+class DynamicsTask:
+    """Forward dynamics: owns the plant state ``(q_pin, v_pin, t)``."""
+
+    name = "dynamics"
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
+        self.timing = Timing(scenario)
+        self.n = robot.n
+        self.dyn = FreeFloatingDynamics(robot, dt=self.timing.dyn_dt)
+        sim = scenario.simulation
+        F = np.array([*sim.base_force_N, *sim.base_torque_Nm], dtype=float)
+        self.F_b = F if np.any(F != 0.0) else None
+        self.max_rate = sim.max_joint_rate_rad_s
+        self.max_rate2 = self.max_rate**2
+        self.state = State(robot.n)
+        self.tick = 0
+
+    def start(self, bus: Bus, state0: State) -> None:
+        self.dyn.set_state(state0, t=0.0)
+        self.tick = 0
+        self._publish(bus)
+
+    def step(self, bus: Bus) -> int:
+        """Advance one servo tick; returns a fault code (0 = none)."""
+        tau = bus.tau
+        for _ in range(self.timing.substeps):
+            self.dyn.advance(tau, self.F_b)
+        self.tick += 1
+        return self._publish(bus)
+
+    def _publish(self, bus: Bus) -> int:
+        x = self.dyn.get_state(self.state).x
+        bus.x[:] = x
+        bus.dyn_t[0] = self.tick * self.timing.servo_dt
+        bus.dyn_tick[0] = self.tick
+        if not math.isfinite(float(x @ x)):
+            return FAULT_NONFINITE
+        dq = self.state.dq
+        if float(dq @ dq) > self.max_rate2 and float(np.max(np.abs(dq))) > self.max_rate:
+            return FAULT_RATE
+        return FAULT_NONE
+
+
+class CentralTask:
+    """Central controller: planning (references, feedback, planner, rate limit) and computed
+    torque, on every ``cycle_ticks``-th tick."""
+
+    name = "central"
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
+        from ..run import build_controller
+
+        self.timing = Timing(scenario)
+        self.scenario = scenario
+        self.robot = robot
+        n = robot.n
+        self.ctrl = build_controller(scenario, robot)
+        sim = scenario.simulation
+        self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd))
+        self.state = State(n)
+        self.q_ref = np.zeros(n)
+        self.dq_ref = np.zeros(n)
+        self.dq_prev = np.zeros(n)
+        self.ddq_ref = np.zeros(n)
+        self.cycle = 0
+        self.params_seq = 0.0
+        self.params = default_params(scenario)
+        self.row = np.zeros(CENTRAL_ROW)
+
+    def start(self, bus: Bus) -> None:
+        self.state.x[:] = bus.x
+        self.ctrl.reset(self.state)
+        self.q_ref[:] = self.state.q
+        self.cycle = 0
+        self.params_seq = float(bus.params_seq[0])
+
+    def _apply_params(self, bus: Bus) -> None:
+        from dataclasses import replace
+
+        from .central import ControlGains
+
+        new = bus.get_params()
+        p = self.ctrl.params
+        params = replace(p, sigma0=new["sigma0"], sigma0_J=new["sigma0"], nu=new["nu"],
+                         lambda_b=new["lambda_b"], lambda_x=new["lambda_x"])
+        self.ctrl.set_params(params, ControlGains(k_ee=new["k_ee"], k_att=new["k_att"]))
+        self.params = new
+
+    def step(self, bus: Bus, tick: int) -> int:
+        """On a control-cycle tick, plan and publish the joint command; returns a fault."""
+        if tick % self.timing.cycle_ticks:
+            return FAULT_NONE
+        if bus.params_seq[0] != self.params_seq:
+            self.params_seq = float(bus.params_seq[0])
+            self._apply_params(bus)
+        t = tick * self.timing.servo_dt
+        s = self.state
+        s.x[:] = bus.x
+        ctrl = self.ctrl
+        try:
+            dq = ctrl.step(t, s)
+        except (np.linalg.LinAlgError, FloatingPointError):
+            return FAULT_PLANNER
+        if self.cycle > 0:
+            self.q_ref += self.dq_ref * self.timing.control_dt
+            np.subtract(dq, self.dq_ref, out=self.ddq_ref)
+            self.ddq_ref /= self.timing.control_dt
+        self.dq_ref[:] = dq
+        tau_ff = self.ct.torque(s, self.q_ref, self.dq_ref, self.ddq_ref)
+        bus.q_ref[:] = self.q_ref
+        bus.dq_ref[:] = self.dq_ref
+        bus.tau_ff[:] = tau_ff
+        self._fill_row(ctrl)
+        bus.central_row[:] = self.row
+        bus.t_cycle[0] = t
+        self.cycle += 1
+        bus.cycle[0] = self.cycle
+        return FAULT_NONFINITE if not np.all(np.isfinite(tau_ff)) else FAULT_NONE
+
+    def _fill_row(self, ctrl) -> None:
+        r, res = self.row, ctrl.result
+        r[0:3] = ctrl.cmd_v
+        r[3:6] = ctrl.cmd_w
+        r[6] = ctrl.rate_scale
+        r[7:10] = ctrl.ee_ref
+        r[10:14] = ctrl.q_ref
+        r[14:17] = res.R1
+        r[17:20] = res.R2
+        r[20:23] = res.sv_I_M
+        r[23:26] = res.sv_J_M
+        r[26:29] = res.sv_J_M_P
+        r[29] = res.singularity
+        r[30] = 1.0 if res.inverse_engaged else 0.0
+        r[31] = math.degrees(ctrl.att_err_rad)
+        r[32] = ctrl.ee_err_m * 1e3
+
+
+class JointTask:
+    """Joint controller (servo at the tick rate) and the log-row assembler."""
+
+    name = "joint"
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario, log_every_step: bool = False
+                 ) -> None:
+        self.timing = Timing(scenario)
+        sv = scenario.servo
+        self.kp0 = np.array(sv.kp, dtype=float)
+        self.kd0 = np.array(sv.kd, dtype=float)
+        self.servo = JointServo(robot.n, kp=self.kp0, kd=self.kd0,
+                                torque_limit=np.array(sv.torque_limit_Nm, dtype=float),
+                                lag_s=sv.lag_s, dt=self.timing.servo_dt)
+        self.n = robot.n
+        self.ws = robot.workspace()
+        self.M = robot.total_mass
+        self.state = State(robot.n)
+        self.q_cmd = np.zeros(robot.n)
+        self.row = np.zeros(len(log_columns(robot.n)))
+        self.log_every_step = log_every_step
+        self.params_seq = 0.0
+
+    def start(self, bus: Bus) -> None:
+        self.servo.reset()
+        self.params_seq = float(bus.params_seq[0])
+
+    def step(self, bus: Bus, tick: int) -> int:
+        if bus.params_seq[0] != self.params_seq:
+            self.params_seq = float(bus.params_seq[0])
+            p = bus.get_params()
+            self.servo.kp = self.kp0 * p["servo_kp_scale"]
+            self.servo.kd = self.kd0 * p["servo_kd_scale"]
+        s = self.state
+        s.x[:] = bus.x
+        t = tick * self.timing.servo_dt
+        np.multiply(bus.dq_ref, t - bus.t_cycle[0], out=self.q_cmd)
+        self.q_cmd += bus.q_ref
+        tau = self.servo.step(s.q, s.dq, self.q_cmd, bus.dq_ref, bus.tau_ff)
+        bus.tau[:] = tau
+        bus.joint_tick[0] = tick
+        if self.log_every_step or tick % self.timing.cycle_ticks == 0:
+            bus.push_row(self.assemble_row(t, s, bus))
+        return FAULT_NONE if math.isfinite(float(tau @ tau)) else FAULT_NONFINITE
+
+    def assemble_row(self, t: float, s: State, bus: Bus) -> np.ndarray:
+        """One log row (``log_columns(n)``) for the state at ``t``."""
+        n, r, ws = self.n, self.row, self.ws
+        r[0] = t
+        r[1:8] = s.x[0:7]
+        r[8:14] = s.x[7 + n : 13 + n]
+        r[14 : 14 + n] = s.q
+        r[14 + n : 14 + 2 * n] = s.dq
+        i = 14 + 2 * n
+        ws.compute(s)
+        r[i : i + 3] = ws.p_ee_world
+        c = bus.central_row
+        r[i + 3 : i + 17] = c[0:14]  # cmd, rate_scale, ee_ref, base_ref_q
+        i += 17
+        r[i : i + 19] = c[14:33]  # R1, R2, sv, singularity, engaged, att/ee errors
+        i += 19
+        w = s.base_omega_world
+        r[i : i + 3] = self.M * s.base_vel_world + ws.A_vw @ w + ws.J_Tw @ s.dq
+        r[i + 3 : i + 6] = ws.I_S @ w + ws.I_M @ s.dq
+        i += 6
+        r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
+        r[i + n : i + 2 * n] = bus.dq_ref
+        r[i + 2 * n : i + 3 * n] = bus.tau
+        return r
+
+
+__all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "log_columns",
+           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT"]
