@@ -132,3 +132,129 @@ void sa_base_velocity(int n, const double *ISinv, const double *IM, const double
     for (int i = 0; i < 3; ++i)
         v[i] = (P[i] - (Avw[3 * i] * w[0] + Avw[3 * i + 1] * w[1] + Avw[3 * i + 2] * w[2]) - lin[i]) / M;
 }
+
+/* ---------------------------------------------------------------------------------------------
+ * TP-RNS with singular value filtering in one call (planners/tprns.py, planners/_fast_tprns.py).
+ *
+ * Computes exactly what TPRNS.step does with inverse = "svf" (eq. 41, ERRATA 12, 13, 16, 17):
+ *   X_I = I_M^#, X_J = J_M^#  (SVF: gain 1/f(s), f(s) = s + 2 s0 / (s^2 + nu s + 2))
+ *   b = L0 - I_S w_b,  x_C = x_dot - x0_dot - J_S w_b
+ *   dq = X_I b + X_J x_C - X_I (I_M X_J x_C)
+ * and the diagnostics of Planner.diagnose:
+ *   R1 = I_S w_b - L0 + I_M dq,  R2 = x_dot - J_S w_b - J_M dq - x0_dot,
+ *   singular values of I_M, J_M and J_M P with the exact projector P = I - V_r V_r^T
+ *   (r = number of singular values of I_M above 1e-12 s_max), the singularity flag of
+ *   planners.base.classify (0 none, 1 dynamic, 2 algorithmic) and "engaged" as in
+ *   inverse.InverseInfo (some f(s_i)/s_i - 1 > 1e-3 for either inverse).
+ * Inputs row-major: IS, JS (3x3), IM, JM (3xn); vectors of 3. Outputs: dq (n), R1, R2, svI,
+ * svJ, svJP (3, descending), flags[2] = {singularity, engaged}. 3 <= n <= 32; no malloc.
+ * Returns 0, -1 if an SVD failed (non-finite input: outputs NaN), -2 for a bad n. */
+#include <math.h>
+
+int sa_svd(int m, int n, const double *A, double *U, double *S, double *Vt);
+void sa_filtered_pinv(int m, int n, const double *U, const double *S, const double *Vt,
+                      const double *gain, double *X);
+
+#define SA_TP_MAX_N 32
+#define SA_TP_ENGAGE_TOL 1e-3 /* inverse.ENGAGE_TOL */
+
+/* SVF gains 1/f(s_k) of the 3 singular values (as sa_robust_inverse); returns "engaged". */
+static int sa_tp_svf_gains(const double *S, double s0, double nu, double *g) {
+    int engaged = 0;
+    for (int k = 0; k < 3; ++k) {
+        const double s = S[k], q = s * s + nu * s + 2.0;
+        g[k] = 1.0 / (s + 2.0 * s0 / q);
+        if (2.0 * s0 > SA_TP_ENGAGE_TOL * s * q) engaged = 1;
+    }
+    return engaged;
+}
+
+/* y (3) = A (3 x n) x (n) */
+static void sa_tp_mul3n(int n, const double *A, const double *x, double *y) {
+    for (int i = 0; i < 3; ++i) {
+        double s = 0.0;
+        for (int k = 0; k < n; ++k) s += A[n * i + k] * x[k];
+        y[i] = s;
+    }
+}
+
+/* y (n) = X (n x 3) x (3) */
+static void sa_tp_muln3(int n, const double *X, const double *x, double *y) {
+    for (int j = 0; j < n; ++j) y[j] = X[3 * j] * x[0] + X[3 * j + 1] * x[1] + X[3 * j + 2] * x[2];
+}
+
+int sa_tprns_svf(int n, const double *IS, const double *IM, const double *JS, const double *JM,
+                 const double *w_b, const double *x_dot, const double *L0, const double *x0_dot,
+                 double sigma0_I, double sigma0_J, double nu, double rank_tol, double *dq,
+                 double *R1, double *R2, double *svI, double *svJ, double *svJP, int *flags) {
+    if (n < 3 || n > SA_TP_MAX_N) return -2;
+    double UI[9], VI[3 * SA_TP_MAX_N], UJ[9], VJ[3 * SA_TP_MAX_N], gI[3], gJ[3];
+    double XI[3 * SA_TP_MAX_N], XJ[3 * SA_TP_MAX_N], JMP[3 * SA_TP_MAX_N];
+    double dqb[SA_TP_MAX_N], dqe[SA_TP_MAX_N], c[SA_TP_MAX_N];
+    double ISw[3], JSw[3], b[3], xC[3], t[3], y[3];
+    if (sa_svd(3, n, IM, UI, svI, VI) < 0 || sa_svd(3, n, JM, UJ, svJ, VJ) < 0) {
+        for (int k = 0; k < n; ++k) dq[k] = NAN;
+        for (int i = 0; i < 3; ++i) R1[i] = R2[i] = svI[i] = svJ[i] = svJP[i] = NAN;
+        flags[0] = flags[1] = 0;
+        return -1;
+    }
+    const int engaged = sa_tp_svf_gains(svI, sigma0_I, nu, gI) |
+                        sa_tp_svf_gains(svJ, sigma0_J, nu, gJ);
+    sa_filtered_pinv(3, n, UI, svI, VI, gI, XI);
+    sa_filtered_pinv(3, n, UJ, svJ, VJ, gJ, XJ);
+    /* eq. 41 */
+    for (int i = 0; i < 3; ++i) {
+        ISw[i] = IS[3 * i] * w_b[0] + IS[3 * i + 1] * w_b[1] + IS[3 * i + 2] * w_b[2];
+        JSw[i] = JS[3 * i] * w_b[0] + JS[3 * i + 1] * w_b[1] + JS[3 * i + 2] * w_b[2];
+        b[i] = L0[i] - ISw[i];
+        xC[i] = x_dot[i] - x0_dot[i] - JSw[i];
+    }
+    sa_tp_muln3(n, XI, b, dqb);
+    sa_tp_muln3(n, XJ, xC, dqe);
+    sa_tp_mul3n(n, IM, dqe, t);
+    sa_tp_muln3(n, XI, t, c);
+    for (int k = 0; k < n; ++k) dq[k] = dqb[k] + dqe[k] - c[k];
+    /* residuals (ERRATA 17-18) */
+    sa_tp_mul3n(n, IM, dq, t);
+    sa_tp_mul3n(n, JM, dq, y);
+    for (int i = 0; i < 3; ++i) {
+        R1[i] = ISw[i] - L0[i] + t[i];
+        R2[i] = x_dot[i] - JSw[i] - y[i] - x0_dot[i];
+    }
+    /* J_M P, P = I - V_r V_r^T (exact projector from the SVD of I_M) */
+    const double smax = svI[0] > 1e-300 ? svI[0] : 1e-300;
+    int r = 0;
+    for (int k = 0; k < 3; ++k)
+        if (svI[k] > 1e-12 * smax) ++r;
+    for (int i = 0; i < 3; ++i) {
+        const double *jm = JM + n * i;
+        double *row = JMP + n * i;
+        for (int j = 0; j < n; ++j) row[j] = jm[j];
+        for (int k = 0; k < r; ++k) {
+            const double *v = VI + n * k;
+            double d = 0.0;
+            for (int j = 0; j < n; ++j) d += jm[j] * v[j];
+            for (int j = 0; j < n; ++j) row[j] -= d * v[j];
+        }
+    }
+    /* JMP is finite here (IM, JM are). Its rank is at most n - r, so for small n some rows are
+     * rounding noise, and when they span fewer dimensions than their number (e.g. an exactly
+     * zero column) the Jacobi iteration may stall on the negligible rows and report -1 after
+     * SA_MAX_SWEEPS: the singular values of that last iterate are still accurate to
+     * ~eps s_max (only negligible rows are not mutually orthogonal), so they are used.
+     * UJ, VJ serve as scratch. */
+    sa_svd(3, n, JMP, UJ, svJP, VJ);
+    if (!(svJP[0] == svJP[0])) {
+        flags[0] = flags[1] = 0;
+        return -1;
+    }
+    /* planners.base.classify (ERRATA 7) */
+    int sing = 0;
+    if (svI[2] <= rank_tol * svI[0] || svJ[2] <= rank_tol * svJ[0])
+        sing = 1;
+    else if (svJP[2] <= rank_tol * (svJ[0] > 1e-300 ? svJ[0] : 1e-300))
+        sing = 2;
+    flags[0] = sing;
+    flags[1] = engaged;
+    return 0;
+}

@@ -6,22 +6,40 @@
 algorithmic singularity, but the secondary (end-effector) task keeps a residual unless
 ``J_M I_M^+ = 0``; under filtering ``I - I_M^# I_M`` is not a projector, so the secondary
 task leaks into the primary (ERRATA 16-17).
+
+:meth:`TPRNS.solve` is the equation in numpy (the reference path). With ``inverse="svf"`` and
+the compiled kernels available, :meth:`TPRNS.step` instead computes the same step, residuals
+and diagnostics in one C call (``sa_tprns_svf``, see :mod:`._fast_tprns`); the two paths agree
+to rounding (tests/test_fast_tprns.py). ``use_kernels=False`` forces the numpy path.
 """
 
 from __future__ import annotations
 
 from ..inverse import RobustInverse
-from .base import Planner, PlannerParams
+from . import _fast_tprns
+from .base import Planner, PlannerParams, PlanResult
 
 
 class TPRNS(Planner):
     name = "tprns"
     equation = "eq. 41 (robust form of eq. 28); eq. 30 when reactionless"
 
-    def __init__(self, n: int, params: PlannerParams | None = None, **kw) -> None:
+    def __init__(self, n: int, params: PlannerParams | None = None, *,
+                 use_kernels: bool | None = None, **kw) -> None:
         super().__init__(n, params, **kw)
         self.inv_I = RobustInverse(self.params.spec_I(), 3, n)
         self.inv_J = RobustInverse(self.params.spec_J(), 3, n)
+        fits = self.params.inverse == "svf" and _fast_tprns.fits(n)
+        if use_kernels is None:
+            use_kernels = _fast_tprns.AVAILABLE and fits
+        elif use_kernels and not (_fast_tprns.AVAILABLE and fits):
+            raise RuntimeError("the TP-RNS kernel needs the compiled kernels, inverse='svf' "
+                               f"and 3 <= n <= {_fast_tprns.MAX_N}")
+        self._fast = _fast_tprns.FastTPRNS(self) if use_kernels else None
+
+    @property
+    def uses_kernel(self) -> bool:
+        return self._fast is not None
 
     def solve(self, ws, w_b, x_dot, L0, x0_dot):
         X_I, e1 = self.inv_I(ws.I_M)
@@ -31,3 +49,12 @@ class TPRNS(Planner):
         dq_base = X_I @ b
         dq_ee = X_J @ x_C
         return dq_base + dq_ee - X_I @ (ws.I_M @ dq_ee), e1 or e2
+
+    def step(self, ws, w_b, x_dot, L0=None, x0_dot=None) -> PlanResult:
+        """As :meth:`Planner.step`; in one C call when the kernel path is on (same numbers)."""
+        fast = self._fast
+        if fast is not None:
+            res = fast.step(ws, w_b, x_dot, L0, x0_dot)
+            if res is not None:
+                return res
+        return super().step(ws, w_b, x_dot, L0, x0_dot)
