@@ -43,9 +43,14 @@ def find_cases(scen_dir: Path) -> list[tuple[int, str, Path]]:
     return sorted(cases, key=lambda c: (c[0], c[1] != "main", c[1]))
 
 
+#: The variants run for every reading: open loop, closed loop, and open loop with the
+#: sampled (zero-order-hold) kinematic integration.
+LOOPS = ("open", "closed", "sampled")
+
+
 def case_dir(out: Path, example: int, reading: str, loop: str) -> Path:
     name = f"example{example}" + ("" if reading == "main" else f"-{reading}")
-    return out / (name if loop == "open" else f"{name}-closed")
+    return out / (name if loop == "open" else f"{name}-{loop}")
 
 
 def reproduce(out: Path, scen_dir: Path | None = None, algorithms=COMPARED,
@@ -53,8 +58,7 @@ def reproduce(out: Path, scen_dir: Path | None = None, algorithms=COMPARED,
     scen_dir = scen_dir or default_scenario_dir()
     cases = find_cases(scen_dir)
     scenarios = [(e, r, load_scenario(p)) for e, r, p in cases]
-    jobs = [(e, r, s, loop, a) for e, r, s in scenarios for loop in ("open", "closed")
-            for a in algorithms]
+    jobs = [(e, r, s, loop, a) for e, r, s in scenarios for loop in LOOPS for a in algorithms]
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     t0 = time.time()
@@ -62,12 +66,15 @@ def reproduce(out: Path, scen_dir: Path | None = None, algorithms=COMPARED,
         if loop == "closed":
             scen = replace(scen, planner=replace(scen.planner, k_ee=CLOSED_LOOP_GAINS,
                                                  k_att=CLOSED_LOOP_GAINS))
+        elif loop == "sampled":
+            scen = replace(scen, simulation=replace(scen.simulation, kinematic="sampled"))
         d = case_dir(out, ex, reading, loop)
         res = plan_scenario(scen, d / f"{alg}.csv", algorithm=alg)
         s = res.summary
         row = {"example": ex, "reading": reading, "loop": loop, "algorithm": alg,
                "scenario": scen.path.name, "status": res.status, "reason": res.reason,
                "k_ee": scen.planner.k_ee, "k_att": scen.planner.k_att,
+               "kinematic": scen.simulation.kinematic,
                "log": str((d / f"{alg}.csv").relative_to(out))}
         row.update({key: s[key] for key in (
             "final_attitude_error_deg", "max_attitude_error_deg", "final_ee_error_mm",
@@ -84,9 +91,10 @@ def reproduce(out: Path, scen_dir: Path | None = None, algorithms=COMPARED,
         from .figures import case_figures
 
         for ex, reading, _ in scenarios:
-            for loop in ("open", "closed"):
+            for loop in LOOPS:
                 d = case_dir(out, ex, reading, loop)
-                case_figures(d, algorithms, title=f"Example {ex} ({reading}, {loop} loop)")
+                label = "open loop, sampled" if loop == "sampled" else f"{loop} loop"
+                case_figures(d, algorithms, title=f"Example {ex} ({reading}, {label})")
     return rows
 
 

@@ -173,7 +173,8 @@ def plan_scenario(
             joints=robot.joint_names,
             algorithm=scenario.planner.algorithm,
             scenario=scenario.to_dict(),
-            meta={"simulation": "kinematic", "dt_s": scenario.planner.dt_s},
+            meta={"simulation": "kinematic", "kinematic_mode": scenario.simulation.kinematic,
+                  "dt_s": scenario.planner.dt_s},
         )
 
     def on_row(t: float, st: State, c: CentralController) -> None:
@@ -184,7 +185,8 @@ def plan_scenario(
     status, reason = "failed", "interrupted"
     try:
         status, reason = run_kinematic(
-            ctrl, state, scenario.planner.dt_s, scenario.task.total_s, on_row
+            ctrl, state, scenario.planner.dt_s, scenario.task.total_s, on_row,
+            mode=scenario.simulation.kinematic,
         )
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user"

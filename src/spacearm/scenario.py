@@ -43,7 +43,9 @@ __all__ = [
 #: projected inverse).
 ALGORITHMS: tuple[str, ...] = ("rns", "ej", "tprns", "tprns_swapped", "ctp")
 #: Integrators accepted by ``[simulation] integrator``.
-INTEGRATORS: tuple[str, ...] = ("rk4", "euler")
+INTEGRATORS: tuple[str, ...] = ("rk4",)
+#: Kinematic integration modes of ``[simulation] kinematic``.
+KINEMATIC_MODES: tuple[str, ...] = ("continuous", "sampled")
 #: Top-level tables, in file order; ``simulation`` and ``servo`` are optional.
 TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo")
 
@@ -143,12 +145,17 @@ class PlannerSpec:
 
 @dataclass(frozen=True)
 class SimulationSpec:
-    """``[simulation]``: the dynamic simulation. ``max_joint_rate_rad_s``: blow-up bound;
+    """``[simulation]``: ``kinematic``: how the kinematic simulation integrates the planner
+    ("continuous": the planning law as an ODE, RK4 re-planning at every stage; "sampled": the
+    planned rates held over each control cycle, as a sampled controller commands them); the
+    dynamic simulation's ``dynamics_dt_s``, ``integrator`` (CF4 Lie-group RK4);
+    ``max_joint_rate_rad_s``: blow-up bound;
     ``kp`` (1/s^2), ``kd`` (1/s): computed-torque gains per joint; ``base_force_N``,
     ``base_torque_Nm``: constant external wrench on the base (world)."""
 
     dynamics_dt_s: float = 0.001
     integrator: str = "rk4"
+    kinematic: str = "continuous"
     max_joint_rate_rad_s: float = 10.0
     kp: tuple[float, ...] = ()
     kd: tuple[float, ...] = ()
@@ -306,7 +313,7 @@ _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_atti
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
                  "k_ee", "k_att", "dt_s")
-_SIM_KEYS = ("dynamics_dt_s", "integrator", "max_joint_rate_rad_s", "kp", "kd", "base_force_N",
+_SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd", "base_force_N",
              "base_torque_Nm")
 _SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
 
@@ -446,6 +453,8 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
     return SimulationSpec(
         dynamics_dt_s=dt,
         integrator=t.choice("integrator", INTEGRATORS, "integrator", default="rk4"),
+        kinematic=t.choice("kinematic", KINEMATIC_MODES, "kinematic mode",
+                           default="continuous"),
         max_joint_rate_rad_s=t.number("max_joint_rate_rad_s", 10.0, "rad/s", minimum=0.0,
                                       strict=True),
         kp=t.per_joint("kp", n, "1/s^2", default=400.0),

@@ -5,7 +5,14 @@ integrates that closed loop with RK4 at the control cycle ``dt``: every stage re
 stage's pose and time and takes the base twist from momentum conservation there (eq. 6). The
 attitude increments go through the exponential map in world axes (a Runge-Kutta-Munthe-Kaas
 step) and the quaternion is renormalised (ERRATA 15). One log row per cycle, with the rates
-planned at that row's instant. (The dynamic simulation models the sampled controller.)
+planned at that row's instant. With ``mode="sampled"`` the rates planned at each cycle are
+held over it instead (zero-order hold; the base twist still from momentum conservation at every
+RK4 stage), as a sampled controller commands them; the dynamic simulation is sampled too.
+
+Where the planning law is discontinuous (RNS and EJ crossing an algorithmic singularity, where
+the planned rates flip sign within a cycle), the continuous integration slides along the
+singular surface (the joints barely move while each row logs one side of the flip); the
+sampled integration jumps across it.
 """
 
 from __future__ import annotations
@@ -21,6 +28,35 @@ from .central import CentralController
 
 #: Joint rates beyond this (rad/s) are a blow-up: the run stops with the reason.
 MAX_JOINT_RATE = 100.0
+
+
+def rk4_zero_momentum(ws, state: State, dq: np.ndarray, dt: float) -> None:
+    """Advance ``state``'s pose by ``dt`` with the joint rates ``dq`` held (zero-order hold),
+    the base twist from zero momentum at every RK4 stage (eq. 6; world frame)."""
+    n = state.n
+    x0 = state.pose.copy()
+    stage = State(n)
+    stage.x[: 7 + n] = x0
+
+    def f() -> tuple[np.ndarray, np.ndarray]:
+        ws.compute(stage)
+        return ws.base_velocity(dq)
+
+    def set_stage(h: float, v: np.ndarray, w: np.ndarray) -> None:
+        stage.x[0:3] = x0[0:3] + h * v
+        stage.x[3:7] = quat_integrate(x0[3:7], w, h)
+        stage.x[7 : 7 + n] = x0[7 : 7 + n] + h * dq
+
+    v1, w1 = f()
+    set_stage(0.5 * dt, v1, w1)
+    v2, w2 = f()
+    set_stage(0.5 * dt, v2, w2)
+    v3, w3 = f()
+    set_stage(dt, v3, w3)
+    v4, w4 = f()
+    state.x[0:3] = x0[0:3] + dt * (v1 + 2.0 * v2 + 2.0 * v3 + v4) / 6.0
+    state.x[3:7] = quat_integrate(x0[3:7], (w1 + 2.0 * w2 + 2.0 * w3 + w4) / 6.0, dt)
+    state.x[7 : 7 + n] = x0[7 : 7 + n] + dt * dq
 
 
 def rk4_closed_loop(
@@ -63,6 +99,7 @@ def run_kinematic(
     dt: float,
     total_time: float,
     on_row: Callable[[float, State, CentralController], None],
+    mode: str = "continuous",
 ) -> tuple[str, str]:
     """Run the closed planning loop from ``state`` (modified in place) for ``total_time``.
 
@@ -94,7 +131,10 @@ def run_kinematic(
             break
         k1 = (state.base_vel_world.copy(), state.base_omega_world.copy(), dq.copy())
         try:
-            rk4_closed_loop(ctrl, state, t, dt, k1)
+            if mode == "sampled":
+                rk4_zero_momentum(ctrl.ws, state, k1[2], dt)
+            else:
+                rk4_closed_loop(ctrl, state, t, dt, k1)
         except (np.linalg.LinAlgError, FloatingPointError) as exc:
             return "failed", f"t={t:.3f} s: planner failed inside a step ({exc})"
         if not np.all(np.isfinite(state.pose)):
