@@ -136,6 +136,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0 if res.status == "completed" else 1
 
 
+def _cmd_rt(args: argparse.Namespace) -> int:
+    from .rt.executive import main_entry
+
+    if args.out is not None:
+        _check_out(args.out)
+    if args.record is not None and not args.record.endswith(".mcap"):
+        raise InputError(f"{args.record}: --record must name a .mcap file")
+    if args.port and not (0 < args.port < 65536):
+        raise InputError(f"--port {args.port}: expected 1..65535")
+    return main_entry(args)
+
+
 def _check_out(out: str) -> None:
     from pathlib import Path
 
@@ -188,6 +200,20 @@ def build_parser() -> argparse.ArgumentParser:
                      help="one row per dynamics step instead of per control cycle")
     sim.add_argument("--algorithm", help="override planner.algorithm")
     sim.set_defaults(func=_cmd_simulate)
+
+    rt = sub.add_parser("rt", help="real-time simulation: clock + 3 task processes")
+    rt.add_argument("scenario", help="scenario TOML file")
+    rt.add_argument("--rate", type=float, default=100.0,
+                    help="clock rate in Hz (default 100; servo.rate_hz must be a multiple)")
+    rt.add_argument("--duration", type=float, help="simulated seconds (default: the task's)")
+    rt.add_argument("--stats", help="write the timing statistics as JSON")
+    rt.add_argument("--out", help="run log CSV to write (+ .json, .urdf)")
+    rt.add_argument("--lockstep", action="store_true",
+                    help="no clock: tasks in order as fast as they go (== simulate --dynamic)")
+    rt.add_argument("--monitor", action="store_true", help="serve the live monitor page")
+    rt.add_argument("--port", type=int, default=0, help="monitor port (default: any free)")
+    rt.add_argument("--record", help="record telemetry and parameter changes to FILE.mcap")
+    rt.set_defaults(func=_cmd_rt)
 
     rep = sub.add_parser("reproduce", help="the paper's three examples x algorithms")
     rep.add_argument("--out", default="results", help="output directory (default results/)")

@@ -313,8 +313,8 @@ _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_atti
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
                  "k_ee", "k_att", "dt_s")
-_SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd", "base_force_N",
-             "base_torque_Nm")
+_SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
+             "base_force_N", "base_torque_Nm")
 _SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
 
 
