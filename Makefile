@@ -6,6 +6,7 @@ PIP     := $(VPY) -m pip
 CONSTR  := requirements/constraints.txt
 STAMP   := $(VENV)/.installed
 TSTAMP  := $(VENV)/.installed-test
+PINFAST := $(VENV)/.pinfast
 
 .PHONY: demo test install lint bench clean
 
@@ -17,22 +18,28 @@ $(STAMP): $(VPY) pyproject.toml setup.py $(CONSTR) src/spacearm/_kernels.c src/s
 	$(PIP) install -q -c $(CONSTR) -e .
 	touch $@
 
+# optional C++ fast path over Pinocchio's C++ API (falls back to Python if it cannot build)
+$(PINFAST): $(STAMP) build_pinfast.py src/spacearm/_pinfast.cpp
+	$(PIP) install -q -c $(CONSTR) -e '.[fast]'
+	$(VPY) build_pinfast.py --quiet --optional --check
+	touch $@
+
 $(TSTAMP): $(STAMP)
 	$(PIP) install -q -c $(CONSTR) -e '.[test]'
 	touch $@
 
-install: $(STAMP)
+install: $(STAMP) $(PINFAST)
 
-demo: $(STAMP)
+demo: $(STAMP) $(PINFAST)
 	$(VENV)/bin/spacearm reproduce --out results
 
-test: $(TSTAMP)
+test: $(TSTAMP) $(PINFAST)
 	$(VPY) -m pytest
 
 lint: $(TSTAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 
-bench: $(STAMP)
+bench: $(STAMP) $(PINFAST)
 	$(VPY) benchmarks/model_quantities.py
 
 clean:

@@ -56,6 +56,7 @@ class RtConfig:
     duration_s: float | None = None
     lockstep: bool = False
     warmup: int = 20
+    spin_us: float = 100.0  # the clock spins this long before each deadline (SCHED_FIFO)
     realtime: bool = True  # request SCHED_FIFO / mlockall / affinity
     extra: dict = field(default_factory=dict)
 
@@ -237,13 +238,15 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
         st = stats[index]
         period = cfg["period_ns"]
         warm = cfg["warmup"]
+        # spin the last stretch only under SCHED_FIFO (elsewhere it would just burn a core)
+        spin = cfg["spin_ns"] if policy["policy"] == "SCHED_FIFO" else 0
         late = np.zeros(periods, dtype=np.int64)
         t0 = sched.now_ns() + 20_000_000  # first deadline 20 ms from now
         ctl[READY] = float(t0)
         deadline = t0
         p = 0
         while p < periods:
-            sched.sleep_until_ns(deadline)
+            sched.wait_until_ns(deadline, spin)
             woke = sched.now_ns()
             if ctl[STOP]:
                 break
@@ -341,6 +344,7 @@ def run_rt(
         "n_ticks": n_ticks, "ticks_per_period": per_period, "periods": periods,
         "period_ns": int(round(1e9 / cfg.rate_hz)), "lockstep": cfg.lockstep,
         "warmup": 0 if cfg.lockstep else cfg.warmup, "realtime": cfg.realtime,
+        "spin_ns": int(cfg.spin_us * 1000),
         "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70}, "cpu": rt_cpu,
     }
     seg.bus.set_params(default_params(scen))

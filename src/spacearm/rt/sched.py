@@ -41,6 +41,17 @@ def sleep_until_ns(deadline_ns: int) -> None:
             return
 
 
+def wait_until_ns(deadline_ns: int, spin_ns: int = 0) -> None:
+    """Sleep to ``spin_ns`` before the deadline, then spin on the clock (the last stretch of a
+    sleep is where the wake-up latency is; spinning it trades CPU for sub-microsecond jitter)."""
+    if spin_ns > 0:
+        sleep_until_ns(deadline_ns - spin_ns)
+        while time.monotonic_ns() < deadline_ns:
+            pass
+    else:
+        sleep_until_ns(deadline_ns)
+
+
 def configure(priority: int | None, cpu: int | None, lock_memory: bool = True) -> dict:
     """Request SCHED_FIFO at ``priority`` (None: leave SCHED_OTHER), pin to ``cpu``, lock
     memory and shrink the timer slack. Returns what was obtained and the warnings."""

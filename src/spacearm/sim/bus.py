@@ -36,6 +36,20 @@ PARAM_NAMES = (
     "sigma0", "nu", "k_ee", "k_att", "lambda_b", "lambda_x", "servo_kp_scale", "servo_kd_scale",
 )
 CONTROL = 8
+#: Declared ranges of the tunables: name -> (min, max, type, description). Changes outside a
+#: range are rejected by the monitor (never clamped).
+PARAM_SPECS: dict[str, tuple[float, float, str, str]] = {
+    "sigma0": (1e-12, 1e-1, "float",
+               "SVF bound sigma0 of I_M and J_M (eq. 33): gain 1/sigma0 at a zero singular value"),
+    "nu": (0.1, 1000.0, "float", "SVF shape factor nu (eq. 33)"),
+    "k_ee": (0.0, 50.0, "float", "end-effector position feedback gain (1/s); 0 = open loop"),
+    "k_att": (0.0, 50.0, "float", "base attitude feedback gain (1/s); 0 = open loop"),
+    "lambda_b": (1e-6, 1e6, "float", "EJ weight of the base task (eq. 18)"),
+    "lambda_x": (1e-6, 1e6, "float", "EJ weight of the end-effector task (eq. 18)"),
+    "servo_kp_scale": (0.01, 10.0, "float", "scale on the joint servos' stiffness kp"),
+    "servo_kd_scale": (0.01, 10.0, "float", "scale on the joint servos' damping kd"),
+}
+assert tuple(PARAM_SPECS) == PARAM_NAMES
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,55 @@
+"""Benchmark: deadline misses and wake-up lateness of the real-time executive (not a test).
+
+Runs ``spacearm rt`` on example 1 (clock + three task processes over shared memory) at
+100 Hz for ``--seconds`` (the simulation simply goes on holding its final references), then,
+where SCHED_FIFO is granted, at 1 kHz. Prints per rate: cycles, misses, policy, and p50/p99/max
+of the clock's lateness and of each task's execution time and response lateness. The machine
+is shared: run it on an otherwise quiet machine for the figures that matter.
+
+Targets (2-core machine): 100 Hz for 10 minutes with 0 misses and p99 lateness <= 200 us;
+1 kHz under SCHED_FIFO with <= 0.1 % misses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from spacearm.rt.executive import RtConfig, format_stats, run_rt
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def one(rate: float, seconds: float, scenario: str) -> dict:
+    r = run_rt(RtConfig(scenario_path=scenario, rate_hz=rate, duration_s=seconds))
+    print(format_stats(r))
+    c = r["tasks"].get("clock", {})
+    pct = 100.0 * r["misses"] / max(r["cycles"], 1)
+    print(f"realtime_jitter rate_hz={rate:g} cycles={r['cycles']} misses={r['misses']} "
+          f"miss_pct={pct:.3f} policy={r['policy']} "
+          f"lateness_p50_us={c.get('lateness_p50_us', 0):.1f} "
+          f"lateness_p99_us={c.get('lateness_p99_us', 0):.1f} "
+          f"lateness_max_us={c.get('lateness_max_us', 0):.1f}")
+    return r
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=60.0, help="run time per rate (s)")
+    ap.add_argument("--seconds-1khz", type=float, default=None,
+                    help="run time at 1 kHz (default: same as --seconds)")
+    ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper-example1.toml"))
+    ap.add_argument("--json", help="write both results here")
+    args = ap.parse_args()
+    out = {"100": one(100.0, args.seconds, args.scenario)}
+    if out["100"]["policy"] == "SCHED_FIFO":
+        out["1000"] = one(1000.0, args.seconds_1khz or args.seconds, args.scenario)
+    else:
+        print("realtime_jitter rate_hz=1000 skipped: SCHED_FIFO not granted")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
