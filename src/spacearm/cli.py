@@ -148,6 +148,22 @@ def _cmd_rt(args: argparse.Namespace) -> int:
     return main_entry(args)
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .runlog import OptionalDependencyError
+
+    try:
+        from .monitor.recorder import export_mcap
+    except ImportError as exc:
+        raise InputError(f"export needs the monitor's packages ({exc.name} is missing)") from None
+    try:
+        paths = export_mcap(args.recording, to=args.to, out=args.out)
+    except OptionalDependencyError as exc:
+        raise InputError(f"{args.recording}: {exc}") from None
+    for p in paths:
+        print(p)
+    return 0
+
+
 def _check_out(out: str) -> None:
     from pathlib import Path
 
@@ -214,6 +230,12 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--port", type=int, default=0, help="monitor port (default: any free)")
     rt.add_argument("--record", help="record telemetry and parameter changes to FILE.mcap")
     rt.set_defaults(func=_cmd_rt)
+
+    exp = sub.add_parser("export", help="turn an MCAP recording into tables")
+    exp.add_argument("recording", help="FILE.mcap written by rt --record")
+    exp.add_argument("--to", choices=("parquet", "csv"), required=True)
+    exp.add_argument("--out", help="output file (default: the recording's name, new suffix)")
+    exp.set_defaults(func=_cmd_export)
 
     rep = sub.add_parser("reproduce", help="the paper's three examples x algorithms")
     rep.add_argument("--out", default="results", help="output directory (default results/)")

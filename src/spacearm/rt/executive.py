@@ -106,6 +106,23 @@ def _percentiles(a: np.ndarray) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------------- child processes
+def _drop_priority() -> None:
+    """Back to SCHED_OTHER before tearing down, so that no real-time task is preempted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+
+
+def _quiet_gc() -> None:
+    """No cyclic-GC pauses inside the loop: the loops create no reference cycles, so collect
+    once, move everything built so far out of the collector's sight, and switch it off."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+
 def _child_setup(cfg: dict, index: int) -> tuple[Any, Any, Any, Any]:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor coordinates shutdown
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -133,6 +150,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         )
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"][kind], cfg["cpu"], lock_memory=True)
+        _quiet_gc()
         n_ticks = cfg["n_ticks"]
         per_period = cfg["ticks_per_period"]
         lockstep = cfg["lockstep"]
@@ -146,6 +164,9 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         sems["ready"].release()
         start_ns = cfg.get("start_ns", 0)
         period_ns = cfg["period_ns"]
+        pace = bool(cfg.get("pace"))
+        servo_dt_ns = cfg.get("servo_dt", 0.001) * 1e9
+        pace_t0 = 0
         count = 0
         for k in range(n_ticks):
             while not wait.acquire(timeout=0.05):
@@ -187,6 +208,10 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
                 ctl[STOP] = 1
                 return
             if kind == "joint":
+                if pace:
+                    if k == 0:
+                        pace_t0 = time.monotonic_ns()
+                    sched.sleep_until_ns(pace_t0 + int(round(k * servo_dt_ns)))
                 ctl[TICKS] = k + 1
                 last = k == n_ticks - 1
                 if last:
@@ -200,6 +225,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
                 post.release()
         count = n_ticks
     finally:
+        _drop_priority()
         sl = slice(min(cfg["warmup"] * cfg["ticks_per_period"], max(count - 1, 0)), count)
         pl = slice(min(cfg["warmup"], max(count // cfg["ticks_per_period"] - 1, 0)),
                    max(count // cfg["ticks_per_period"], 1))
@@ -210,6 +236,8 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
             lat = _percentiles(la)
             out.update({f"lateness_{k}": v for k, v in lat.items()})
             out["ticks"] = int(count)
+            if ex.size:
+                out["max_at_tick"] = int(sl.start + int(np.argmax(ex)))
             out["policy"] = policy["policy"]
             out["warnings"] = policy.get("warnings", [])
             results.put((kind, out))
@@ -234,6 +262,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
     try:
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"]["clock"], cfg["cpu"], lock_memory=True)
+        _quiet_gc()
         ctl = bus.control
         st = stats[index]
         period = cfg["period_ns"]
@@ -276,7 +305,11 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
             p += 1
             deadline += period
         lateness = late[min(warm, max(p - 1, 0)) : p] / 1e3
+        # let the last period finish before this (highest-priority) process tears down
+        while not ctl[STOP] and not sems["done"].acquire(timeout=0.05):
+            pass
     finally:
+        _drop_priority()
         out = {f"lateness_{k}": v for k, v in _percentiles(np.asarray(lateness)).items()}
         out.update({"periods": int(min(p, periods)) if "p" in dir() else 0, "misses": misses,
                     "policy": policy["policy"], "warnings": policy.get("warnings", [])})
@@ -345,6 +378,7 @@ def run_rt(
         "period_ns": int(round(1e9 / cfg.rate_hz)), "lockstep": cfg.lockstep,
         "warmup": 0 if cfg.lockstep else cfg.warmup, "realtime": cfg.realtime,
         "spin_ns": int(cfg.spin_us * 1000),
+        "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": timing.servo_dt,
         "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70}, "cpu": rt_cpu,
     }
     seg.bus.set_params(default_params(scen))
@@ -457,8 +491,6 @@ def run_rt(
             if p.is_alive():
                 p.terminate()
                 p.join(1.0)
-        if mon is not None:
-            mon.stop()
         rows, head, _ = bus.rows_since(head)
         if len(rows):
             if writer is not None:
@@ -490,6 +522,8 @@ def run_rt(
                 k: v for k, v in result.items() if k != "tasks"}})
         if stats_path is not None:
             Path(stats_path).write_text(json.dumps(result, indent=1))
+        if mon is not None:
+            _finish_monitor(mon, monitor, result, stop_signal)
         del bus
         seg.bus = None  # type: ignore[assignment]
         seg.stats = None  # type: ignore[assignment]
@@ -497,6 +531,20 @@ def run_rt(
         for s, h in old.items():
             signal.signal(s, h)
     return result
+
+
+def _finish_monitor(mon, opts: dict, result: dict, stop_signal: list) -> None:
+    """After the run: a serving monitor stays up (final state shown) until Ctrl-C/SIGTERM; a
+    recorder-only monitor finishes its file."""
+    if opts.get("serve") and not stop_signal and mon.proc.is_alive():
+        print(format_stats(result), flush=True)
+        print("rt: run over; the monitor keeps serving the final state - Ctrl-C to quit",
+              flush=True)
+        while not stop_signal and mon.proc.is_alive():
+            time.sleep(0.1)
+    elif not opts.get("serve"):
+        mon.wait(10.0)
+    mon.stop()
 
 
 def format_stats(r: dict[str, Any]) -> str:
@@ -528,7 +576,8 @@ def main_entry(args) -> int:  # used by the CLI
         monitor = {"port": getattr(args, "port", 0) or 0, "record": getattr(args, "record", None),
                    "serve": bool(getattr(args, "monitor", False))}
     r = run_rt(cfg, args.out, args.stats, monitor=monitor)
-    print(format_stats(r))
+    if not (monitor and monitor["serve"]) or r["status"] != "completed":
+        print(format_stats(r))
     if r["status"] == "completed":
         return 0
     print(f"spacearm: rt {r['status']}: {r['reason']}", file=sys.stderr)

@@ -1,0 +1,34 @@
+"""The monitor: a non-real-time process that serves a live page of a run, takes online parameter
+changes and records MCAP. See ``docs/monitor.md``.
+
+``source`` (the :class:`MonitorSource` protocol, :class:`FakeSource`) and ``recorder`` need only
+numpy and ``mcap``; ``server`` needs ``aiohttp`` and is imported lazily.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .source import FAKE_PARAMS, FakeSource, MonitorSource
+
+__all__ = [
+    "FAKE_PARAMS",
+    "FakeSource",
+    "Limits",
+    "McapRecorder",
+    "MonitorServer",
+    "MonitorSource",
+    "export_mcap",
+    "read_mcap",
+    "run_monitor",
+]
+
+_LAZY = {"Limits": "server", "MonitorServer": "server", "run_monitor": "server",
+         "McapRecorder": "recorder", "export_mcap": "recorder", "read_mcap": "recorder"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,689 @@
+"""The monitor's web server (aiohttp): live page, JSON API, WebSocket telemetry, recording.
+
+Security model (see ``docs/monitor.md``): bind 127.0.0.1 only; Host header allow-list (DNS
+rebinding); Origin check on every state-changing request and on the WebSocket upgrade; a random
+per-run token (header, or an HttpOnly SameSite=Strict cookie set by ``/?token=``) compared in
+constant time; parameter changes validated all-or-nothing (known name, right type, finite, in
+range; never clamped), rate-limited and recorded; request, message and client-count caps; CSP
+``default-src 'self'`` on every response; no access log (URLs may carry the token).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import importlib.resources
+import json
+import logging
+import math
+import os
+import secrets
+import signal
+import socket
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from aiohttp import WSMsgType, web
+
+from .recorder import McapRecorder, dumps, dumps_clean, rows_to_lists
+from .source import MonitorSource
+
+__all__ = ["Limits", "MonitorServer", "run_monitor", "validate_changes"]
+
+log = logging.getLogger("spacearm.monitor")
+
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
+CSP = "default-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'"
+_STATIC_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
+                 ".txt": "text/plain", ".svg": "image/svg+xml"}
+
+
+@dataclass
+class Limits:
+    """The server's caps and rates (defaults are the documented ones)."""
+
+    max_clients: int = 8            # concurrent WebSocket clients
+    max_body: int = 16 * 1024       # bytes of a request body
+    max_ws_message: int = 4 * 1024  # bytes of a client WebSocket message
+    post_rate: float = 20.0         # POSTs per second per client (token bucket refill)
+    post_burst: float = 20.0        # token bucket size
+    poll_hz: float = 30.0           # source.read_new() and telemetry fan-out
+    max_rows_per_s: float = 100.0   # telemetry rows per second sent to each client
+    history_s: float = 60.0         # telemetry kept for clients that connect later
+    status_hz: float = 2.0          # status messages per second
+    record_status_s: float = 1.0    # status written to the recording every N s
+    client_queue: int = 64          # messages queued per client before dropping the oldest
+
+
+class _TokenBucket:
+    def __init__(self, rate: float, burst: float) -> None:
+        self.rate, self.burst = rate, burst
+        self._state: dict[str, tuple[float, float]] = {}
+
+    def take(self, key: str) -> bool:
+        now = time.monotonic()
+        tokens, last = self._state.get(key, (self.burst, now))
+        tokens = min(self.burst, tokens + (now - last) * self.rate)
+        ok = tokens >= 1.0
+        self._state[key] = (tokens - 1.0 if ok else tokens, now)
+        if len(self._state) > 1024:  # forget idle clients
+            self._state = {k: v for k, v in self._state.items() if now - v[1] < 60}
+        return ok
+
+
+def _fmt(v: Any) -> str:
+    return json.dumps(v) if isinstance(v, (str, bool)) or v is None else repr(v)
+
+
+def validate_changes(table: dict[str, dict], changes: Any) -> tuple[dict[str, Any], dict[str, str]]:
+    """Check ``changes`` against the parameter ``table``: ``(accepted, errors)``.
+
+    A change is accepted only if the name is known, the value has the declared type (a JSON
+    number that is not a boolean for ``float``; an integer for ``int``; ``true``/``false`` for
+    ``bool``), is finite and lies within ``[min, max]``. Nothing is clamped. The caller applies
+    ``accepted`` only when ``errors`` is empty (all-or-nothing).
+    """
+    if not isinstance(changes, dict):
+        return {}, {"": "the body must be a JSON object {NAME: value, ...}"}
+    ok: dict[str, Any] = {}
+    errors: dict[str, str] = {}
+    for name, value in changes.items():
+        spec = table.get(name)
+        if spec is None:
+            errors[name] = f"unknown parameter {name!r}"
+            continue
+        ty = spec.get("type", "float")
+        lo, hi = spec.get("min"), spec.get("max")
+        if ty == "bool":
+            if not isinstance(value, bool):
+                errors[name] = f"{name}: expects true or false, got {_fmt(value)}"
+            else:
+                ok[name] = value
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            kind = "an integer" if ty == "int" else "a number"
+            errors[name] = f"{name}: expects {kind}, got {_fmt(value)}"
+            continue
+        if ty == "int" and not isinstance(value, int):
+            errors[name] = f"{name}: expects an integer, got {_fmt(value)}"
+            continue
+        try:
+            x = float(value)
+        except OverflowError:
+            x = math.inf
+        if not math.isfinite(x):
+            shown = _fmt(value) if isinstance(value, float) else "a huge integer"
+            errors[name] = f"{name}: must be finite, got {shown}"
+            continue
+        if lo is not None and x < lo:
+            errors[name] = f"{name}: {_fmt(value)} is below the minimum {_fmt(lo)}"
+        elif hi is not None and x > hi:
+            errors[name] = f"{name}: {_fmt(value)} is above the maximum {_fmt(hi)}"
+        else:
+            ok[name] = int(value) if ty == "int" else x
+    return ok, errors
+
+
+def _strict_json(body: bytes) -> Any:
+    """Parse JSON; duplicate keys are an error; NaN/Infinity literals parse (rejected later)."""
+    def pairs(items: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in items:
+            if k in out:
+                raise ValueError(f"duplicate key {k!r}")
+            out[k] = v
+        return out
+    return json.loads(body.decode("utf-8"), object_pairs_hook=pairs)
+
+
+def _load_static() -> dict[str, tuple[bytes, str]]:
+    """The page's files, read once: ``{url path: (bytes, content type)}`` (a fixed allow-list)."""
+    root = importlib.resources.files("spacearm.monitor") / "static"
+    out: dict[str, tuple[bytes, str]] = {}
+
+    def walk(node: Any, prefix: str) -> None:
+        for child in node.iterdir():
+            if child.is_dir():
+                walk(child, f"{prefix}{child.name}/")
+            else:
+                ext = os.path.splitext(child.name)[1]
+                if ext in _STATIC_TYPES:
+                    ctype = _STATIC_TYPES[ext]
+                    out[f"{prefix}{child.name}"] = (child.read_bytes(), ctype)
+            if child.name.endswith("LICENSE"):
+                out[f"{prefix}{child.name}"] = (child.read_bytes(), "text/plain")
+    walk(root, "")
+    return out
+
+
+@dataclass(eq=False)
+class _Client:
+    ws: web.WebSocketResponse
+    queue: asyncio.Queue = field(default_factory=lambda: asyncio.Queue(64))
+    sent_columns: bool = False
+    dropped: int = 0
+
+    def offer(self, msg: str) -> None:
+        try:
+            self.queue.put_nowait(msg)
+        except asyncio.QueueFull:   # a slow client: drop its oldest message
+            with contextlib.suppress(asyncio.QueueEmpty):
+                self.queue.get_nowait()
+            self.dropped += 1
+            self.queue.put_nowait(msg)
+
+
+class MonitorServer:
+    """One monitor: serves ``source`` on ``host:port`` until :meth:`stop`.
+
+    Use :meth:`serve` inside an event loop, :meth:`start_in_thread` to run it in a background
+    thread, or :func:`run_monitor` to block. ``port=0`` picks a free port; ``token=None`` a
+    random one (``secrets.token_urlsafe(24)``). Only 127.0.0.1/localhost is bound unless
+    ``allow_remote=True``.
+    """
+
+    def __init__(self, source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
+                 token: str | None = None, record: str | os.PathLike[str] | None = None, *,
+                 allow_remote: bool = False, robot_meta: dict | None = None,
+                 limits: Limits | None = None,
+                 extra_allowed_hosts: tuple[str, ...] = ()) -> None:
+        if host == "localhost":
+            host = "127.0.0.1"
+        if host != "127.0.0.1" and not allow_remote:
+            raise ValueError(
+                f"refusing to bind {host!r}: the monitor binds 127.0.0.1 only (use an SSH "
+                "tunnel for remote use, or pass allow_remote=True deliberately)")
+        if token is not None and len(token) < 16:
+            raise ValueError("token must have at least 16 characters")
+        self.source = source
+        self.host = host
+        self.requested_port = int(port)
+        self.port = 0
+        self.token = token or secrets.token_urlsafe(24)
+        self.record_path = Path(record) if record is not None else None
+        self.robot_meta = robot_meta
+        self.limits = limits or Limits()
+        self.allow_remote = allow_remote
+        self.extra_allowed_hosts = tuple(extra_allowed_hosts)
+        self.allowed_hosts: frozenset[str] = frozenset()
+        self.allowed_origins: frozenset[str] = frozenset()
+        self.recorder: McapRecorder | None = None
+        self.columns = list(source.columns)
+        self._t_index = self.columns.index("t") if "t" in self.columns else None
+        self._static = _load_static()
+        self._clients: set[_Client] = set()
+        self._bucket = _TokenBucket(self.limits.post_rate, self.limits.post_burst)
+        self._history: deque[list] = deque(
+            maxlen=max(1, int(self.limits.history_s * self.limits.max_rows_per_s)))
+        self._last_sent_t = -math.inf
+        self._last_status: dict = {}
+        self._last_params: dict = {}
+        self._run_over = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop_event: asyncio.Event | None = None
+        self._runner: web.AppRunner | None = None
+        self._poll_task: asyncio.Task | None = None
+        self._thread: threading.Thread | None = None
+        self._thread_error: BaseException | None = None
+        self.param_log: list[dict] = []   # accepted changes (also recorded), newest last
+
+    # -- properties -------------------------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        """The URL to open (carries the token)."""
+        return f"http://{self.host}:{self.port}/?token={self.token}"
+
+    @property
+    def base_url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    @property
+    def cookie_name(self) -> str:
+        # Cookies are not port-scoped: name per port so two monitors don't overwrite each other.
+        return f"spacearm_monitor_{self.port}"
+
+    # -- lifecycle -------------------------------------------------------------------------------
+    async def start(self) -> str:
+        """Bind, start the recorder and the poll task; returns :attr:`url`."""
+        self._loop = asyncio.get_running_loop()
+        self._stop_event = asyncio.Event()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((self.host, self.requested_port))
+            sock.listen(64)
+            sock.setblocking(False)
+        except OSError:
+            sock.close()
+            raise
+        self.port = sock.getsockname()[1]
+        hosts = {f"{h}:{self.port}" for h in LOCAL_HOSTS}
+        if self.allow_remote and self.host != "127.0.0.1":
+            hosts.add(f"{self.host}:{self.port}")
+        hosts.update(self.extra_allowed_hosts)
+        self.allowed_hosts = frozenset(hosts)
+        self.allowed_origins = frozenset(f"http://{h}" for h in hosts)
+        if self.record_path is not None:
+            params = self._safe(self.source.params, {})
+            self.recorder = McapRecorder(self.record_path, self.columns,
+                                         self._safe(self.source.scenario, {}), self.robot_meta,
+                                         params=params)
+        app = web.Application(middlewares=[self._headers_mw, self._guard_mw],
+                              client_max_size=self.limits.max_body)
+        app.router.add_get("/", self._page)
+        app.router.add_get("/static/{name:.+}", self._static_file)
+        app.router.add_get("/favicon.ico", self._favicon)
+        app.router.add_get("/api/params", self._get_params)
+        app.router.add_post("/api/params", self._post_params)
+        app.router.add_get("/api/status", self._get_status)
+        app.router.add_get("/ws", self._ws)
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
+                                     shutdown_timeout=1.0)
+        await self._runner.setup()
+        await web.SockSite(self._runner, sock).start()
+        self._last_params = self._safe(self.source.params, {})
+        self._poll_task = asyncio.create_task(self._poll(), name="spacearm-monitor-poll")
+        return self.url
+
+    def stop(self) -> None:
+        """Ask the server to stop (thread-safe, idempotent)."""
+        loop, ev = self._loop, self._stop_event
+        if loop is None or ev is None or loop.is_closed():
+            return
+        with contextlib.suppress(RuntimeError):
+            loop.call_soon_threadsafe(ev.set)
+
+    async def wait_stopped(self) -> None:
+        assert self._stop_event is not None, "start() first"
+        await self._stop_event.wait()
+
+    async def close(self) -> None:
+        """Stop polling, close clients, finish the recording, release the port."""
+        if self._poll_task is not None:
+            self._poll_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._poll_task
+            self._poll_task = None
+        self._drain_final()
+        for c in list(self._clients):
+            with contextlib.suppress(Exception):
+                await c.ws.close(code=1001, message=b"monitor stopped")
+        if self._runner is not None:
+            await self._runner.cleanup()
+            self._runner = None
+        self._close_recorder()
+
+    async def serve(self, on_ready: Callable[[str], None] | None = None,
+                    handle_signals: bool = False, print_url: bool = True) -> None:
+        """Start, announce the URL, run until :meth:`stop` (or SIGTERM/SIGINT), close."""
+        url = await self.start()
+        try:
+            if handle_signals:
+                loop = asyncio.get_running_loop()
+                for sig in (signal.SIGTERM, signal.SIGINT):
+                    with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                        loop.add_signal_handler(sig, self.stop)
+            if print_url:
+                print(f"monitor: {url}", flush=True)
+            if on_ready is not None:
+                on_ready(url)
+            await self.wait_stopped()
+        finally:
+            await self.close()
+
+    def start_in_thread(self, timeout: float = 10.0) -> str:
+        """Run the server in a daemon thread with its own event loop; returns :attr:`url`."""
+        ready = threading.Event()
+
+        def main() -> None:
+            try:
+                asyncio.run(self.serve(on_ready=lambda _u: ready.set(), print_url=False))
+            except BaseException as e:  # reported to the starting thread
+                self._thread_error = e
+                ready.set()
+
+        self._thread = threading.Thread(target=main, name="spacearm-monitor", daemon=True)
+        self._thread.start()
+        if not ready.wait(timeout):
+            raise TimeoutError("monitor did not start in time")
+        if self._thread_error is not None:
+            raise self._thread_error
+        return self.url
+
+    def join(self, timeout: float | None = 10.0) -> None:
+        """Stop and wait for the thread started by :meth:`start_in_thread`."""
+        self.stop()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _safe(self, fn: Callable[[], Any], default: Any) -> Any:
+        try:
+            return fn()
+        except Exception:  # the source must never take the monitor down
+            log.exception("monitor: source call %s failed", getattr(fn, "__name__", fn))
+            return default
+
+    def _check_token(self, candidate: str | None) -> bool:
+        if not candidate:
+            return False
+        return hmac.compare_digest(candidate.encode("utf-8", "replace"), self.token.encode())
+
+    def _status(self) -> dict:
+        st = dict(self._last_status) if self._last_status else dict(
+            self._safe(self.source.status, {"state": "unknown"}))
+        st["recording"] = str(self.record_path) if self.record_path else None
+        st["recording_closed"] = bool(self.recorder is None or self.recorder.closed)
+        st["clients"] = len(self._clients)
+        return st
+
+    def _close_recorder(self) -> None:
+        if self.recorder is not None and not self.recorder.closed:
+            try:
+                self.recorder.close()
+            except Exception:
+                log.exception("monitor: closing the recording failed")
+
+    def _broadcast(self, msg: str) -> None:
+        for c in list(self._clients):
+            c.offer(msg)
+
+    # -- middlewares -----------------------------------------------------------------------------
+    @web.middleware
+    async def _headers_mw(self, request: web.Request, handler: Callable) -> web.StreamResponse:
+        try:
+            resp = await handler(request)
+        except web.HTTPException as e:
+            resp = web.Response(status=e.status, text=e.text or e.reason,
+                                content_type="text/plain")
+        if not resp.prepared:
+            h = resp.headers
+            h["Content-Security-Policy"] = CSP
+            h["X-Content-Type-Options"] = "nosniff"
+            h["Referrer-Policy"] = "no-referrer"
+            h["X-Frame-Options"] = "DENY"
+            h["Cross-Origin-Resource-Policy"] = "same-origin"
+            h["Cache-Control"] = "no-store"
+            h["Server"] = "spacearm-monitor"
+        return resp
+
+    @web.middleware
+    async def _guard_mw(self, request: web.Request, handler: Callable) -> web.StreamResponse:
+        if request.headers.get("Host", "") not in self.allowed_hosts:
+            return _error(421, "unknown Host header (only 127.0.0.1:P and localhost:P)",
+                          json_body=request.path.startswith("/api"))
+        origin = request.headers.get("Origin")
+        state_changing = request.method not in ("GET", "HEAD", "OPTIONS")
+        if origin is not None and (state_changing or request.path == "/ws"):
+            if origin not in self.allowed_origins:
+                return _error(403, f"foreign Origin {origin!r} refused",
+                              json_body=request.path.startswith("/api"))
+        authorized, via_query = self._authorize(request)
+        if not authorized:
+            if request.path == "/":
+                return web.Response(
+                    status=401, content_type="text/plain",
+                    text="401 Unauthorized: open the URL the monitor printed "
+                         "(http://127.0.0.1:PORT/?token=...).\n")
+            return _error(401, "missing or wrong token", json_body=True)
+        resp = await handler(request)
+        if via_query and request.path == "/" and isinstance(resp, web.Response):
+            resp.set_cookie(self.cookie_name, self.token, httponly=True, samesite="Strict",
+                            path="/")
+        return resp
+
+    def _authorize(self, request: web.Request) -> tuple[bool, bool]:
+        auth = request.headers.get("Authorization")
+        if auth is not None:
+            scheme, _, cred = auth.partition(" ")
+            return (scheme.lower() == "bearer" and self._check_token(cred.strip()), False)
+        if self._check_token(request.cookies.get(self.cookie_name)):
+            return True, False
+        if request.path in ("/", "/ws") and "token" in request.query:
+            ok = self._check_token(request.query.get("token"))
+            return ok, ok
+        return False, False
+
+    # -- handlers --------------------------------------------------------------------------------
+    async def _page(self, request: web.Request) -> web.Response:
+        body, ctype = self._static["index.html"]
+        return web.Response(body=body, content_type=ctype, charset="utf-8")
+
+    async def _static_file(self, request: web.Request) -> web.Response:
+        item = self._static.get(request.match_info["name"])
+        if item is None:
+            raise web.HTTPNotFound(text="not found")
+        body, ctype = item
+        return web.Response(body=body, content_type=ctype, charset="utf-8")
+
+    async def _favicon(self, request: web.Request) -> web.Response:
+        raise web.HTTPMovedPermanently("/static/favicon.svg")
+
+    async def _get_params(self, request: web.Request) -> web.Response:
+        return _json(self._safe(self.source.params, {}))
+
+    async def _get_status(self, request: web.Request) -> web.Response:
+        return _json(self._status())
+
+    async def _post_params(self, request: web.Request) -> web.Response:
+        if not self._bucket.take(request.remote or "?"):
+            resp = _error(429, "too many parameter changes; slow down", json_body=True)
+            resp.headers["Retry-After"] = "1"
+            return resp
+        ctype = request.content_type
+        if ctype != "application/json":
+            return _error(415, "Content-Type must be application/json", json_body=True)
+        if request.content_length is not None and request.content_length > self.limits.max_body:
+            return _error(413, f"body larger than {self.limits.max_body} bytes", json_body=True)
+        try:
+            body = await request.read()
+        except web.HTTPRequestEntityTooLarge:
+            return _error(413, f"body larger than {self.limits.max_body} bytes", json_body=True)
+        try:
+            changes = _strict_json(body)
+        except (ValueError, UnicodeDecodeError) as e:
+            return _error(400, f"body is not valid JSON: {e}", json_body=True)
+        if not isinstance(changes, dict):
+            return _error(400, "the body must be a JSON object {NAME: value, ...}",
+                          json_body=True)
+        if not changes:
+            return _error(400, "no parameters given", json_body=True)
+        status = self._safe(self.source.status, {})
+        if status.get("state", "running") != "running":
+            return _error(409, f"the run is {status.get('state')}: parameters can no longer "
+                               "change", json_body=True)
+        table = self._safe(self.source.params, {})
+        accepted, errors = validate_changes(table, changes)
+        if errors:
+            return _json({"ok": False, "error": "; ".join(errors.values()), "errors": errors},
+                         status=422)
+        try:
+            self.source.apply_params(accepted)
+        except Exception as e:
+            log.exception("monitor: apply_params failed")
+            return _error(503, f"the run did not take the change: {e}", json_body=True)
+        values = {k: v.get("value") for k, v in self._safe(self.source.params, table).items()}
+        values.update(accepted)
+        wall = time.time()
+        t = status.get("t")
+        entry = {"t": t, "wall_time": wall, "changes": accepted, "values": values}
+        self.param_log.append(entry)
+        if self.recorder is not None:
+            try:
+                self.recorder.add_params(t, accepted, values, wall_time=wall)
+            except Exception:
+                log.exception("monitor: recording a parameter change failed")
+        table = self._safe(self.source.params, table)
+        for k, v in accepted.items():
+            if k in table:
+                table[k] = {**table[k], "value": v}
+        self._last_params = table
+        self._broadcast(dumps({"type": "params", "params": table}))
+        return _json({"ok": True, **entry})
+
+    async def _ws(self, request: web.Request) -> web.StreamResponse:
+        if len(self._clients) >= self.limits.max_clients:
+            return _error(503, f"too many clients (max {self.limits.max_clients})",
+                          json_body=True)
+        ws = web.WebSocketResponse(max_msg_size=self.limits.max_ws_message, heartbeat=20.0)
+        ws.headers["Content-Security-Policy"] = CSP
+        await ws.prepare(request)
+        client = _Client(ws, asyncio.Queue(self.limits.client_queue))
+        self._clients.add(client)
+        sender = asyncio.create_task(self._sender(client))
+        try:
+            client.offer(dumps({"type": "hello", "columns": self.columns,
+                                "recording": self._status()["recording"],
+                                "max_rows_per_s": self.limits.max_rows_per_s}))
+            hist = list(self._history)
+            for i in range(0, len(hist), 1000):
+                client.offer(self._telemetry_msg(client, hist[i:i + 1000]))
+            client.offer(dumps({"type": "status", **self._status()}))
+            client.offer(dumps({"type": "params", "params": self._last_params}))
+            async for msg in ws:   # clients have nothing to say; oversize -> closed (1009)
+                if msg.type == WSMsgType.ERROR:
+                    break
+        finally:
+            self._clients.discard(client)
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await sender
+        return ws
+
+    async def _sender(self, client: _Client) -> None:
+        while True:
+            msg = await client.queue.get()
+            try:
+                await client.ws.send_str(msg)
+            except (ConnectionError, RuntimeError):
+                return
+
+    def _telemetry_msg(self, client: _Client, rows: list) -> str:
+        if not client.sent_columns:
+            client.sent_columns = True
+            return dumps_clean({"type": "telemetry", "columns": self.columns, "rows": rows})
+        return dumps_clean({"type": "telemetry", "rows": rows})
+
+    # -- the poll loop ---------------------------------------------------------------------------
+    def _ingest(self) -> None:
+        rows = self._safe(self.source.read_new, None)
+        if rows is None or len(rows) == 0:
+            return
+        if self.recorder is not None and not self.recorder.closed:
+            try:
+                self.recorder.add_rows(rows)
+            except Exception:
+                log.exception("monitor: recording telemetry failed")
+        # downsample for the clients: at most max_rows_per_s rows per second of sim time
+        min_dt = 0.999 / self.limits.max_rows_per_s
+        ti = self._t_index
+        if ti is None:
+            keep = list(range(len(rows)))
+        else:
+            keep = []
+            for i, t in enumerate(rows[:, ti].tolist()):
+                if t < self._last_sent_t - 1.0:   # time went back: a new run on the same bus
+                    self._last_sent_t = -math.inf
+                if t >= self._last_sent_t + min_dt:
+                    keep.append(i)
+                    self._last_sent_t = t
+        if not keep:
+            return
+        out = rows_to_lists(rows[keep])
+        self._history.extend(out)
+        if self._clients:
+            plain = dumps_clean({"type": "telemetry", "rows": out})
+            for c in list(self._clients):
+                c.offer(plain if c.sent_columns else self._telemetry_msg(c, out))
+
+    def _drain_final(self) -> None:
+        with contextlib.suppress(Exception):
+            self._ingest()
+        if self.recorder is not None and not self.recorder.closed:
+            with contextlib.suppress(Exception):
+                self.recorder.add_status(self._safe(self.source.status, {}))
+
+    async def _poll(self) -> None:
+        lim = self.limits
+        period = 1.0 / lim.poll_hz
+        next_tick = time.monotonic()
+        next_status = next_params = next_record = 0.0
+        while True:
+            self._ingest()
+            now = time.monotonic()
+            if now >= next_status:
+                next_status = now + 1.0 / lim.status_hz
+                self._last_status = dict(self._safe(self.source.status, {"state": "unknown"}))
+                self._broadcast(dumps({"type": "status", **self._status()}))
+                state = self._last_status.get("state")
+                if self.recorder is not None and not self.recorder.closed and (
+                        now >= next_record or state != "running"):
+                    next_record = now + lim.record_status_s
+                    with contextlib.suppress(Exception):
+                        self.recorder.add_status(self._last_status)
+                if state in ("finished", "failed") and not self._run_over:
+                    self._run_over = True
+                    self._drain_final()     # the last rows and status, then a complete file
+                    self._close_recorder()
+                    log.info("monitor: run %s; recording closed", state)
+            if now >= next_params:
+                next_params = now + 1.0
+                p = self._safe(self.source.params, self._last_params)
+                if p != self._last_params:
+                    self._last_params = p
+                    self._broadcast(dumps({"type": "params", "params": p}))
+            next_tick += period
+            delay = next_tick - time.monotonic()
+            if delay < -period:          # fell behind (a slow source): don't try to catch up
+                next_tick = time.monotonic()
+                delay = 0.0
+            await asyncio.sleep(max(0.0, delay))
+
+
+def _json(obj: Any, status: int = 200) -> web.Response:
+    return web.Response(text=dumps(obj), status=status, content_type="application/json")
+
+
+def _error(status: int, message: str, json_body: bool = False) -> web.Response:
+    if json_body:
+        return _json({"ok": False, "error": message}, status=status)
+    return web.Response(status=status, text=message + "\n", content_type="text/plain")
+
+
+def run_monitor(source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
+                token: str | None = None, record: Path | None = None,
+                on_ready: Callable[[str], None] | None = None, *, allow_remote: bool = False,
+                stop_event: threading.Event | None = None, robot_meta: dict | None = None,
+                limits: Limits | None = None, handle_signals: bool | None = None) -> None:
+    """Serve ``source`` until stopped; blocks. Prints ``monitor: URL`` and calls ``on_ready(URL)``.
+
+    Stops on SIGTERM/SIGINT (when called from the main thread) or when ``stop_event`` (a
+    ``threading.Event``) is set from another thread. The page keeps serving after the run has
+    finished, showing the final state, until stopped.
+    """
+    server = MonitorServer(source, host, port, token, record, allow_remote=allow_remote,
+                           robot_meta=robot_meta, limits=limits)
+    if handle_signals is None:
+        handle_signals = threading.current_thread() is threading.main_thread()
+
+    async def main() -> None:
+        watcher = None
+        if stop_event is not None:
+            async def watch() -> None:
+                while not stop_event.is_set():
+                    await asyncio.sleep(0.1)
+                server.stop()
+            watcher = asyncio.create_task(watch())
+        try:
+            await server.serve(on_ready=on_ready, handle_signals=handle_signals)
+        finally:
+            if watcher is not None:
+                watcher.cancel()
+
+    asyncio.run(main())

@@ -1,0 +1,388 @@
+// spacearm monitor page: WebSocket telemetry -> uPlot charts, parameter panel, status line.
+// No inline code (CSP default-src 'self'); the session cookie was set by GET /?token=...
+"use strict";
+(function () {
+  const HISTORY_S = 60;        // plotted history
+  const FRAME_MS = 1000 / 30;  // redraw at most ~30 Hz
+  const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
+                  "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"];
+  const $ = (id) => document.getElementById(id);
+
+  // Drop the token from the address bar (it stays in the HttpOnly cookie).
+  if (location.search.indexOf("token=") >= 0) {
+    history.replaceState(null, "", location.pathname);
+  }
+
+  let columns = [];
+  let idx = {};
+  let plots = [];
+  let rowsTotal = 0;
+  let lastRow = null;
+  let dirty = false;
+  let lastDraw = 0;
+  let params = {};
+  const timing = { t: [], series: {} };
+  let timingPlot = null;
+
+  const DEG = 180 / Math.PI;
+  const clamp1 = (v) => Math.max(-1, Math.min(1, v));
+  function euler(r, p) {  // ZYX Euler angles (deg) of the scalar-first quaternion p+"qw".."qz"
+    const w = r[idx[p + "w"]], x = r[idx[p + "x"]], y = r[idx[p + "y"]], z = r[idx[p + "z"]];
+    if ([w, x, y, z].some((v) => v === null || v === undefined)) return [null, null, null];
+    return [Math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)) * DEG,
+            Math.asin(clamp1(2 * (w * y - z * x))) * DEG,
+            Math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) * DEG];
+  }
+  const col = (name, scale) => (r) => {
+    const v = r[idx[name]];
+    return v === null || v === undefined ? null : v * (scale || 1);
+  };
+  const has = (name) => name in idx;
+
+  function plotSpecs() {
+    const specs = [];
+    const nj = columns.filter((c) => /^dq\d+$/.test(c)).length;
+    if (has("base_qw")) {
+      const s = [0, 1, 2].map((k) => ({ label: ["roll", "pitch", "yaw"][k],
+                                        fn: (r) => euler(r, "base_q")[k] }));
+      if (has("base_ref_qw")) {
+        [0, 1, 2].forEach((k) => s.push({ label: ["roll", "pitch", "yaw"][k] + " ref",
+                                          fn: (r) => euler(r, "base_ref_q")[k], dash: true }));
+      }
+      specs.push({ id: "attitude", title: "Base attitude (ZYX Euler, deg)", y: "deg", series: s });
+    }
+    if (has("ee_x")) {
+      const s = ["x", "y", "z"].map((a) => ({ label: "ee " + a, fn: col("ee_" + a, 1000) }));
+      if (has("ee_ref_x")) {
+        ["x", "y", "z"].forEach((a) => s.push({ label: "ref " + a, fn: col("ee_ref_" + a, 1000),
+                                                dash: true }));
+      }
+      specs.push({ id: "ee", title: "End-effector position (mm)", y: "mm", series: s });
+    }
+    const errs = [];
+    if (has("att_err_deg")) errs.push({ label: "att_err (deg)", fn: col("att_err_deg") });
+    if (has("ee_err_mm")) errs.push({ label: "ee_err (mm)", fn: col("ee_err_mm") });
+    if (errs.length) specs.push({ id: "errors", title: "Task errors", y: "deg | mm", series: errs });
+    if (nj) {
+      const s = [];
+      for (let j = 1; j <= nj; j++) s.push({ label: "dq" + j, fn: col("dq" + j) });
+      specs.push({ id: "dq", title: "Joint rates (rad/s)", y: "rad/s", series: s });
+    }
+    const sv = columns.filter((c) => /^sv_(JM|JMP)_\d$/.test(c));
+    if (sv.length) {
+      specs.push({ id: "sv", title: "Singular values of J_M, J_M* (m)", y: "m", log: true,
+                   series: sv.map((c) => ({ label: c.slice(3), fn: col(c) })) });
+    }
+    const cond = [];
+    ["IM", "JM", "JMP"].forEach((m) => {
+      if (has("sv_" + m + "_1") && has("sv_" + m + "_3")) {
+        cond.push({ label: "κ(" + m + ")", fn: (r) => {
+          const a = r[idx["sv_" + m + "_1"]], b = r[idx["sv_" + m + "_3"]];
+          return a === null || b === null || !(b > 0) ? null : a / b;
+        } });
+      }
+    });
+    if (cond.length) {
+      specs.push({ id: "cond", title: "Condition numbers", y: "σ1/σ3", log: true, series: cond });
+    }
+    return specs;
+  }
+
+  function plotWidth() {
+    const box = $("plots");
+    const w = box.clientWidth;
+    return Math.max(320, w > 960 ? Math.floor(w / 2) - 24 : w - 16);
+  }
+
+  function makePlot(spec, container) {
+    const div = document.createElement("div");
+    div.className = "plot";
+    div.id = "plot-" + spec.id;
+    container.appendChild(div);
+    const series = [{ label: "t (s)" }];
+    spec.series.forEach((s, i) => series.push({
+      label: s.label, stroke: COLORS[i % COLORS.length], width: 1.25,
+      dash: s.dash ? [6, 4] : undefined, spanGaps: false,
+    }));
+    const opts = {
+      title: spec.title, width: plotWidth(), height: 220,
+      scales: { x: { time: false }, y: spec.log ? { distr: 3 } : {} },
+      axes: [{ label: "t (s)" }, { label: spec.y }],
+      series: series, legend: { live: true },
+    };
+    const data = [[]].concat(spec.series.map(() => []));
+    return { spec: spec, data: data, u: new uPlot(opts, data, div), div: div };
+  }
+
+  function resetPlots() {
+    plots.forEach((p) => p.u.destroy());
+    if (timingPlot) timingPlot.u.destroy();
+    $("plots").textContent = "";
+    plots = plotSpecs().map((s) => makePlot(s, $("plots")));
+    timing.t = []; timing.series = {}; timingPlot = null;
+    rowsTotal = 0; lastRow = null;
+  }
+
+  function addRows(rows) {
+    const ti = idx.t;
+    for (const r of rows) {
+      const t = r[ti];
+      for (const p of plots) {
+        p.data[0].push(t);
+        p.spec.series.forEach((s, i) => {
+          const v = s.fn(r);
+          p.data[i + 1].push(v === null || !isFinite(v) || (p.spec.log && v <= 0) ? null : v);
+        });
+      }
+      lastRow = r;
+    }
+    rowsTotal += rows.length;
+    if (lastRow) {
+      const tmin = lastRow[ti] - HISTORY_S;
+      for (const p of plots) {
+        const xs = p.data[0];
+        let k = 0;
+        while (k < xs.length && xs[k] < tmin) k++;
+        if (k > 0) p.data.forEach((a) => a.splice(0, k));
+      }
+    }
+    dirty = true;
+  }
+
+  function frame(ts) {
+    if (dirty && ts - lastDraw >= FRAME_MS) {
+      lastDraw = ts;
+      dirty = false;
+      for (const p of plots) p.u.setData(p.data);
+      if (timingPlot) timingPlot.u.setData(timingPlot.data);
+      const rc = $("rows-count");
+      rc.textContent = String(rowsTotal);
+      rc.dataset.count = String(rowsTotal);
+      drawLatest();
+    }
+    requestAnimationFrame(frame);
+  }
+
+  let latestCells = {};
+  let lastLatest = 0;
+  function drawLatest() {
+    const now = performance.now();
+    if (!lastRow || now - lastLatest < 200) return;
+    lastLatest = now;
+    const body = $("latest").tBodies[0];
+    if (body.rows.length !== columns.length) {
+      body.textContent = "";
+      latestCells = {};
+      columns.forEach((c) => {
+        const tr = body.insertRow();
+        tr.insertCell().textContent = c;
+        const td = tr.insertCell();
+        td.dataset.col = c;
+        latestCells[c] = td;
+      });
+    }
+    columns.forEach((c, i) => {
+      const v = lastRow[i];
+      latestCells[c].textContent = v === null ? "null" : String(Number(v.toPrecision(8)));
+    });
+  }
+
+  // ---- status --------------------------------------------------------------------------------
+  function onStatus(st) {
+    const state = $("st-state");
+    state.textContent = st.state || "?";
+    state.dataset.state = st.state || "";
+    $("st-t").textContent = typeof st.t === "number" ? st.t.toFixed(2) : "–";
+    $("st-cycles").textContent = st.cycles === undefined ? "–" : String(st.cycles);
+    let rec = st.recording || "off";
+    if (st.recording && st.recording_closed) rec += " (complete)";
+    $("st-rec").textContent = rec;
+    $("st-reason").textContent = st.reason ? "reason: " + st.reason : "";
+    const body = $("timing").tBodies[0];
+    const tasks = Object.keys(st.timing || {});
+    body.textContent = "";
+    for (const name of tasks) {
+      const tm = st.timing[name];
+      const tr = body.insertRow();
+      tr.dataset.task = name;
+      [name, tm.p50_us, tm.p99_us, tm.max_us, tm.misses].forEach((v) => {
+        tr.insertCell().textContent = v === undefined || v === null ? "–" : String(v);
+      });
+    }
+    if (tasks.length && typeof st.t === "number" && st.state === "running") {
+      if (!timingPlot || tasks.join() !== timingPlot.tasks) {
+        if (timingPlot) { timingPlot.u.destroy(); timingPlot.div.remove(); }
+        timingPlot = makePlot({ id: "timing", title: "Task timing p99 (µs, from status)",
+                                y: "µs", series: tasks.map((n) => ({ label: n })) }, $("plots"));
+        timingPlot.tasks = tasks.join();
+      }
+      const d = timingPlot.data;
+      d[0].push(st.t);
+      tasks.forEach((n, i) => d[i + 1].push(st.timing[n].p99_us));
+      const tmin = st.t - HISTORY_S;
+      let k = 0;
+      while (k < d[0].length && d[0][k] < tmin) k++;
+      if (k) d.forEach((a) => a.splice(0, k));
+      dirty = true;
+    }
+  }
+
+  // ---- parameters ----------------------------------------------------------------------------
+  function fmtValue(p) {
+    return p.type === "bool" ? "" : String(p.value);
+  }
+
+  function buildParams(table) {
+    params = table;
+    const body = $("params").tBodies[0];
+    body.textContent = "";
+    for (const name of Object.keys(table)) {
+      const p = table[name];
+      const tr = body.insertRow();
+      const label = tr.insertCell();
+      const lab = document.createElement("label");
+      lab.htmlFor = "param-" + name;
+      lab.textContent = name;
+      lab.title = p.description || "";
+      label.appendChild(lab);
+      const inp = document.createElement("input");
+      inp.id = "param-" + name;
+      inp.name = name;
+      inp.dataset.type = p.type;
+      if (p.type === "bool") {
+        inp.type = "checkbox";
+        inp.checked = !!p.value;
+      } else {
+        inp.type = "number";
+        inp.step = p.type === "int" ? "1" : "any";
+        inp.value = fmtValue(p);
+      }
+      inp.title = p.description || "";
+      inp.addEventListener("input", () => inp.classList.add("dirty"));
+      inp.addEventListener("change", () => inp.classList.add("dirty"));
+      tr.insertCell().appendChild(inp);
+      const range = tr.insertCell();
+      range.className = "range";
+      range.textContent = p.type === "bool" ? "bool" : "[" + p.min + ", " + p.max + "]";
+    }
+  }
+
+  function updateParams(table) {
+    if (Object.keys(table).join() !== Object.keys(params).join()) { buildParams(table); return; }
+    params = table;
+    for (const name of Object.keys(table)) {
+      const inp = $("param-" + name);
+      if (!inp || inp.classList.contains("dirty") || document.activeElement === inp) continue;
+      if (table[name].type === "bool") inp.checked = !!table[name].value;
+      else inp.value = fmtValue(table[name]);
+    }
+  }
+
+  function readInput(inp) {
+    if (inp.dataset.type === "bool") return inp.checked;
+    const raw = inp.value.trim();
+    if (raw === "") return null;            // the server says why that is wrong
+    const v = Number(raw);
+    return isNaN(v) ? raw : v;
+  }
+
+  function showResult(state, text) {
+    const el = $("params-result");
+    el.dataset.state = state;
+    el.textContent = text;
+  }
+
+  async function submitParams(ev) {
+    ev.preventDefault();
+    const changes = {};
+    for (const name of Object.keys(params)) {
+      const inp = $("param-" + name);
+      if (inp && inp.classList.contains("dirty")) changes[name] = readInput(inp);
+    }
+    if (!Object.keys(changes).length) { showResult("idle", "nothing changed"); return; }
+    showResult("pending", "sending…");
+    try {
+      const resp = await fetch("/api/params", {
+        method: "POST", credentials: "same-origin",
+        headers: { "Content-Type": "application/json" }, body: JSON.stringify(changes),
+      });
+      let body = {};
+      try { body = await resp.json(); } catch (e) { body = { error: resp.statusText }; }
+      if (resp.ok) {
+        Object.keys(changes).forEach((n) => $("param-" + n).classList.remove("dirty"));
+        const parts = Object.keys(body.changes || {}).map((n) => n + " = " + body.changes[n]);
+        showResult("accepted", "accepted: " + parts.join(", ") + " (t = " +
+                   (typeof body.t === "number" ? body.t.toFixed(2) : "?") + " s)");
+        for (const n of Object.keys(body.changes || {})) {
+          if (params[n]) params[n].value = body.changes[n];
+        }
+      } else {
+        showResult("rejected", "rejected (" + resp.status + "): " + (body.error || "error"));
+      }
+    } catch (e) {
+      showResult("rejected", "rejected: " + e);
+    }
+  }
+
+  function resetParams() {
+    for (const name of Object.keys(params)) {
+      const inp = $("param-" + name);
+      if (inp) inp.classList.remove("dirty");
+    }
+    updateParams(params);
+    showResult("idle", "");
+  }
+
+  // ---- WebSocket -----------------------------------------------------------------------------
+  let backoff = 500;
+  function connect() {
+    const proto = location.protocol === "https:" ? "wss://" : "ws://";
+    const ws = new WebSocket(proto + location.host + "/ws");
+    const conn = $("st-conn");
+    ws.onopen = () => { conn.textContent = "live"; conn.classList.remove("down"); backoff = 500; };
+    ws.onclose = () => {
+      conn.textContent = "disconnected (retrying)";
+      conn.classList.add("down");
+      setTimeout(connect, backoff);
+      backoff = Math.min(10000, backoff * 2);
+    };
+    ws.onmessage = (ev) => {
+      let msg;
+      try { msg = JSON.parse(ev.data); } catch (e) { return; }
+      if (msg.type === "hello" || (msg.type === "telemetry" && msg.columns)) {
+        const cols = msg.columns;
+        if (cols.join() !== columns.join() || msg.type === "hello") {
+          columns = cols;
+          idx = {};
+          columns.forEach((c, i) => { idx[c] = i; });
+          resetPlots();
+        }
+      }
+      if (msg.type === "telemetry") addRows(msg.rows);
+      else if (msg.type === "status") onStatus(msg);
+      else if (msg.type === "params") updateParams(msg.params);
+    };
+  }
+
+  async function init() {
+    $("params-form").addEventListener("submit", submitParams);
+    $("params-reset").addEventListener("click", resetParams);
+    window.addEventListener("resize", () => {
+      const w = plotWidth();
+      plots.concat(timingPlot ? [timingPlot] : []).forEach((p) => p.u.setSize({ width: w,
+                                                                                height: 220 }));
+    });
+    try {
+      const resp = await fetch("/api/params", { credentials: "same-origin" });
+      if (resp.ok) buildParams(await resp.json());
+      else showResult("rejected", "could not load parameters (" + resp.status + ")");
+    } catch (e) {
+      showResult("rejected", "could not load parameters: " + e);
+    }
+    connect();
+    requestAnimationFrame(frame);
+  }
+
+  if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);
+  else init();
+})();
