@@ -130,6 +130,13 @@ SA_EXPORT int sa_svd(int m, int n, const double *A, double *U, double *S, double
     fill(U, m * m, 0.0);
     for (int i = 0; i < m; ++i) U[i * m + i] = 1.0;
 
+    /* Rows below eps * ||A||_F are numerically zero: rotating them against the others only
+     * stirs rounding noise and would never meet the orthogonality test (LAPACK's dgesvj skips
+     * them the same way). */
+    double fro2 = 0.0;
+    for (int k = 0; k < mn; ++k) fro2 += W[k] * W[k];
+    const double zero2 = (double)n * DBL_EPSILON * DBL_EPSILON * fro2;
+
     int sweeps = 0, converged = (m == 1);
     while (!converged && sweeps < SA_MAX_SWEEPS) {
         ++sweeps;
@@ -143,6 +150,7 @@ SA_EXPORT int sa_svd(int m, int n, const double *A, double *U, double *S, double
                     beta += wq[k] * wq[k];
                     gamma += wp[k] * wq[k];
                 }
+                if (alpha <= zero2 || beta <= zero2) continue;
                 if (fabs(gamma) <= SA_ORTH_TOL * sqrt(alpha) * sqrt(beta)) continue;
                 rotated = 1;
                 /* Rotation annihilating w_p.w_q; the smaller of the two angles. */
@@ -196,7 +204,8 @@ SA_EXPORT int sa_svd(int m, int n, const double *A, double *U, double *S, double
         }
     }
     for (int i = 0; i < m; ++i) {
-        if (S[i] >= DBL_MIN) { /* relative to max |a| after the scaling */
+        /* numerically zero rows (see zero2) are exact zeros with a completed Vt row */
+        if (S[i] >= DBL_MIN && S[i] * S[i] > zero2) { /* relative to max |a| after scaling */
             const double si = S[i];
             for (int k = 0; k < n; ++k) W[i * n + k] /= si;
             S[i] = ldexp(si, ex);

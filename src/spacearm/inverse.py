@@ -317,7 +317,10 @@ class RobustInverse:
                 raise ValueError(f"expected shape {self.shape}, got {A.shape}")
             np.copyto(ws.a, A.T if self._tall else A)
             if ws.call() < 0:
-                raise np.linalg.LinAlgError("SVD did not converge (non-finite input?)")
+                if not np.all(np.isfinite(A)):
+                    raise np.linalg.LinAlgError("non-finite matrix given to a robust inverse")
+                # Jacobi stalled (exactly rank-deficient noise): LAPACK's SVD, same contract
+                return self._call_numpy(A)
             return self._x, self._cdiag[2] != 0.0
         return self._call_numpy(A)
 
