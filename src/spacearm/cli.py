@@ -95,6 +95,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     scen = load_scenario(args.scenario, overrides=overrides)
     _check_out(args.out)
     res = plan_scenario(scen, args.out)
+    _maybe_parquet(args)
     s = res.summary
     print(
         f"{scen.name}: {s['algorithm']} {res.status}"
@@ -123,6 +124,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     scen = load_scenario(args.scenario, overrides=overrides)
     _check_out(args.out)
     res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
+    _maybe_parquet(args)
     s = res.summary
     print(
         f"{scen.name}: dynamic {s['algorithm']} {res.status}"
@@ -145,7 +147,9 @@ def _cmd_rt(args: argparse.Namespace) -> int:
         raise InputError(f"{args.record}: --record must name a .mcap file")
     if args.port and not (0 < args.port < 65536):
         raise InputError(f"--port {args.port}: expected 1..65535")
-    return main_entry(args)
+    rc = main_entry(args)
+    _maybe_parquet(args)
+    return rc
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -162,6 +166,20 @@ def _cmd_export(args: argparse.Namespace) -> int:
     for p in paths:
         print(p)
     return 0
+
+
+def _maybe_parquet(args: argparse.Namespace) -> None:
+    if getattr(args, "parquet", False) and args.out:
+        from pathlib import Path
+
+        from .runlog import OptionalDependencyError, export_parquet
+
+        dest = Path(args.out).with_suffix(".parquet")
+        try:
+            export_parquet(args.out, dest)
+        except OptionalDependencyError as exc:
+            raise InputError(f"--parquet: {exc}") from None
+        print(f"parquet: {dest}")
 
 
 def _check_out(out: str) -> None:
@@ -205,6 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("scenario", help="scenario TOML file")
     plan.add_argument("--out", required=True, help="run log CSV to write (+ .json, .urdf)")
     plan.add_argument("--algorithm", help="override planner.algorithm")
+    plan.add_argument("--parquet", action="store_true",
+                    help="also write the log as FILE.parquet (needs pyarrow)")
     plan.set_defaults(func=_cmd_plan)
 
     sim = sub.add_parser("simulate", help="simulate a scenario (kinematic, or --dynamic)")
@@ -215,6 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--log-every-step", action="store_true",
                      help="one row per dynamics step instead of per control cycle")
     sim.add_argument("--algorithm", help="override planner.algorithm")
+    sim.add_argument("--parquet", action="store_true",
+                    help="also write the log as FILE.parquet (needs pyarrow)")
     sim.set_defaults(func=_cmd_simulate)
 
     rt = sub.add_parser("rt", help="real-time simulation: clock + 3 task processes")
@@ -229,6 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--monitor", action="store_true", help="serve the live monitor page")
     rt.add_argument("--port", type=int, default=0, help="monitor port (default: any free)")
     rt.add_argument("--record", help="record telemetry and parameter changes to FILE.mcap")
+    rt.add_argument("--parquet", action="store_true",
+                    help="also write the log as FILE.parquet (needs pyarrow)")
     rt.set_defaults(func=_cmd_rt)
 
     exp = sub.add_parser("export", help="turn an MCAP recording into tables")
