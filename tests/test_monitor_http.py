@@ -249,8 +249,15 @@ def test_burst_of_posts_is_rate_limited():
 # -- status and finished runs ------------------------------------------------------------------
 
 def test_status(srv):
-    status, _, data = request(srv, "GET", "/api/status")
-    st = json.loads(data)
+    import time
+
+    deadline = time.time() + 10.0
+    while True:  # the fake run may not have produced a cycle yet on a loaded machine
+        status, _, data = request(srv, "GET", "/api/status")
+        st = json.loads(data)
+        if st["cycles"] > 0 or time.time() > deadline:
+            break
+        time.sleep(0.05)
     assert status == 200
     assert st["state"] == "running" and st["recording"].endswith("http.mcap")
     assert set(st["timing"]["servo"]) >= {"p50_us", "p99_us", "max_us", "misses"}
