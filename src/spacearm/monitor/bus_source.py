@@ -77,6 +77,8 @@ class BusSource:
             st = self.stats[i]
             timing[name] = {"count": int(st[0]), "last_us": float(st[1]),
                             "max_us": float(st[2]), "misses": int(st[3])}
+            if name != "clock" and st[4] > 0:  # last 500 ticks
+                timing[name].update(p50_us=float(st[4]), p99_us=float(st[5]))
         return {
             "state": state,
             "t": float(self.bus.dyn_t[0]),

@@ -201,6 +201,9 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
             st[1] = (t1 - t0) / 1e3
             if k >= warm_ticks and st[1] > st[2]:
                 st[2] = st[1]
+            if k % 500 == 499:  # running percentiles of the last 500 ticks, for the monitor
+                window = exec_ns[k - 499 : k + 1]
+                st[4], st[5] = np.percentile(window, (50, 99)) / 1e3
             count = k + 1
             if fault:
                 ctl[FAULT] = fault

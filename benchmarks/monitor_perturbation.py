@@ -1,0 +1,85 @@
+"""Measurement (not a test): does the monitor perturb the real-time loop?
+
+Runs ``spacearm rt`` at 100 Hz for ``--seconds`` with ``--monitor --record``, attaches
+headless Chromium (Debian's, driven by Playwright) to the printed URL for the whole run, and
+prints the run's misses and the clock's lateness, beside the same run without the monitor.
+Last line: ``monitor_perturbation misses_with=X misses_without=Y p99_with_us=A p99_without_us=B``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def run(seconds: float, monitor: bool, tmp: Path) -> dict:
+    stats = tmp / f"stats-{int(monitor)}.json"
+    cmd = [sys.executable, "-m", "spacearm", "rt", str(ROOT / "scenarios/paper-example1.toml"),
+           "--duration", str(seconds), "--stats", str(stats)]
+    if monitor:
+        cmd += ["--monitor", "--record", str(tmp / "run.mcap")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    frames = 0
+    if monitor:
+        from playwright.sync_api import sync_playwright
+
+        url = None
+        while url is None:
+            line = proc.stdout.readline()
+            m = re.search(r"monitor: (\S+)", line)
+            if m:
+                url = m.group(1)
+            if not line and proc.poll() is not None:
+                raise SystemExit("rt exited before printing the monitor URL")
+        with sync_playwright() as p:
+            b = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=ARGS)
+            page = b.new_page()
+            page.goto(url)
+            while True:
+                line = proc.stdout.readline()
+                if "run over" in line or (not line and proc.poll() is not None):
+                    break
+                frames += 1
+            page.screenshot(path=str(tmp / "monitor.png"))
+            b.close()
+        proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=120)
+    s = json.loads(stats.read_text())
+    s["_browser_lines"] = frames
+    return s
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--keep", help="directory to keep the screenshot and recording in")
+    args = ap.parse_args()
+    tmp = Path(args.keep or tempfile.mkdtemp(prefix="spacearm-mon-"))
+    tmp.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    without = run(args.seconds, False, tmp)
+    with_ = run(args.seconds, True, tmp)
+    for name, s in (("without monitor", without), ("with monitor + browser", with_)):
+        c = s["tasks"]["clock"]
+        print(f"{name:<24} cycles {s['cycles']} misses {s['misses']} policy {s['policy']} "
+              f"lateness p50/p99/max {c['lateness_p50_us']:.1f}/{c['lateness_p99_us']:.1f}/"
+              f"{c['lateness_max_us']:.1f} us")
+    print(f"({time.time() - t0:.0f} s; screenshot {tmp / 'monitor.png'})")
+    print(f"monitor_perturbation misses_with={with_['misses']} misses_without={without['misses']} "
+          f"p99_with_us={with_['tasks']['clock']['lateness_p99_us']:.1f} "
+          f"p99_without_us={without['tasks']['clock']['lateness_p99_us']:.1f}")
+
+
+if __name__ == "__main__":
+    main()
