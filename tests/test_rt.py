@@ -73,6 +73,9 @@ def test_clocked_run_stats_schema_and_log(tmp_path):
     assert s["policy"] in ("SCHED_FIFO", "SCHED_OTHER", "mixed")
     lg = read_run_log(out)
     assert len(lg.t) == 101 and lg.meta["status"] == "completed"
+    # the momentum check of the offline logs: zero total momentum on every row
+    for c in ("mom_P_x", "mom_P_y", "mom_P_z", "mom_L_x", "mom_L_y", "mom_L_z"):
+        assert np.abs(lg.col(c)).max() < 1e-9
     # same data as the offline run: the hand-offs fix the order
     off = tmp_path / "off.csv"
     subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off)],

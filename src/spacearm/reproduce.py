@@ -4,15 +4,12 @@ closed loop; run logs, figures in the manner of Figs. 7-11, ``summary.json`` and
 from __future__ import annotations
 
 import json
-import math
 import re
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from .errors import InputError
 from .planners import COMPARED
@@ -115,8 +112,4 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _finite(v: float) -> bool:
-    return isinstance(v, float) and math.isfinite(v)
-
-
-__all__ = ["reproduce", "format_table", "find_cases", "default_scenario_dir", "np"]
+__all__ = ["reproduce", "format_table", "find_cases", "default_scenario_dir"]
