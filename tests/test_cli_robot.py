@@ -133,3 +133,29 @@ def test_sloppy_urdf_loads_with_notes(tmp_path):
     ws = robot.workspace()
     ws.compute(robot.state())
     assert ws.J_G.shape == (3, 4)
+
+
+def test_massless_world_root_is_dropped(tmp_path):
+    """Fixed-base descriptions start with <link name="world"/> fixed to the base: load the
+    base as the free-floating body, with a note."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(random_robot_urdf(4, n_joints=3))
+    ET.SubElement(root, "link", name="world")
+    j = ET.SubElement(root, "joint", name="world_joint", type="fixed")
+    ET.SubElement(j, "parent", link="world")
+    ET.SubElement(j, "child", link="base_link")
+    ET.SubElement(j, "origin", xyz="0 0 1", rpy="0 0 0")
+    p = tmp_path / "world.urdf"
+    p.write_text(ET.tostring(root, encoding="unicode"))
+    robot = SpaceRobot.from_urdf(p, base_link="base_link", ee_link="ee_link")
+    plain = SpaceRobot(random_robot_urdf(4, n_joints=3), ee_link="ee_link")
+    assert robot.base_link == "base_link" and robot.n == 3
+    assert any("world" in n for n in robot.notes)
+    assert robot.total_mass == pytest.approx(plain.total_mass)
+    a, b = robot.workspace(), plain.workspace()
+    a.compute(robot.state())
+    b.compute(plain.state())
+    import numpy as np
+
+    np.testing.assert_allclose(a.J_G, b.J_G, atol=1e-12)

@@ -196,6 +196,22 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
     roots = [lk for lk in links if lk not in parent_of]
     if len(roots) != 1:
         raise InputError(f"{source}: expected one root link, found {len(roots)}: {roots}")
+    # A massless root fixed to one child (the usual <link name="world"/> of fixed-base
+    # descriptions) is not a body: the free-flyer goes on the child.
+    root_kids = [(c, v) for c, v in parent_of.items() if v[2] == roots[0]]
+    if masses[roots[0]] <= 0.0 and len(root_kids) == 1 and root_kids[0][1][1] == "fixed":
+        child, (jname, _, _) = root_kids[0]
+        for el in list(root):
+            if (el.tag == "link" and el.get("name") == roots[0]) or (
+                el.tag == "joint" and el.get("name") == jname
+            ):
+                root.remove(el)
+        notes.append(f"dropped the massless root link '{roots[0]}' (fixed to '{child}'): the "
+                     f"base is '{child}'")
+        del parent_of[child]
+        links.remove(roots[0])
+        del masses[roots[0]]
+        roots = [child]
     # every moving joint must carry some mass below it, or the dynamics are singular
     children: dict[str, list[str]] = {lk: [] for lk in links}
     for c, (_, _, p) in parent_of.items():
