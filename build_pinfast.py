@@ -114,7 +114,8 @@ def command(out: Path) -> list[str]:
     if not (Path(py_inc) / "Python.h").is_file():
         raise BuildError(f"no Python.h in {py_inc} (install the Python development headers)")
     cmd = [*shlex.split(cxx), "-O2", "-std=c++17", "-DNDEBUG", "-fPIC", "-shared"]
-    cmd += ["-fvisibility=hidden", "-w"]
+    # no FMA contraction: the servo must round exactly like numpy's separate operations
+    cmd += ["-fvisibility=hidden", "-w", "-ffp-contract=off"]
     cmd += [f"-D{d}" for d in pinocchio_defines(prefix)]
     cmd += [f"-I{py_inc}", f"-I{inc}", f"-I{eigen}", f"-I{urdf_h}"]
     cmd += [str(SRC), "-o", str(out)]

@@ -73,9 +73,20 @@ def test_clocked_run_stats_schema_and_log(tmp_path):
     assert s["policy"] in ("SCHED_FIFO", "SCHED_OTHER", "mixed")
     lg = read_run_log(out)
     assert len(lg.t) == 101 and lg.meta["status"] == "completed"
-    # the momentum check of the offline logs: zero total momentum on every row
-    for c in ("mom_P_x", "mom_P_y", "mom_P_z", "mom_L_x", "mom_L_y", "mom_L_z"):
-        assert np.abs(lg.col(c)).max() < 1e-9
+    # the momentum check of the offline logs: zero total momentum on every row, relative to
+    # the momentum the arm's motion carries (MuJoCo's measure, at the fastest row)
+    import mujoco
+    from mjharness import arm_momentum_scale, mujoco_model_from_urdf, set_state
+
+    mj = mujoco_model_from_urdf((out.parent / lg.meta["robot_urdf"]).read_text())
+    data = mujoco.MjData(mj)
+    k = int(np.argmax(np.abs(lg.dq).max(axis=1)))
+    set_state(mj, data, {"base_pos_world": lg.base_pos[k], "base_quat_wxyz": lg.base_quat[k],
+                         "base_vel_world": lg.base_vel[k], "base_omega_world": lg.base_omega[k],
+                         "q": lg.q[k], "dq": lg.dq[k]})
+    scale = arm_momentum_scale(mj, data)
+    mom = np.column_stack([lg.col(f"mom_{a}_{x}") for a in "PL" for x in "xyz"])
+    assert np.abs(mom).max() <= 1e-9 * scale, (np.abs(mom).max(), scale)
     # same data as the offline run: the hand-offs fix the order
     off = tmp_path / "off.csv"
     subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off)],

@@ -77,6 +77,7 @@ class CentralController:
             if np.all(~np.isfinite(rate_limit)) or np.all(rate_limit >= 1e9):
                 rate_limit = None
         self.rate_limit = rate_limit
+        self._rate_limit_list = None if rate_limit is None else rate_limit.tolist()
         self.ws = robot.workspace()
         self.planner = make_planner(algorithm, n, self.params, reactionless=task.reactionless)
         self.profile = Trapezoid(task.duration_s, task.ramp_s)
@@ -147,7 +148,14 @@ class CentralController:
         dq[:] = res.dq
         scale = 1.0
         if self.rate_limit is not None:
-            worst = float(np.max(np.abs(dq) / self.rate_limit))
+            # max(|dq| / rate_limit) (as np.max: a NaN wins), in floats: one call fewer
+            worst = -math.inf
+            for d, r in zip(dq.tolist(), self._rate_limit_list, strict=True):
+                w = abs(d) / r
+                if w > worst or w != w:
+                    worst = w
+                    if w != w:
+                        break
             if worst > 1.0:
                 scale = 1.0 / worst
                 dq *= scale

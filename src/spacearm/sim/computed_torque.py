@@ -53,10 +53,15 @@ class ComputedTorque:
     ``kp`` (1/s^2) and ``kd`` (1/s) are scalars or n-vectors: the closed loop is
     ``e'' + kd e' + kp e = 0`` per joint, ``e = q_ref - q`` (rad). Holds its own Pinocchio
     ``Data`` and buffers (no other state): one instance per thread.
+
+    ``use_fast=True`` (and the extension ``spacearm._pinfast`` built): :meth:`torque` runs the
+    same fast route in one C++ call (Pinocchio's C++ CRBA / RNEA; equal to the Python route to
+    rounding); :attr:`fast` says which. The other methods are Python.
     """
 
     def __init__(
-        self, robot: SpaceRobot, kp: float | np.ndarray = 100.0, kd: float | np.ndarray = 20.0
+        self, robot: SpaceRobot, kp: float | np.ndarray = 100.0, kd: float | np.ndarray = 20.0,
+        use_fast: bool = False,
     ) -> None:
         self.robot = robot
         self.model = robot.model
@@ -69,6 +74,16 @@ class ComputedTorque:
         self._e = np.zeros(n)
         self._v = np.zeros(6 + n)
         self._to_pin = np.array([0, 1, 2, 4, 5, 6, 3, *range(7, 7 + n)])
+        self._eng = None
+        if use_fast:
+            from . import fastdyn
+
+            if fastdyn.AVAILABLE:
+                eng = fastdyn._pinfast.Engine(robot.urdf_text)
+                if eng.nq == self.model.nq and eng.nv == self.model.nv:
+                    self._eng = eng
+        self.fast = self._eng is not None
+        self._out = np.zeros(n)
 
     # -- conversions ---------------------------------------------------------------------------
     def _pin(self, state: State) -> tuple[np.ndarray, np.ndarray]:
@@ -125,7 +140,17 @@ class ComputedTorque:
     def torque(
         self, state: State, q_ref: np.ndarray, dq_ref: np.ndarray, ddq_ref: np.ndarray
     ) -> np.ndarray:
-        """The control torque (n, N m) at ``state``; references in rad, rad/s, rad/s^2."""
+        """The control torque (n, N m) at ``state``; references in rad, rad/s, rad/s^2. New
+        array."""
+        eng = self._eng
+        if eng is not None:
+            try:
+                eng.computed_torque(state.x, q_ref, dq_ref, ddq_ref, self.kp, self.kd, self._out)
+            except (TypeError, ValueError, BufferError):  # not float64-contiguous
+                f = [np.ascontiguousarray(a, dtype=np.float64)
+                     for a in (state.x, q_ref, dq_ref, ddq_ref)]
+                eng.computed_torque(*f, self.kp, self.kd, self._out)
+            return self._out.copy()
         q, v = self._pin(state)
         return self.torque_pin(q, v, q_ref, dq_ref, ddq_ref)
 

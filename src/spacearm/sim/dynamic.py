@@ -84,24 +84,42 @@ class DynamicSummary:
 
 
 class TaskSet:
-    """The three tasks on one bus, stepped in the paper's order."""
+    """The three tasks on one bus, stepped in the paper's order.
+
+    :meth:`tick` runs one servo tick through the three tasks; :meth:`run_to_cycle` (offline
+    only, C++ dynamics) runs the ticks up to the next control cycle with the central command
+    held in one C++ call (``Engine.run_ticks``: per tick the dynamics, then the very servo
+    arithmetic of :meth:`JointTask.step <spacearm.sim.tasks.JointTask.step>`), leaving the bus
+    as the per-tick path would (state, torque, ticks), so both give the same log bit for bit.
+    """
 
     def __init__(self, robot: SpaceRobot, scenario: Scenario, bus: Bus,
                  log_every_step: bool = False) -> None:
         self.bus = bus
+        self.timing = Timing(scenario)
         self.dynamics = DynamicsTask(robot, scenario)
         self.central = CentralTask(robot, scenario)
         self.joint = JointTask(robot, scenario, log_every_step)
+        # one process: the rows of planning ticks reuse the plan's workspace (same state)
+        self.joint.shared = self.central
+        self._args: tuple | None = None
         bus.set_params(default_params(scenario))
 
+    @property
+    def can_fuse(self) -> bool:
+        """:meth:`run_to_cycle` applies: C++ dynamics, and log rows only on cycle ticks."""
+        return getattr(self.dynamics.dyn, "fast", False) and not self.joint.log_every_step
+
     def start(self, state0) -> int:
+        self._args = None
         self.dynamics.start(self.bus, state0)
         self.central.start(self.bus)
         self.joint.start(self.bus)
         return self.tick(0, first=True)
 
     def tick(self, k: int, first: bool = False) -> tuple[str, int]:
-        """Tick ``k``: returns (task name, fault code) of the first fault, or ("", 0)."""
+        """Tick ``k``: returns (task name, fault code) of the first fault, or ("", 0).
+        ``first``: the dynamics has already run (or, at tick 0, does not step)."""
         bus = self.bus
         if not first:
             f = self.dynamics.step(bus)
@@ -115,6 +133,43 @@ class TaskSet:
             return "joint", f
         return "", 0
 
+    def run_to_cycle(self, k: int, last: int) -> tuple[int, str, int]:
+        """From the completed tick ``k``, the ticks up to the next control-cycle tick (or
+        ``last``) in one C++ call, that tick's central and joint steps in Python. Returns
+        (the last tick run, task name, fault code). The C++ loop stops early on a tick whose
+        state faults (the check of :meth:`DynamicsTask._publish`) or whose servo torque might
+        (then not kept); the per-tick path's checks decide that tick."""
+        bus, d, j = self.bus, self.dynamics, self.joint
+        tm = self.timing
+        c = tm.cycle_ticks
+        end = min((k // c + 1) * c, last)
+        sv = j.servo
+        if bus.params_seq[0] != j.params_seq:  # tunables changed: the per-tick path applies them
+            self._args = None
+            task, f = self.tick(k + 1)
+            return k + 1, task, f
+        dyn = d.dyn
+        if self._args is None:  # the arrays are updated in place: bind them once
+            self._args = (dyn._q, dyn._v, sv.tau, j.q_cmd, bus.q_ref, bus.dq_ref, bus.tau_ff,
+                          sv.kp, sv.kd, sv.torque_limit, sv.alpha, dyn.dt, tm.substeps,
+                          tm.servo_dt)
+            self._run_ticks = dyn._eng.run_ticks
+        ndyn, nservo = self._run_ticks(*self._args, float(bus.t_cycle[0]), k + 1, end - k,
+                                       end % c != 0, d.max_rate2, d.max_rate, d.F_b)
+        for _ in range(ndyn * tm.substeps):  # the same rounding of t as single steps
+            dyn.t += dyn.dt
+        kk = k + ndyn
+        bus.tau[:] = sv.tau
+        bus.joint_tick[0] = k + nservo
+        d.tick = kk
+        f = d._publish(bus)
+        if f:
+            return kk, "dynamics", f
+        if nservo < ndyn:  # the cycle tick, or a tick stopped on suspicion
+            task, f = self.tick(kk, first=True)
+            return kk, task, f
+        return kk, "", 0
+
 
 def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> None:
     if log_every_step and timing.substeps != 1:
@@ -126,8 +181,12 @@ def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> No
 
 def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                      log_every_step: bool = False, robot: SpaceRobot | None = None,
-                     algorithm: str | None = None) -> DynamicRun:
-    """Run the closed loop (planner + computed torque + servo + forward dynamics) offline."""
+                     algorithm: str | None = None, fused: bool = True) -> DynamicRun:
+    """Run the closed loop (planner + computed torque + servo + forward dynamics) offline.
+
+    ``fused`` (default): with the C++ dynamics and rows on control cycles only, the ticks
+    between two control cycles run in one C++ call (:meth:`TaskSet.run_to_cycle`); the log is
+    the per-tick path's (``fused=False``) bit for bit."""
     from dataclasses import replace
 
     if algorithm is not None:
@@ -154,9 +213,13 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     head = 0
     status, reason = "completed", ""
 
-    def drain() -> None:
+    ring_head = bus.ring_head
+    batch = bus.layout.ring_rows // 2  # rows per drain (the summary and the log see them all)
+
+    def drain(final: bool = True) -> None:
         nonlocal head
-        if bus.ring_head[0] == head:
+        pending = ring_head[0] - head
+        if pending == 0 or (not final and pending < batch):
             return
         rows, head, _ = bus.rows_since(head)
         summ.update(rows)
@@ -166,10 +229,14 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     try:
         task, fault = tasks.start(robot.state())
         k = 0
+        fuse = fused and tasks.can_fuse
         while not fault and k < timing.ticks:
-            drain()
-            k += 1
-            task, fault = tasks.tick(k)
+            drain(False)
+            if fuse:
+                k, task, fault = tasks.run_to_cycle(k, timing.ticks)
+            else:
+                k += 1
+                task, fault = tasks.tick(k)
         drain()
         if fault:
             status = "failed"

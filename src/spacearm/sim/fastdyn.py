@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from ..model import SpaceRobot, State
     from .servo import JointServo
 
-__all__ = ["AVAILABLE", "FastFreeFloatingDynamics", "make_dynamics"]
+__all__ = ["AVAILABLE", "FastFreeFloatingDynamics", "make_dynamics", "servo_tick"]
 
 _pinfast = None
 if os.environ.get("SPACEARM_NO_FAST", "") not in ("1", "true", "yes"):
@@ -44,6 +44,14 @@ if _pinfast is not None:
 
 #: True when the C++ step (``spacearm._pinfast``) is importable.
 AVAILABLE: bool = _pinfast is not None
+
+#: ``servo_tick(tau_state, q, dq, q_cmd, q_ref, dq_ref, tau_ff, kp, kd, limit, alpha, t,
+#: t_cycle)``: :class:`~spacearm.sim.tasks.JointTask`'s per-tick servo command
+#: ``q_cmd = dq_ref (t - t_cycle) + q_ref`` (written) and one :meth:`JointServo.step
+#: <spacearm.sim.servo.JointServo.step>` (``tau_state`` in place), in C++ with the same
+#: operations in the same order as the numpy path and as ``Engine.run_ticks`` (the fused
+#: offline loop); None without the extension. All arrays C-contiguous float64.
+servo_tick = getattr(_pinfast, "servo_tick", None) if _pinfast is not None else None
 
 _BAD_ARG = (TypeError, ValueError, BufferError)
 

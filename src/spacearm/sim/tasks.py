@@ -26,7 +26,7 @@ from ..runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
 from ..scenario import Scenario
 from .bus import PARAM_NAMES, Bus, BusLayout
 from .computed_torque import ComputedTorque
-from .dynamics import FreeFloatingDynamics
+from .fastdyn import make_dynamics, servo_tick
 from .servo import JointServo
 
 #: The central controller's part of a log row: cmd(6), rate_scale, ee_ref(3), base_ref_q(4),
@@ -92,7 +92,8 @@ class DynamicsTask:
     def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
         self.timing = Timing(scenario)
         self.n = robot.n
-        self.dyn = FreeFloatingDynamics(robot, dt=self.timing.dyn_dt)
+        # the C++ step when spacearm._pinfast is built (rt and offline alike), else Python
+        self.dyn = make_dynamics(robot, dt=self.timing.dyn_dt)
         sim = scenario.simulation
         F = np.array([*sim.base_force_N, *sim.base_torque_Nm], dtype=float)
         self.F_b = F if np.any(F != 0.0) else None
@@ -115,6 +116,12 @@ class DynamicsTask:
         return self._publish(bus)
 
     def _publish(self, bus: Bus) -> int:
+        eng = getattr(self.dyn, "_eng", None)
+        if eng is not None:  # C++: the conversion and checks that Engine.run_ticks applies
+            fault = eng.publish(self.dyn._q, self.dyn._v, bus.x, self.max_rate2, self.max_rate)
+            bus.dyn_t[0] = self.tick * self.timing.servo_dt
+            bus.dyn_tick[0] = self.tick
+            return fault
         x = self.dyn.get_state(self.state).x
         bus.x[:] = x
         bus.dyn_t[0] = self.tick * self.timing.servo_dt
@@ -142,7 +149,7 @@ class CentralTask:
         n = robot.n
         self.ctrl = build_controller(scenario, robot)
         sim = scenario.simulation
-        self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd))
+        self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd), use_fast=True)
         self.state = State(n)
         self.q_ref = np.zeros(n)
         self.dq_ref = np.zeros(n)
@@ -152,6 +159,10 @@ class CentralTask:
         self.params_seq = 0.0
         self.params = default_params(scenario)
         self.row = np.zeros(CENTRAL_ROW)
+        self.tau_ff = np.zeros(n)
+        #: the tick of the last successful plan: ``ctrl.ws`` then holds the momentum
+        #: quantities at that tick's state (offline, the joint task's row reuses them)
+        self.ws_tick = -1
 
     def start(self, bus: Bus) -> None:
         self.state.x[:] = bus.x
@@ -187,12 +198,21 @@ class CentralTask:
             dq = ctrl.step(t, s)
         except (np.linalg.LinAlgError, FloatingPointError):
             return FAULT_PLANNER
+        self.ws_tick = tick
+        tm = self.timing
         if self.cycle > 0:
-            self.q_ref += self.dq_ref * self.timing.control_dt
+            self.q_ref += self.dq_ref * tm.control_dt
             np.subtract(dq, self.dq_ref, out=self.ddq_ref)
-            self.ddq_ref /= self.timing.control_dt
+            self.ddq_ref /= tm.control_dt
         self.dq_ref[:] = dq
-        tau_ff = self.ct.torque(s, self.q_ref, self.dq_ref, self.ddq_ref)
+        ct = self.ct
+        if ct.fast:  # C++: into tau_ff, with its all-finite check
+            ok = ct._eng.computed_torque(s.x, self.q_ref, self.dq_ref, self.ddq_ref, ct.kp,
+                                         ct.kd, self.tau_ff)
+            tau_ff = self.tau_ff
+        else:
+            tau_ff = ct.torque(s, self.q_ref, self.dq_ref, self.ddq_ref)
+            ok = bool(np.all(np.isfinite(tau_ff)))
         bus.q_ref[:] = self.q_ref
         bus.dq_ref[:] = self.dq_ref
         bus.tau_ff[:] = tau_ff
@@ -201,7 +221,7 @@ class CentralTask:
         bus.t_cycle[0] = t
         self.cycle += 1
         bus.cycle[0] = self.cycle
-        return FAULT_NONFINITE if not np.all(np.isfinite(tau_ff)) else FAULT_NONE
+        return FAULT_NONE if ok else FAULT_NONFINITE
 
     def _fill_row(self, ctrl) -> None:
         r, res = self.row, ctrl.result
@@ -239,10 +259,22 @@ class JointTask:
         self.ws = robot.workspace()
         self.M = robot.total_mass
         self.state = State(robot.n)
+        self._q = self.state.q  # views of the measured state
+        self._dq = self.state.dq
         self.q_cmd = np.zeros(robot.n)
         self.row = np.zeros(len(log_columns(robot.n)))
         self.log_every_step = log_every_step
         self.params_seq = 0.0
+        #: offline only (set by the task set): the central task whose workspace, computed at
+        #: the same state on its planning ticks, the row then reuses
+        self.shared: CentralTask | None = None
+        n = robot.n
+        x = self.state.x
+        # row[1:14 + 2n] = [p, quat, base v, w, q, dq] of the State vector
+        self._row_take = np.r_[0:7, 7 + n : 13 + n, 7 : 7 + n, 13 + n : 13 + 2 * n]
+        self._v_b = x[7 + n : 10 + n]
+        self._w_b = x[10 + n : 13 + n]
+        self._m3 = np.zeros(3)
 
     def start(self, bus: Bus) -> None:
         self.servo.reset()
@@ -257,34 +289,47 @@ class JointTask:
         s = self.state
         s.x[:] = bus.x
         t = tick * self.timing.servo_dt
-        np.multiply(bus.dq_ref, t - bus.t_cycle[0], out=self.q_cmd)
-        self.q_cmd += bus.q_ref
-        tau = self.servo.step(s.q, s.dq, self.q_cmd, bus.dq_ref, bus.tau_ff)
+        sv = self.servo
+        if servo_tick is not None:  # the C++ servo that the fused offline loop runs
+            servo_tick(sv.tau, self._q, self._dq, self.q_cmd, bus.q_ref, bus.dq_ref,
+                       bus.tau_ff, sv.kp, sv.kd, sv.torque_limit, sv.alpha, t,
+                       bus.t_cycle[0])
+            tau = sv.tau
+        else:
+            np.multiply(bus.dq_ref, t - bus.t_cycle[0], out=self.q_cmd)
+            self.q_cmd += bus.q_ref
+            tau = sv.step(self._q, self._dq, self.q_cmd, bus.dq_ref, bus.tau_ff)
         bus.tau[:] = tau
         bus.joint_tick[0] = tick
         if self.log_every_step or tick % self.timing.cycle_ticks == 0:
-            bus.push_row(self.assemble_row(t, s, bus))
+            bus.push_row(self.assemble_row(t, s, bus, tick))
         return FAULT_NONE if math.isfinite(float(tau @ tau)) else FAULT_NONFINITE
 
-    def assemble_row(self, t: float, s: State, bus: Bus) -> np.ndarray:
-        """One log row (``log_columns(n)``) for the state at ``t``."""
-        n, r, ws = self.n, self.row, self.ws
+    def assemble_row(self, t: float, s: State, bus: Bus, tick: int | None = None
+                     ) -> np.ndarray:
+        """One log row (``log_columns(n)``) for the state at ``t`` (of ``tick``)."""
+        n, r = self.n, self.row
+        sh = self.shared
+        if sh is not None and tick is not None and sh.ws_tick == tick:
+            ws = sh.ctrl.ws  # computed at this very state by this tick's plan
+        else:
+            ws = self.ws
+            ws.compute(s)
         r[0] = t
-        r[1:8] = s.x[0:7]
-        r[8:14] = s.x[7 + n : 13 + n]
-        r[14 : 14 + n] = s.q
-        r[14 + n : 14 + 2 * n] = s.dq
         i = 14 + 2 * n
-        ws.compute(s)
+        np.take(s.x, self._row_take, out=r[1:i])
         r[i : i + 3] = ws.p_ee_world
-        c = bus.central_row
-        r[i + 3 : i + 17] = c[0:14]  # cmd, rate_scale, ee_ref, base_ref_q
-        i += 17
-        r[i : i + 19] = c[14:33]  # R1, R2, sv, singularity, engaged, att/ee errors
-        i += 19
-        w = s.base_omega_world
-        r[i : i + 3] = self.M * s.base_vel_world + ws.A_vw @ w + ws.J_Tw @ s.dq
-        r[i + 3 : i + 6] = ws.I_S @ w + ws.I_M @ s.dq
+        # cmd, rate_scale, ee_ref, base_ref_q, R1, R2, sv, singularity, engaged, errors
+        r[i + 3 : i + 36] = bus.central_row[0:33]
+        i += 36
+        w, dq, m = self._w_b, self._dq, self._m3
+        a = r[i : i + 3]
+        np.multiply(self.M, self._v_b, out=a)
+        a += np.matmul(ws.A_vw, w, out=m)
+        a += np.matmul(ws.J_Tw, dq, out=m)
+        b = r[i + 3 : i + 6]
+        np.matmul(ws.I_S, w, out=b)
+        b += np.matmul(ws.I_M, dq, out=m)
         i += 6
         r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
         r[i + n : i + 2 * n] = bus.dq_ref
