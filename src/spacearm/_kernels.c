@@ -133,6 +133,152 @@ void sa_base_velocity(int n, const double *ISinv, const double *IM, const double
         v[i] = (P[i] - (Avw[3 * i] * w[0] + Avw[3 * i + 1] * w[1] + Avw[3 * i + 2] * w[2]) - lin[i]) / M;
 }
 
+/* Total momentum at a state (Workspace.momentum, the log rows' mom_P / mom_L columns):
+ *   P = M v_b + A_vw w_b + J_Tw dq,   L = I_S w_b + I_M dq   (row-major 3x3 and 3xn). */
+void sa_momentum_PL(int n, double M, const double *Avw, const double *JTw, const double *IS,
+                    const double *IM, const double *v, const double *w, const double *dq,
+                    double *P, double *L) {
+    for (int i = 0; i < 3; ++i) {
+        double a = Avw[3 * i] * w[0] + Avw[3 * i + 1] * w[1] + Avw[3 * i + 2] * w[2];
+        double b = IS[3 * i] * w[0] + IS[3 * i + 1] * w[1] + IS[3 * i + 2] * w[2];
+        double s = 0.0, t = 0.0;
+        for (int k = 0; k < n; ++k) {
+            s += JTw[n * i + k] * dq[k];
+            t += IM[n * i + k] * dq[k];
+        }
+        P[i] = M * v[i] + a + s;
+        L[i] = b + t;
+    }
+}
+
+/* ---------------------------------------------------------------------------------------------
+ * The central controller's cycle around the planner (sim/central.py, CentralController.step):
+ * the Python-float arithmetic of its fast path, operation for operation (no FMA: ISO C mode).
+ *
+ * sa_central_refs: steps 1-2 at time t. par = [T, ramp, peak_rate, accel, k_ee, k_att,
+ * reactionless, hold] (Trapezoid; gains; 1.0 = true). The end-effector line p0 + s d
+ * (velocity sdot d), the base attitude quat_exp(s rotvec) (x) q0 (omega sdot rotvec) or, with
+ * hold, q0 (omega 0); e_pos = p_ref - p_ee, e_att = quat_log(q_ref (x) conj(q)); the feedback
+ * x_dot = v_ref + k_ee e_pos (if k_ee != 0), w_b = w_ref + k_att e_att (if k_att != 0 and
+ * not reactionless). Writes head = [x_dot (3), w_b (3), (rate_scale: untouched), p_ref (3),
+ * q_ref (4)] and err = [|e_pos|, |e_att|]. Returns -1 (nothing written) when the attitude
+ * error quaternion is zero (quat_log raises there), else 0. */
+static double sa_small = 1e-4; /* attitude._SMALL */
+
+int sa_central_refs(double t, const double *par, const double *p0, const double *d,
+                    const double *rotvec, const double *q0, const double *p_ee,
+                    const double *q, double *head, double *err) {
+    const double T = par[0], ta = par[1], peak = par[2], accel = par[3];
+    double s, sd;
+    if (t <= 0.0) {
+        s = 0.0; sd = 0.0;
+    } else if (t >= T) {
+        s = 1.0; sd = 0.0;
+    } else if (t < ta) {
+        s = 0.5 * accel * t * t; sd = accel * t;
+    } else if (t <= T - ta) {
+        s = peak * (t - 0.5 * ta); sd = peak;
+    } else {
+        double r = T - t;
+        s = 1.0 - 0.5 * accel * r * r; sd = accel * (T - t);
+    }
+    double pr[3], v[3], w[3], qr[4];
+    for (int i = 0; i < 3; ++i) {
+        pr[i] = p0[i] + s * d[i];
+        v[i] = sd * d[i];
+    }
+    if (par[7] != 0.0) {
+        for (int i = 0; i < 4; ++i) qr[i] = q0[i];
+        w[0] = w[1] = w[2] = 0.0;
+    } else {
+        /* quat_exp(s rotvec) */
+        double vx = s * rotvec[0], vy = s * rotvec[1], vz = s * rotvec[2];
+        double angle = sqrt(vx * vx + vy * vy + vz * vz);
+        double half = 0.5 * angle, k;
+        if (angle < sa_small) {
+            double a2 = angle * angle;
+            k = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0;
+        } else {
+            k = sin(half) / angle;
+        }
+        double aw = cos(half), ax = k * vx, ay = k * vy, az = k * vz;
+        double bw = q0[0], bx = q0[1], by = q0[2], bz = q0[3];
+        qr[0] = aw * bw - ax * bx - ay * by - az * bz;
+        qr[1] = aw * bx + ax * bw + ay * bz - az * by;
+        qr[2] = aw * by - ax * bz + ay * bw + az * bx;
+        qr[3] = aw * bz + ax * by - ay * bx + az * bw;
+        for (int i = 0; i < 3; ++i) w[i] = sd * rotvec[i];
+    }
+    double ex = pr[0] - p_ee[0], ey = pr[1] - p_ee[1], ez = pr[2] - p_ee[2];
+    /* q_err = q_ref (x) conj(q), then quat_log */
+    {
+        double aw = qr[0], ax = qr[1], ay = qr[2], az = qr[3];
+        double bw = q[0], bx = -q[1], by = -q[2], bz = -q[3];
+        double qw = aw * bw - ax * bx - ay * by - az * bz;
+        double qx = aw * bx + ax * bw + ay * bz - az * by;
+        double qy = aw * by - ax * bz + ay * bw + az * bx;
+        double qz = aw * bz + ax * by - ay * bx + az * bw;
+        if (qw < 0.0) {
+            qw = -qw; qx = -qx; qy = -qy; qz = -qz;
+        }
+        double sn = sqrt(qx * qx + qy * qy + qz * qz), k;
+        if (sn == 0.0 && qw == 0.0) return -1;
+        if (sn < sa_small * qw) {
+            double rr = sn / qw;
+            double r2 = rr * rr;
+            k = (2.0 / qw) * (1.0 - r2 / 3.0 + r2 * r2 / 5.0);
+        } else {
+            k = 2.0 * atan2(sn, qw) / sn;
+        }
+        double rx = k * qx, ry = k * qy, rz = k * qz;
+        err[0] = sqrt(ex * ex + ey * ey + ez * ez);
+        err[1] = sqrt(rx * rx + ry * ry + rz * rz);
+        const double k_ee = par[4], k_att = par[5];
+        if (k_ee != 0.0) {
+            v[0] = v[0] + k_ee * ex; v[1] = v[1] + k_ee * ey; v[2] = v[2] + k_ee * ez;
+        }
+        if (k_att != 0.0 && par[6] == 0.0) {
+            w[0] = w[0] + k_att * rx; w[1] = w[1] + k_att * ry; w[2] = w[2] + k_att * rz;
+        }
+    }
+    for (int i = 0; i < 3; ++i) {
+        head[i] = v[i];
+        head[3 + i] = w[i];
+        head[7 + i] = pr[i];
+    }
+    for (int i = 0; i < 4; ++i) head[10 + i] = qr[i];
+    return 0;
+}
+
+/* sa_central_post: steps 3-4. dq = dq_plan; with a rate limit (lim != NULL) the factor
+ * scale = 1 / max_i(|dq_i| / lim_i) when that maximum exceeds 1 (a NaN wins, as np.max) and
+ * dq_i *= scale; then the base twist for zero momentum (sa_base_velocity) into v, w. Writes
+ * head[6] = scale and returns it. */
+double sa_central_post(int n, const double *dq_plan, const double *lim, double *dq,
+                       const double *ISinv, const double *IM, const double *JTw,
+                       const double *Avw, double M, const double *zero3, double *v, double *w,
+                       double *head) {
+    double scale = 1.0;
+    for (int i = 0; i < n; ++i) dq[i] = dq_plan[i];
+    if (lim) {
+        double worst = -INFINITY;
+        for (int i = 0; i < n; ++i) {
+            double x = fabs(dq[i]) / lim[i];
+            if (x > worst || x != x) {
+                worst = x;
+                if (x != x) break;
+            }
+        }
+        if (worst > 1.0) {
+            scale = 1.0 / worst;
+            for (int i = 0; i < n; ++i) dq[i] = dq[i] * scale;
+        }
+    }
+    head[6] = scale;
+    sa_base_velocity(n, ISinv, IM, JTw, Avw, M, zero3, zero3, dq, v, w);
+    return scale;
+}
+
 /* ---------------------------------------------------------------------------------------------
  * TP-RNS with singular value filtering in one call (planners/tprns.py, planners/_fast_tprns.py).
  *

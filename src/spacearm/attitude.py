@@ -10,7 +10,9 @@ Conventions (project-wide):
   ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (ZYX, ERRATA 14) are for display only.
 
 The small functions here run inside 100 Hz-1 kHz control loops, so they use plain float
-arithmetic on the components (no ``np.linalg``) and return fresh arrays.
+arithmetic on the components (no ``np.linalg``) and return fresh arrays; the ``*_f`` variants
+take and return the components as Python floats (the same arithmetic: the array functions call
+them) for loops that keep their values in floats.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "attitude_error",
+    "attitude_error_f",
     "euler_rates_from_omega",
     "euler_rates_matrix",
     "euler_zyx_from_quat",
@@ -31,11 +34,14 @@ __all__ = [
     "quat_derivative",
     "quat_derivative_body",
     "quat_exp",
+    "quat_exp_f",
     "quat_from_euler_zyx",
     "quat_identity",
     "quat_integrate",
     "quat_log",
+    "quat_log_f",
     "quat_mul",
+    "quat_mul_f",
     "quat_normalize",
     "quat_rotate",
     "quat_to_matrix",
@@ -64,15 +70,17 @@ def quat_identity() -> FloatArray:
 
 def quat_mul(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Hamilton product ``a ⊗ b`` (``R(a ⊗ b) = R(a) R(b)``: apply ``b`` first)."""
-    aw, ax, ay, az = _vals(a)
-    bw, bx, by, bz = _vals(b)
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
+    return np.array(quat_mul_f(*_vals(a), *_vals(b)))
+
+
+def quat_mul_f(aw: float, ax: float, ay: float, az: float,
+               bw: float, bx: float, by: float, bz: float) -> tuple[float, float, float, float]:
+    """:func:`quat_mul` on the components as Python floats (the arithmetic it runs)."""
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
 
 
@@ -94,7 +102,11 @@ def quat_normalize(q: ArrayLike) -> FloatArray:
 
 def quat_exp(rotvec: ArrayLike) -> FloatArray:
     """Unit quaternion of the rotation vector ``axis * angle`` (rad); exact, robust at 0."""
-    vx, vy, vz = _vals(rotvec)
+    return np.array(quat_exp_f(*_vals(rotvec)))
+
+
+def quat_exp_f(vx: float, vy: float, vz: float) -> tuple[float, float, float, float]:
+    """:func:`quat_exp` on the components as Python floats (the arithmetic it runs)."""
     angle = math.sqrt(vx * vx + vy * vy + vz * vz)
     half = 0.5 * angle
     if angle < _SMALL:
@@ -102,7 +114,7 @@ def quat_exp(rotvec: ArrayLike) -> FloatArray:
         k = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0  # sin(angle/2) / angle
     else:
         k = math.sin(half) / angle
-    return np.array([math.cos(half), k * vx, k * vy, k * vz])
+    return (math.cos(half), k * vx, k * vy, k * vz)
 
 
 def quat_log(q: ArrayLike) -> FloatArray:
@@ -110,7 +122,11 @@ def quat_log(q: ArrayLike) -> FloatArray:
 
     ``q`` need not be exactly unit; its norm is ignored.
     """
-    w, x, y, z = _vals(q)
+    return np.array(quat_log_f(*_vals(q)))
+
+
+def quat_log_f(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """:func:`quat_log` on the components as Python floats (the arithmetic it runs)."""
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
@@ -121,7 +137,7 @@ def quat_log(q: ArrayLike) -> FloatArray:
         k = (2.0 / w) * (1.0 - r2 / 3.0 + r2 * r2 / 5.0)  # 2 atan(s/w) / s
     else:
         k = 2.0 * math.atan2(s, w) / s
-    return np.array([k * x, k * y, k * z])
+    return (k * x, k * y, k * z)
 
 
 def quat_to_matrix(q: ArrayLike) -> FloatArray:
@@ -313,6 +329,14 @@ def attitude_error(q_des: ArrayLike, q: ArrayLike) -> tuple[FloatArray, float]:
     drives ``q`` to ``q_des`` (the error angle obeys ``d(angle)/dt = -k angle``). ``angle`` is
     the geodesic distance, in [0, pi]. ``q`` and ``-q`` give the same result.
     """
-    e = quat_log(quat_mul(q_des, quat_conj(q)))
-    ex, ey, ez = e.tolist()
-    return e, math.sqrt(ex * ex + ey * ey + ez * ez)
+    ex, ey, ez, angle = attitude_error_f(*_vals(q_des), *_vals(q))
+    return np.array([ex, ey, ez]), angle
+
+
+def attitude_error_f(dw: float, dx: float, dy: float, dz: float,
+                     w: float, x: float, y: float, z: float
+                     ) -> tuple[float, float, float, float]:
+    """:func:`attitude_error` on the components of ``q_des`` and ``q`` as Python floats:
+    ``(ex, ey, ez, angle)``, the arithmetic it runs (``quat_log(q_des ⊗ conj(q))``)."""
+    ex, ey, ez = quat_log_f(*quat_mul_f(dw, dx, dy, dz, w, -x, -y, -z))
+    return ex, ey, ez, math.sqrt(ex * ex + ey * ey + ez * ez)

@@ -99,6 +99,9 @@ class Workspace:
             P(self._w),
         )
         self._M = robot.total_mass
+        # base_velocity_zero: the same kernel with P = L = 0 from buffers nothing writes
+        self._Z3 = np.zeros(3)
+        self._bv0_args = (*self._bv_args[:6], P(self._Z3), P(self._Z3), *self._bv_args[8:])
 
     # -- the quantities ----------------------------------------------------------------------
     def compute(self, state: State) -> Workspace:
@@ -143,6 +146,16 @@ class Workspace:
         w = self.I_S_inv @ (L - self.I_M @ dq)
         v = (P - self.A_vw @ w - self.J_Tw @ dq) / self._M
         return v, w
+
+    def base_velocity_zero(self, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`base_velocity` for zero momentum (``P = L = 0``, eq. 6 with L0 = 0), the hot
+        path of the controller: the same numbers, but with the kernels the returned arrays are
+        this workspace's buffers (overwritten by the next call: copy them to keep them)."""
+        if self.use_kernels:
+            np.copyto(self._dq, dq)
+            _clib.lib.sa_base_velocity(*self._bv0_args)
+            return self._v, self._w
+        return self.base_velocity(dq)
 
     def momentum(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """Total linear momentum (kg m/s) and angular momentum about the system CoM

@@ -14,7 +14,15 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from spacearm.attitude import quat_conj, quat_exp, quat_log, quat_mul, quat_normalize
+from spacearm.attitude import (
+    quat_conj,
+    quat_exp,
+    quat_exp_f,
+    quat_log,
+    quat_mul,
+    quat_mul_f,
+    quat_normalize,
+)
 
 __all__ = ["AttitudePath", "HoldAttitude", "LinearPath", "SlerpAttitudePath", "Trapezoid"]
 
@@ -77,6 +85,20 @@ class Trapezoid:
             return self.peak_rate
         return self.accel * (T - t)
 
+    def s_sdot(self, t: float) -> tuple[float, float]:
+        """``(s(t), sdot(t))`` in one call (the same arithmetic as :meth:`s` and :meth:`sdot`)."""
+        T, ta = self.duration_s, self.ramp_s
+        if t <= 0.0:
+            return 0.0, 0.0
+        if t >= T:
+            return 1.0, 0.0
+        if t < ta:
+            return 0.5 * self.accel * t * t, self.accel * t
+        if t <= T - ta:
+            return self.peak_rate * (t - 0.5 * ta), self.peak_rate
+        r = T - t
+        return 1.0 - 0.5 * self.accel * r * r, self.accel * (T - t)
+
     def sddot(self, t: float) -> float:
         """Second derivative of ``s``, 1/s^2 (piecewise constant; 0 outside (0, T))."""
         T, ta = self.duration_s, self.ramp_s
@@ -111,6 +133,14 @@ class LinearPath:
     def velocity(self, t: float) -> FloatArray:
         """``sdot(t) d`` (m/s)."""
         return self.profile.sdot(t) * self.displacement
+
+    def position_velocity_f(self, t: float) -> tuple[list[float], list[float]]:
+        """:meth:`position` and :meth:`velocity` as lists of Python floats (the same
+        arithmetic: ``p0 + s d``, ``sdot d`` per component)."""
+        s, sd = self.profile.s_sdot(t)
+        px, py, pz = self.p0.tolist()
+        dx, dy, dz = self.displacement.tolist()
+        return [px + s * dx, py + s * dy, pz + s * dz], [sd * dx, sd * dy, sd * dz]
 
     def acceleration(self, t: float) -> FloatArray:
         """``sddot(t) d`` (m/s^2)."""
@@ -154,6 +184,13 @@ class SlerpAttitudePath:
         """``quat_exp(s(t) theta axis) ⊗ q0``."""
         return quat_mul(quat_exp(self.profile.s(t) * self.rotvec), self.q0)
 
+    def attitude_omega_f(self, t: float) -> tuple[tuple[float, ...], list[float]]:
+        """:meth:`attitude` and :meth:`omega` as Python floats (the same arithmetic)."""
+        s, sd = self.profile.s_sdot(t)
+        rx, ry, rz = self.rotvec.tolist()
+        q = quat_mul_f(*quat_exp_f(s * rx, s * ry, s * rz), *self.q0.tolist())
+        return q, [sd * rx, sd * ry, sd * rz]
+
     def omega(self, t: float) -> FloatArray:
         """World angular velocity ``sdot(t) theta axis`` (rad/s)."""
         return self.profile.sdot(t) * self.rotvec
@@ -174,6 +211,10 @@ class HoldAttitude:
     def attitude(self, t: float) -> FloatArray:
         """``q0`` (a copy)."""
         return self.q0.copy()
+
+    def attitude_omega_f(self, t: float) -> tuple[list[float], list[float]]:
+        """:meth:`attitude` and :meth:`omega` as Python floats."""
+        return self.q0.tolist(), [0.0, 0.0, 0.0]
 
     def omega(self, t: float) -> FloatArray:
         """Zero world angular velocity."""

@@ -156,8 +156,10 @@ class TaskSet:
             self._run_ticks = dyn._eng.run_ticks
         ndyn, nservo = self._run_ticks(*self._args, float(bus.t_cycle[0]), k + 1, end - k,
                                        end % c != 0, d.max_rate2, d.max_rate, d.F_b)
+        t, dt = dyn.t, dyn.dt
         for _ in range(ndyn * tm.substeps):  # the same rounding of t as single steps
-            dyn.t += dyn.dt
+            t += dt
+        dyn.t = t
         kk = k + ndyn
         bus.tau[:] = sv.tau
         bus.joint_tick[0] = k + nservo
@@ -195,7 +197,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     timing = Timing(scenario)
     check_log_every_step(timing, log_every_step, str(scenario.path))
     n = robot.n
-    bus = Bus(make_layout(n, ring_rows=64))
+    bus = Bus(make_layout(n, ring_rows=512))  # drained by halves: the summary every 256 rows
     tasks = TaskSet(robot, scenario, bus, log_every_step)
     writer = None
     if out_csv is not None:

@@ -17,10 +17,12 @@ real-time run reproduces an offline run value for value.
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numpy as np
 
+from .. import _clib
 from ..model import SpaceRobot, State
 from ..runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
 from ..scenario import Scenario
@@ -28,6 +30,8 @@ from .bus import PARAM_NAMES, Bus, BusLayout
 from .computed_torque import ComputedTorque
 from .fastdyn import make_dynamics, servo_tick
 from .servo import JointServo
+
+_sa_momentum_PL = getattr(_clib.lib, "sa_momentum_PL", None) if _clib.lib is not None else None
 
 #: The central controller's part of a log row: cmd(6), rate_scale, ee_ref(3), base_ref_q(4),
 #: R1(3), R2(3), sv_IM(3), sv_JM(3), sv_JMP(3), singularity, inverse_engaged, att_err_deg,
@@ -155,6 +159,7 @@ class CentralTask:
         self.dq_ref = np.zeros(n)
         self.dq_prev = np.zeros(n)
         self.ddq_ref = np.zeros(n)
+        self._tmp = np.zeros(n)
         self.cycle = 0
         self.params_seq = 0.0
         self.params = default_params(scenario)
@@ -200,10 +205,12 @@ class CentralTask:
             return FAULT_PLANNER
         self.ws_tick = tick
         tm = self.timing
-        if self.cycle > 0:
-            self.q_ref += self.dq_ref * tm.control_dt
+        if self.cycle > 0:  # q_ref += dq_ref dt; ddq_ref = (dq - dq_ref) / dt
+            dt = tm.control_dt
+            np.multiply(self.dq_ref, dt, out=self._tmp)
+            self.q_ref += self._tmp
             np.subtract(dq, self.dq_ref, out=self.ddq_ref)
-            self.ddq_ref /= tm.control_dt
+            self.ddq_ref /= dt
         self.dq_ref[:] = dq
         ct = self.ct
         if ct.fast:  # C++: into tau_ff, with its all-finite check
@@ -225,11 +232,9 @@ class CentralTask:
 
     def _fill_row(self, ctrl) -> None:
         r, res = self.row, ctrl.result
-        r[0:3] = ctrl.cmd_v
-        r[3:6] = ctrl.cmd_w
-        r[6] = ctrl.rate_scale
-        r[7:10] = ctrl.ee_ref
-        r[10:14] = ctrl.q_ref
+        # cmd_v (3), cmd_w (3), rate_scale, ee_ref (3), q_ref (4): the controller keeps them
+        # in this order (CentralController.head)
+        r[0:14] = ctrl.head
         r[14:17] = res.R1
         r[17:20] = res.R2
         r[20:23] = res.sv_I_M
@@ -275,6 +280,7 @@ class JointTask:
         self._v_b = x[7 + n : 10 + n]
         self._w_b = x[10 + n : 13 + n]
         self._m3 = np.zeros(3)
+        self._mom_args: dict[int, tuple] = {}
 
     def start(self, bus: Bus) -> None:
         self.servo.reset()
@@ -317,24 +323,44 @@ class JointTask:
             ws.compute(s)
         r[0] = t
         i = 14 + 2 * n
-        np.take(s.x, self._row_take, out=r[1:i])
+        s.x.take(self._row_take, out=r[1:i])
         r[i : i + 3] = ws.p_ee_world
         # cmd, rate_scale, ee_ref, base_ref_q, R1, R2, sv, singularity, engaged, errors
         r[i + 3 : i + 36] = bus.central_row[0:33]
         i += 36
-        w, dq, m = self._w_b, self._dq, self._m3
-        a = r[i : i + 3]
-        np.multiply(self.M, self._v_b, out=a)
-        a += np.matmul(ws.A_vw, w, out=m)
-        a += np.matmul(ws.J_Tw, dq, out=m)
-        b = r[i + 3 : i + 6]
-        np.matmul(ws.I_S, w, out=b)
-        b += np.matmul(ws.I_M, dq, out=m)
+        # the total momentum P = M v_b + A_vw w_b + J_Tw dq, L = I_S w_b + I_M dq
+        if _sa_momentum_PL is not None:  # in one kernel call, arguments bound once per workspace
+            args = self._mom_args.get(id(ws))
+            if args is None or args[0] is not ws.I_M:
+                args = self._bind_momentum(ws, r[i : i + 6])
+            _sa_momentum_PL(*args[1])
+        else:
+            w, dq, m = self._w_b, self._dq, self._m3
+            a = r[i : i + 3]
+            np.multiply(self.M, self._v_b, out=a)
+            a += np.matmul(ws.A_vw, w, out=m)
+            a += np.matmul(ws.J_Tw, dq, out=m)
+            b = r[i + 3 : i + 6]
+            np.matmul(ws.I_S, w, out=b)
+            b += np.matmul(ws.I_M, dq, out=m)
         i += 6
         r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
         r[i + n : i + 2 * n] = bus.dq_ref
         r[i + 2 * n : i + 3 * n] = bus.tau
         return r
+
+    def _bind_momentum(self, ws, out: np.ndarray) -> tuple:
+        """The ``sa_momentum_PL`` arguments for ``ws`` (its arrays, the measured state's
+        views, the row's momentum columns ``out``), kept for the next rows."""
+        P = _clib.ptr
+        arrays = (ws.A_vw, ws.J_Tw, ws.I_S, ws.I_M, self._v_b, self._w_b, self._dq, out)
+        for a in arrays:
+            assert a.dtype == np.float64 and a.flags.c_contiguous
+        entry = (ws.I_M, (ctypes.c_int(self.n), ctypes.c_double(self.M),
+                          *(P(a) for a in arrays[:7]), P(out), P(out[3:])),
+                 ws, arrays)  # keep ws and the arrays alive with their pointers
+        self._mom_args[id(ws)] = entry
+        return entry
 
 
 __all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "log_columns",
