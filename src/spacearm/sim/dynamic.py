@@ -80,6 +80,9 @@ class DynamicSummary:
             "rate_limit_engaged_rows": self.limited,
             "singularity": "+".join(names[k] for k in sorted(self.sing)) or "none",
             "rows": self.rows,
+            # the peaks are over the logged rows; between control cycles only --log-every-step
+            # sees every dynamics step (the servo's peaks can be higher there)
+            "peaks_from": "logged rows",
         }
 
 
