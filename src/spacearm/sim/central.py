@@ -73,8 +73,11 @@ class ControlGains:
 
 
 class CentralController:
-    """References + feedback + planner + joint-rate limit. ``step`` returns the cycle's
-    command and fills :attr:`out` (a dict of arrays reused every cycle)."""
+    """References + feedback + planner + joint-rate limit. ``step`` returns the cycle's joint
+    rates; the cycle's values are then in :attr:`head` (cmd_v, cmd_w, rate_scale, ee_ref,
+    q_ref), :attr:`dq`, :attr:`v_b`, :attr:`w_b` (world), :attr:`result` (the planner's
+    :class:`~spacearm.planners.PlanResult`), :attr:`ee_err_m`, :attr:`att_err_rad`; all are
+    reused by the next cycle."""
 
     def __init__(
         self,
