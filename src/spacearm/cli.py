@@ -88,52 +88,46 @@ def _cmd_robot_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from .run import plan_scenario
-    from .scenario import load_scenario
-
-    overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
-    scen = load_scenario(args.scenario, overrides=overrides)
-    _check_out(args.out)
-    res = plan_scenario(scen, args.out)
-    _maybe_parquet(args)
-    s = res.summary
-    print(
-        f"{scen.name}: {s['algorithm']} {res.status}"
-        + (f" ({res.reason})" if res.reason else "")
-        + f"; final attitude error {s['final_attitude_error_deg']:.4f} deg"
-        f" (max {s['max_attitude_error_deg']:.4f}), final ee error "
-        f"{s['final_ee_error_mm']:.2f} mm (max {s['max_ee_error_mm']:.2f}), peak joint rate "
-        f"{s['peak_joint_rate_rad_s']:.3f} rad/s, singularity {s['singularity']}"
-        + (f", joint-rate limit engaged in {s['rate_limit_engaged_cycles']} cycles "
-           f"(min scale {s['min_rate_scale']:.3f})" if s["rate_limit_engaged_cycles"] else "")
-        + f" -> {args.out}"
-    )
-    return 0 if res.status == "completed" else 1
+    return _run_scenario(args, dynamic=False)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .scenario import load_scenario
+    if not args.dynamic and args.log_every_step:
+        raise InputError("--log-every-step needs --dynamic")
+    return _run_scenario(args, dynamic=args.dynamic)
 
-    if not args.dynamic:
-        if args.log_every_step:
-            raise InputError("--log-every-step needs --dynamic")
-        return _cmd_plan(args)
-    from .sim.dynamic import simulate_dynamic
+
+def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
+    """plan / simulate [--dynamic]: run, write the log, print the one-line result."""
+    from .scenario import load_scenario
 
     overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
     scen = load_scenario(args.scenario, overrides=overrides)
     _check_out(args.out)
-    res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
+    if dynamic:
+        from .sim.dynamic import simulate_dynamic
+
+        res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
+    else:
+        from .run import plan_scenario
+
+        res = plan_scenario(scen, args.out)
     _maybe_parquet(args)
     s = res.summary
+    if dynamic:
+        tail = (f", peak torque {s['peak_joint_torque_Nm']:.2f} N m, {res.rows} rows")
+    else:
+        tail = f", singularity {s['singularity']}"
+        if s["rate_limit_engaged_cycles"]:
+            tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_cycles']} cycles "
+                     f"(min scale {s['min_rate_scale']:.3f})")
     print(
-        f"{scen.name}: dynamic {s['algorithm']} {res.status}"
+        f"{scen.name}: {'dynamic ' if dynamic else ''}{s['algorithm']} {res.status}"
         + (f" ({res.reason})" if res.reason else "")
         + f"; final attitude error {s['final_attitude_error_deg']:.4f} deg"
         f" (max {s['max_attitude_error_deg']:.4f}), final ee error "
         f"{s['final_ee_error_mm']:.2f} mm (max {s['max_ee_error_mm']:.2f}), peak joint rate "
-        f"{s['peak_joint_rate_rad_s']:.3f} rad/s, peak torque {s['peak_joint_torque_Nm']:.2f} N m"
-        f", {res.rows} rows -> {args.out}"
+        f"{s['peak_joint_rate_rad_s']:.3f} rad/s{tail} -> {args.out}"
     )
     return 0 if res.status == "completed" else 1
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from .model import SpaceRobot, State
 from .planners import SINGULARITY_NAMES
-from .runlog import STANDARD_EXTRAS, RunLogWriter, base_columns
+from .runlog import STANDARD_EXTRAS, RunLogWriter, base_columns, dynamic_columns
 from .scenario import Scenario
 from .sim.central import CentralController, ControlGains, TaskConfig
 from .sim.kinematic import run_kinematic
@@ -25,6 +25,20 @@ class RunResult:
     reason: str
     summary: dict[str, Any]
     csv_path: Path | None
+
+
+def open_run_log(out_csv: str | Path, robot: SpaceRobot, scenario: Scenario, *,
+                 dynamic: bool, meta: dict[str, Any]) -> RunLogWriter:
+    """The run log of a scenario run: the standard columns (+ ``q_ref, dq_ref, tau`` for the
+    dynamic simulations) and a sidecar naming the robot, its joints and the scenario."""
+    out_csv = Path(out_csv)
+    out_csv.parent.mkdir(parents=True, exist_ok=True)
+    extras = list(STANDARD_EXTRAS) + (dynamic_columns(robot.n) if dynamic else [])
+    return RunLogWriter(
+        out_csv, robot.n, extras, robot_urdf_text=robot.urdf_text, base_link=robot.base_link,
+        ee_link=robot.ee_link, ee_offset=robot.ee_offset, joints=robot.joint_names,
+        algorithm=scenario.planner.algorithm, scenario=scenario.to_dict(), meta=meta,
+    )
 
 
 def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController:
@@ -161,18 +175,8 @@ def plan_scenario(
     writer = None
     if out_csv is not None:
         out_csv = Path(out_csv)
-        out_csv.parent.mkdir(parents=True, exist_ok=True)
-        writer = RunLogWriter(
-            out_csv,
-            robot.n,
-            list(STANDARD_EXTRAS),
-            robot_urdf_text=robot.urdf_text,
-            base_link=robot.base_link,
-            ee_link=robot.ee_link,
-            ee_offset=robot.ee_offset,
-            joints=robot.joint_names,
-            algorithm=scenario.planner.algorithm,
-            scenario=scenario.to_dict(),
+        writer = open_run_log(
+            out_csv, robot, scenario, dynamic=False,
             meta={"simulation": "kinematic", "kinematic_mode": scenario.simulation.kinematic,
                   "dt_s": scenario.planner.dt_s},
         )

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..runlog import STANDARD_EXTRAS, RunLogWriter, dynamic_columns
 from ..scenario import Scenario, load_scenario
 from ..sim.bus import Bus, BusLayout
 from ..sim.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
@@ -401,11 +400,10 @@ def run_rt(
     mon = None
     try:
         if out_csv is not None:
-            writer = RunLogWriter(
-                out_csv, n, list(STANDARD_EXTRAS) + dynamic_columns(n),
-                robot_urdf_text=robot.urdf_text, base_link=robot.base_link,
-                ee_link=robot.ee_link, ee_offset=robot.ee_offset, joints=robot.joint_names,
-                algorithm=scen.planner.algorithm, scenario=scen.to_dict(),
+            from ..run import open_run_log
+
+            writer = open_run_log(
+                out_csv, robot, scen, dynamic=True,
                 meta={"simulation": "rt-lockstep" if cfg.lockstep else "rt",
                       "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
                       "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt},

@@ -12,7 +12,6 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import SpaceRobot
-from ..runlog import STANDARD_EXTRAS, RunLogWriter, dynamic_columns
 from ..scenario import Scenario
 from .bus import Bus
 from .tasks import (
@@ -204,12 +203,10 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     tasks = TaskSet(robot, scenario, bus, log_every_step)
     writer = None
     if out_csv is not None:
-        Path(out_csv).parent.mkdir(parents=True, exist_ok=True)
-        writer = RunLogWriter(
-            out_csv, n, list(STANDARD_EXTRAS) + dynamic_columns(n),
-            robot_urdf_text=robot.urdf_text, base_link=robot.base_link, ee_link=robot.ee_link,
-            ee_offset=robot.ee_offset, joints=robot.joint_names,
-            algorithm=scenario.planner.algorithm, scenario=scenario.to_dict(),
+        from ..run import open_run_log
+
+        writer = open_run_log(
+            out_csv, robot, scenario, dynamic=True,
             meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
                   "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
                   "log_every_step": log_every_step},
