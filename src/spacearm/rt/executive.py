@@ -122,7 +122,8 @@ def _quiet_gc() -> None:
     gc.freeze()
     gc.disable()
 
-def _child_setup(cfg: dict, index: int) -> tuple[Any, Any, Any, Any]:
+
+def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor coordinates shutdown
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     layout = BusLayout(**cfg["layout"])
@@ -137,7 +138,7 @@ def _child_setup(cfg: dict, index: int) -> tuple[Any, Any, Any, Any]:
 def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
     """Entry point of a task process: build the task, then run ticks as released."""
     index = PROC_NAMES.index(kind)
-    bus, stats, bus_shm, stats_shm = _child_setup(cfg, index)
+    bus, stats, bus_shm, stats_shm = _child_setup(cfg)
     policy = {"policy": "SCHED_OTHER", "warnings": []}
     try:
         from ..sim.tasks import CentralTask, DynamicsTask, JointTask
@@ -255,12 +256,13 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
 
 def _clock_main(cfg: dict, sems: dict, results) -> None:
     """The clock task: release one period of ticks at every absolute deadline."""
-    index = 0
-    bus, stats, bus_shm, stats_shm = _child_setup(cfg, index)
+    index = PROC_NAMES.index("clock")
+    bus, stats, bus_shm, stats_shm = _child_setup(cfg)
     policy = {"policy": "SCHED_OTHER", "warnings": []}
     lateness = []
     misses = 0
     periods = cfg["periods"]
+    p = 0
     try:
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"]["clock"], cfg["cpu"], lock_memory=True)
@@ -275,7 +277,6 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
         t0 = sched.now_ns() + 20_000_000  # first deadline 20 ms from now
         ctl[READY] = float(t0)
         deadline = t0
-        p = 0
         while p < periods:
             sched.wait_until_ns(deadline, spin)
             woke = sched.now_ns()
@@ -313,7 +314,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
     finally:
         _drop_priority()
         out = {f"lateness_{k}": v for k, v in _percentiles(np.asarray(lateness)).items()}
-        out.update({"periods": int(min(p, periods)) if "p" in dir() else 0, "misses": misses,
+        out.update({"periods": int(min(p, periods)), "misses": misses,
                     "policy": policy["policy"], "warnings": policy.get("warnings", [])})
         results.put(("clock", out))
         del bus, stats
