@@ -21,8 +21,9 @@ from spacearm.rt.executive import RtConfig, format_stats, run_rt
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def one(rate: float, seconds: float, scenario: str) -> dict:
-    r = run_rt(RtConfig(scenario_path=scenario, rate_hz=rate, duration_s=seconds))
+def one(rate: float, seconds: float, scenario: str, spin_us: float = 400.0) -> dict:
+    r = run_rt(RtConfig(scenario_path=scenario, rate_hz=rate, duration_s=seconds,
+                        spin_us=spin_us))
     print(format_stats(r))
     c = r["tasks"].get("clock", {})
     pct = 100.0 * r["misses"] / max(r["cycles"], 1)
@@ -41,10 +42,14 @@ def main() -> None:
                     help="run time at 1 kHz (default: same as --seconds)")
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper-example1.toml"))
     ap.add_argument("--json", help="write both results here")
+    ap.add_argument("--spin-us", type=float, default=400.0,
+                    help="the clock spins up to this long (at most a tenth of the period) "
+                         "before each deadline (SCHED_FIFO only)")
     args = ap.parse_args()
-    out = {"100": one(100.0, args.seconds, args.scenario)}
+    out = {"100": one(100.0, args.seconds, args.scenario, args.spin_us)}
     if out["100"]["policy"] == "SCHED_FIFO":
-        out["1000"] = one(1000.0, args.seconds_1khz or args.seconds, args.scenario)
+        out["1000"] = one(1000.0, args.seconds_1khz or args.seconds, args.scenario,
+                          args.spin_us)
     else:
         print("realtime_jitter rate_hz=1000 skipped: SCHED_FIFO not granted")
     if args.json:

@@ -55,7 +55,7 @@ class RtConfig:
     duration_s: float | None = None
     lockstep: bool = False
     warmup: int = 20
-    spin_us: float = 100.0  # the clock spins this long before each deadline (SCHED_FIFO)
+    spin_us: float = 400.0  # the clock spins up to this long before each deadline (FIFO only)
     realtime: bool = True  # request SCHED_FIFO / mlockall / affinity
     extra: dict = field(default_factory=dict)
 
@@ -380,7 +380,8 @@ def run_rt(
         "n_ticks": n_ticks, "ticks_per_period": per_period, "periods": periods,
         "period_ns": int(round(1e9 / cfg.rate_hz)), "lockstep": cfg.lockstep,
         "warmup": 0 if cfg.lockstep else cfg.warmup, "realtime": cfg.realtime,
-        "spin_ns": int(cfg.spin_us * 1000),
+        # at most a tenth of the period: a longer spin would preempt the tasks' own work
+        "spin_ns": int(min(cfg.spin_us * 1000, 0.1e9 / cfg.rate_hz)),
         "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": timing.servo_dt,
         "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70}, "cpu": rt_cpu,
     }
