@@ -41,7 +41,7 @@ from ..sim.bus import Bus, BusLayout
 from ..sim.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
 from . import sched
 
-# control block slots
+# control block slots (READY: the current period's deadline, ns, written by the clock)
 STOP, FAULT, FAULT_TASK, FINISHED, TICKS, PERIODS, MISSES, READY = range(8)
 STATS_FIELDS = 8  # per process: count, last_us, max_us, misses, 0...
 PROC_NAMES = ("clock", *TASK_NAMES)
@@ -162,8 +162,6 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         ctl = bus.control
         st = stats[index]
         sems["ready"].release()
-        start_ns = cfg.get("start_ns", 0)
-        period_ns = cfg["period_ns"]
         pace = bool(cfg.get("pace"))
         servo_dt_ns = cfg.get("servo_dt", 0.001) * 1e9
         pace_t0 = 0
@@ -194,9 +192,8 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
             exec_ns[k] = t1 - t0
             if not lockstep and k % per_period == 0:
                 # response to the period's release: start of work - the period's deadline
-                base = ctl[READY]  # the clock's first deadline (ns) once it has started
-                deadline = int(base) + (k // per_period) * period_ns if base else start_ns
-                late_ns[k // per_period] = t0 - deadline
+                # (the clock publishes each period's deadline before releasing it)
+                late_ns[k // per_period] = t0 - int(ctl[READY])
             st[0] = k + 1
             st[1] = (t1 - t0) / 1e3
             if k >= warm_ticks and st[1] > st[2]:
@@ -299,6 +296,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                     now = sched.now_ns()
                     skipped = max(0, (now - deadline) // period)
                     deadline += skipped * period
+            ctl[READY] = float(deadline)  # this period's deadline (ns), for the tasks' lateness
             sems["dyn"].release()
             ctl[PERIODS] = p + 1
             st[0] = p + 1

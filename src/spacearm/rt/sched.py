@@ -15,6 +15,7 @@ CLOCK_MONOTONIC = 1
 TIMER_ABSTIME = 1
 MCL_CURRENT, MCL_FUTURE = 1, 2
 PR_SET_TIMERSLACK = 29
+M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # glibc mallopt parameters
 
 
 class _Timespec(ctypes.Structure):
@@ -69,6 +70,10 @@ def configure(priority: int | None, cpu: int | None, lock_memory: bool = True) -
         except OSError as exc:
             got["warnings"].append(f"CPU affinity refused ({exc.strerror})")
     if lock_memory:
+        # keep freed memory in the heap: with MCL_FUTURE every trim and re-grow (and every
+        # mmap'ed allocation) would fault and lock pages again inside the loop
+        _libc.mallopt(M_TRIM_THRESHOLD, -1)
+        _libc.mallopt(M_MMAP_MAX, 0)
         if _libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
             got["mlockall"] = True
         else:
