@@ -61,6 +61,14 @@ def main() -> None:
     s = state.copy()
     ours_state = _median_us(dyn.step, (s, tau), steps)
 
+    from spacearm.sim import fastdyn
+
+    fast = None
+    if fastdyn.AVAILABLE:  # the C++ path the simulators use when it is built
+        fdyn = fastdyn.FastFreeFloatingDynamics(robot, dt=1e-3)
+        fdyn.set_state(state)
+        fast = _median_us(fdyn.advance, (tau,), steps)
+
     model = mujoco_model_from_urdf(robot.urdf_text)
     model.opt.timestep = 1e-3
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
@@ -93,10 +101,13 @@ def main() -> None:
     print(f"ours  advance with base wrench     median_us={ours_fb:.2f}")
     print(f"ours  step (State in place)        median_us={ours_state:.2f}")
     print(f"mujoco mj_step RK4                 median_us={mj:.2f}  ours/mujoco={ours / mj:.2f}")
+    if fast is not None:
+        print(f"ours  advance, C++ path (_pinfast) median_us={fast:.2f}  ours/mujoco="
+              f"{fast / mj:.2f}")
     print(f"computed torque (Pinocchio q, v)   median_us={ct_pin:.2f}")
     print(f"computed torque (State)            median_us={ct_state:.2f}")
     print(f"joint servo step                   median_us={sv:.2f}")
-    print(f"dynamics_step median_us={ours:.2f}")
+    print(f"dynamics_step median_us={ours if fast is None else fast:.2f}")
 
 
 if __name__ == "__main__":
