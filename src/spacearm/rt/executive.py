@@ -394,6 +394,8 @@ def run_rt(
         stop_signal.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # no deep idle states while the run lasts (waking from them costs hundreds of us here)
+    qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
     head = 0
     rows_written = 0
     stats: dict[str, Any] = {}
@@ -515,7 +517,8 @@ def run_rt(
             "lockstep": cfg.lockstep, "servo_rate_hz": servo_hz, "ticks_per_period": per_period,
             "ticks": int(bus.control[TICKS]), "warmup_cycles": child_cfg["warmup"],
             "duration_s": duration, "rows": rows_written, "status": status, "reason": reason,
-            "policies": policies, "warnings": warnings,
+            "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
+                0 if qos_fd is not None else None),
             "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
         }
         if writer is not None:
@@ -531,6 +534,8 @@ def run_rt(
         seg.close()
         for s, h in old.items():
             signal.signal(s, h)
+        if qos_fd is not None:
+            os.close(qos_fd)
     return result
 
 

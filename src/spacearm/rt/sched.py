@@ -53,6 +53,21 @@ def wait_until_ns(deadline_ns: int, spin_ns: int = 0) -> None:
         sleep_until_ns(deadline_ns)
 
 
+def hold_cpu_latency(us: int = 0):
+    """Ask the kernel's PM QoS for an idle-exit latency of ``us`` (0: no deep idle states, as
+    cyclictest does) for as long as the returned file stays open; None where refused."""
+    try:
+        fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
+    except OSError:
+        return None
+    try:
+        os.write(fd, int(us).to_bytes(4, "little", signed=True))
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
 def configure(priority: int | None, cpu: int | None, lock_memory: bool = True) -> dict:
     """Request SCHED_FIFO at ``priority`` (None: leave SCHED_OTHER), pin to ``cpu``, lock
     memory and shrink the timer slack. Returns what was obtained and the warnings."""
