@@ -76,7 +76,12 @@ def test_monitored_run_applies_a_parameter_change_and_records_it(tmp_path):
         # the run ends, the monitor keeps serving the final state until Ctrl-C
         while "run over" not in proc.stdout.readline():
             assert proc.poll() is None
-        code, st = _req(f"{base}/api/status", token)
+        t_end = time.time() + 10  # the server refreshes its status a few times a second
+        while True:
+            code, st = _req(f"{base}/api/status", token)
+            if st["state"] != "running" or time.time() > t_end:
+                break
+            time.sleep(0.1)
         assert code == 200 and st["state"] == "finished"
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
