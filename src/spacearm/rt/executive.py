@@ -135,6 +135,15 @@ def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
     return bus, stats, bus_shm, stats_shm
 
 
+def _detach(*segments: shared_memory.SharedMemory) -> None:
+    """Close this process's mappings (the supervisor unlinks the segments)."""
+    for shm in segments:
+        try:
+            shm.close()
+        except BufferError:  # a view still alive: the mapping goes with the process
+            pass
+
+
 def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
     """Entry point of a task process: build the task, then run ticks as released."""
     index = PROC_NAMES.index(kind)
@@ -244,11 +253,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         except Exception:
             pass
         del bus, stats
-        for shm in (bus_shm, stats_shm):
-            try:
-                shm.close()
-            except BufferError:
-                pass
+        _detach(bus_shm, stats_shm)
 
 
 def _clock_main(cfg: dict, sems: dict, results) -> None:
@@ -316,11 +321,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                     "policy": policy["policy"], "warnings": policy.get("warnings", [])})
         results.put(("clock", out))
         del bus, stats
-        for shm in (bus_shm, stats_shm):
-            try:
-                shm.close()
-            except BufferError:
-                pass
+        _detach(bus_shm, stats_shm)
 
 
 # --------------------------------------------------------------------------- the supervisor

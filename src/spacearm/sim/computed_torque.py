@@ -88,17 +88,9 @@ class ComputedTorque:
     # -- conversions ---------------------------------------------------------------------------
     def _pin(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio (q, v) of ``state`` (v in an internal buffer)."""
-        x = state.x
-        n = self.n
-        q = x[self._to_pin]
-        Q = pin.Quaternion(q[3:7])
-        if abs(Q.norm() - 1.0) > 1e-15:
-            Q.normalize()
-            q[3:7] = Q.coeffs()
-        v = self._v
-        np.dot(x[7 + n : 13 + n].reshape(2, 3), Q.matrix(), out=v[:6].reshape(2, 3))
-        v[6:] = x[13 + n :]
-        return q, v
+        from .dynamics import state_to_pin
+
+        return state_to_pin(state, self._to_pin, self._v), self._v
 
     # -- the law -------------------------------------------------------------------------------
     def torque_for_acceleration(

@@ -47,7 +47,25 @@ from ..model import State
 if TYPE_CHECKING:
     from ..model import SpaceRobot
 
-__all__ = ["FreeFloatingDynamics"]
+__all__ = ["FreeFloatingDynamics", "state_to_pin"]
+
+
+def state_to_pin(state: State, to_pin: np.ndarray, v_out: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """Pinocchio's ``q = [p, qx, qy, qz, qw, q]`` of ``state`` (new array; the quaternion
+    normalised when it is off by more than 1e-15) and, into ``v_out`` (6 + n) when given, its
+    ``v = [R^T v_world, R^T w_world, dq]``. ``to_pin`` is the index map of the pose part."""
+    x = state.x
+    n = state.n
+    q = x[to_pin]
+    Q = pin.Quaternion(q[3:7])
+    if abs(Q.norm() - 1.0) > 1e-15:
+        Q.normalize()
+        q[3:7] = Q.coeffs()
+    if v_out is not None:
+        np.dot(x[7 + n : 13 + n].reshape(2, 3), Q.matrix(), out=v_out[:6].reshape(2, 3))
+        v_out[6:] = x[13 + n :]
+    return q
 
 
 class FreeFloatingDynamics:
@@ -142,17 +160,7 @@ class FreeFloatingDynamics:
     def pin_q_v(self, state: State, v_out: np.ndarray | None = None) -> np.ndarray:
         """Pinocchio ``q`` of ``state`` (new array, unit quaternion); its ``v`` goes to
         ``v_out`` (length 6 + n) when given."""
-        x = state.x
-        n = self.n
-        q = x[self._to_pin]
-        Q = pin.Quaternion(q[3:7])
-        if abs(Q.norm() - 1.0) > 1e-15:
-            Q.normalize()
-            q[3:7] = Q.coeffs()
-        if v_out is not None:
-            np.dot(x[7 + n : 13 + n].reshape(2, 3), Q.matrix(), out=v_out[:6].reshape(2, 3))
-            v_out[6:] = x[13 + n :]
-        return q
+        return state_to_pin(state, self._to_pin, v_out)
 
     # -- stepping ------------------------------------------------------------------------------
     def _base_wrench(self, q: np.ndarray, W: np.ndarray) -> None:
