@@ -19,12 +19,21 @@ from typing import Any
 
 import numpy as np
 
-from ..sim.bus import PARAM_NAMES, PARAM_SPECS, Bus, BusLayout
+from ..sim.bus import (
+    FAULT,
+    FINISHED,
+    MISSES,
+    PARAM_NAMES,
+    PARAM_SPECS,
+    PERIODS,
+    PROC_NAMES,
+    STATS_FIELDS,
+    STOP,
+    Bus,
+    BusLayout,
+    detach,
+)
 from ..sim.tasks import log_columns
-
-# control block slots (see rt.executive)
-_STOP, _FAULT, _FAULT_TASK, _FINISHED, _TICKS, _PERIODS, _MISSES, _READY = range(8)
-_PROC_NAMES = ("clock", "dynamics", "central", "joint")
 
 
 class BusSource:
@@ -66,14 +75,14 @@ class BusSource:
 
     def status(self) -> dict:
         ctl = self.bus.control
-        if ctl[_FAULT] or (ctl[_STOP] and not ctl[_FINISHED]):
+        if ctl[FAULT] or (ctl[STOP] and not ctl[FINISHED]):
             state = "failed"
-        elif ctl[_FINISHED]:
+        elif ctl[FINISHED]:
             state = "finished"
         else:
             state = "running"
         timing = {}
-        for i, name in enumerate(_PROC_NAMES):
+        for i, name in enumerate(PROC_NAMES):
             st = self.stats[i]
             timing[name] = {"count": int(st[0]), "last_us": float(st[1]),
                             "max_us": float(st[2]), "misses": int(st[3])}
@@ -84,8 +93,8 @@ class BusSource:
             "t": float(self.bus.dyn_t[0]),
             "reason": self.finished_reason,
             "timing": timing,
-            "cycles": int(ctl[_PERIODS]),
-            "misses": int(ctl[_MISSES]),
+            "cycles": int(ctl[PERIODS]),
+            "misses": int(ctl[MISSES]),
             "lost_rows": int(self.lost_rows),
         }
 
@@ -108,7 +117,8 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
     bus_shm = shared_memory.SharedMemory(cfg["bus_name"])
     stats_shm = shared_memory.SharedMemory(cfg["stats_name"])
     bus = Bus(layout, bus_shm.buf, create=False)
-    stats = np.ndarray((4, 8), dtype=np.float64, buffer=stats_shm.buf)
+    stats = np.ndarray((len(PROC_NAMES), STATS_FIELDS), dtype=np.float64,
+                       buffer=stats_shm.buf)
     source = BusSource(bus, stats, scenario, cfg["servo_dt"])
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
@@ -127,14 +137,11 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
 
             rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,
                                params=source.params())
-            last_seq = float(bus.params_seq[0])
             try:
                 while not stop.is_set():
                     rows = source.read_new()
                     if len(rows):
                         rec.add_rows(rows)
-                    if float(bus.params_seq[0]) != last_seq:
-                        last_seq = float(bus.params_seq[0])
                     if source.status()["state"] != "running" and not len(rows):
                         rec.add_status(source.status())
                         break
@@ -143,11 +150,7 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
                 rec.close()
     finally:
         del source, bus, stats
-        for shm in (bus_shm, stats_shm):
-            try:
-                shm.close()
-            except BufferError:
-                pass
+        detach(bus_shm, stats_shm)
 
 
 class MonitorProcess:

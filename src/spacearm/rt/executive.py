@@ -37,15 +37,23 @@ import numpy as np
 
 from ..errors import InputError
 from ..scenario import Scenario, load_scenario
-from ..sim.bus import Bus, BusLayout
+from ..sim.bus import (
+    FAULT,
+    FAULT_TASK,
+    FINISHED,
+    MISSES,
+    PERIODS,
+    PROC_NAMES,
+    READY,
+    STATS_FIELDS,
+    STOP,
+    TICKS,
+    Bus,
+    BusLayout,
+    detach,
+)
 from ..sim.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
 from . import sched
-
-# control block slots (READY: the current period's deadline, ns, written by the clock)
-STOP, FAULT, FAULT_TASK, FINISHED, TICKS, PERIODS, MISSES, READY = range(8)
-STATS_FIELDS = 8  # per process: count, last_us, max_us, misses, 0...
-PROC_NAMES = ("clock", *TASK_NAMES)
-EXIT_STOPPED = 0
 
 
 @dataclass
@@ -133,15 +141,6 @@ def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
     stats = np.ndarray((len(PROC_NAMES), STATS_FIELDS), dtype=np.float64,
                        buffer=stats_shm.buf)
     return bus, stats, bus_shm, stats_shm
-
-
-def _detach(*segments: shared_memory.SharedMemory) -> None:
-    """Close this process's mappings (the supervisor unlinks the segments)."""
-    for shm in segments:
-        try:
-            shm.close()
-        except BufferError:  # a view still alive: the mapping goes with the process
-            pass
 
 
 def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
@@ -253,7 +252,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         except Exception:
             pass
         del bus, stats
-        _detach(bus_shm, stats_shm)
+        detach(bus_shm, stats_shm)
 
 
 def _clock_main(cfg: dict, sems: dict, results) -> None:
@@ -321,7 +320,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                     "policy": policy["policy"], "warnings": policy.get("warnings", [])})
         results.put(("clock", out))
         del bus, stats
-        _detach(bus_shm, stats_shm)
+        detach(bus_shm, stats_shm)
 
 
 # --------------------------------------------------------------------------- the supervisor

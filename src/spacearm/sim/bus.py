@@ -36,6 +36,12 @@ PARAM_NAMES = (
     "sigma0", "nu", "k_ee", "k_att", "lambda_b", "lambda_x", "servo_kp_scale", "servo_kd_scale",
 )
 CONTROL = 8
+#: Slots of the control block (READY: the current period's deadline in ns, set by the clock).
+STOP, FAULT, FAULT_TASK, FINISHED, TICKS, PERIODS, MISSES, READY = range(CONTROL)
+#: The real-time processes, in the order of the statistics segment's rows.
+PROC_NAMES = ("clock", "dynamics", "central", "joint")
+#: Per process in the statistics segment: count, last_us, max_us, misses, p50_us, p99_us, 0, 0.
+STATS_FIELDS = 8
 #: Declared ranges of the tunables: name -> (min, max, type, description). Changes outside a
 #: range are rejected by the monitor (never clamped).
 PARAM_SPECS: dict[str, tuple[float, float, str, str]] = {
@@ -154,3 +160,12 @@ class Bus:
 
     def get_params(self) -> dict[str, float]:
         return {k: float(self.params[i]) for i, k in enumerate(PARAM_NAMES)}
+
+
+def detach(*segments) -> None:
+    """Close this process's mappings of shared-memory segments (their creator unlinks them)."""
+    for shm in segments:
+        try:
+            shm.close()
+        except BufferError:  # a view still alive: the mapping goes with the process
+            pass

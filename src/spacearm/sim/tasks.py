@@ -26,7 +26,7 @@ from .. import _clib
 from ..model import SpaceRobot, State
 from ..runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
 from ..scenario import Scenario
-from .bus import PARAM_NAMES, Bus, BusLayout
+from .bus import PARAM_NAMES, PROC_NAMES, Bus, BusLayout
 from .computed_torque import ComputedTorque
 from .fastdyn import make_dynamics, servo_tick
 from .servo import JointServo
@@ -44,7 +44,7 @@ FAULT_TEXT = {
     FAULT_RATE: "joint rate beyond the bound simulation.max_joint_rate_rad_s",
     FAULT_PLANNER: "the planner failed",
 }
-TASK_NAMES = ("dynamics", "central", "joint")
+TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
 
 
 def log_columns(n: int) -> list[str]:
