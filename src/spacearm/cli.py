@@ -199,6 +199,17 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scenario_run_parser(sub, name: str, help_text: str) -> argparse.ArgumentParser:
+    """The arguments plan and simulate share: SCENARIO --out [--algorithm] [--parquet]."""
+    p = sub.add_parser(name, help=help_text)
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="run log CSV to write (+ .json, .urdf)")
+    p.add_argument("--algorithm", help="override planner.algorithm")
+    p.add_argument("--parquet", action="store_true",
+                   help="also write the log as FILE.parquet (needs pyarrow)")
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="spacearm", description=__doc__)
     p.add_argument("--version", action="version", version=f"spacearm {__version__}")
@@ -213,24 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=_cmd_robot_info)
 
-    plan = sub.add_parser("plan", help="plan and simulate a scenario kinematically")
-    plan.add_argument("scenario", help="scenario TOML file")
-    plan.add_argument("--out", required=True, help="run log CSV to write (+ .json, .urdf)")
-    plan.add_argument("--algorithm", help="override planner.algorithm")
-    plan.add_argument("--parquet", action="store_true",
-                    help="also write the log as FILE.parquet (needs pyarrow)")
+    plan = _scenario_run_parser(sub, "plan", "plan and simulate a scenario kinematically")
     plan.set_defaults(func=_cmd_plan)
 
-    sim = sub.add_parser("simulate", help="simulate a scenario (kinematic, or --dynamic)")
-    sim.add_argument("scenario", help="scenario TOML file")
-    sim.add_argument("--out", required=True, help="run log CSV to write (+ .json, .urdf)")
+    sim = _scenario_run_parser(sub, "simulate", "simulate a scenario (kinematic, or --dynamic)")
     sim.add_argument("--dynamic", action="store_true",
                      help="forward dynamics + computed torque + joint servo")
     sim.add_argument("--log-every-step", action="store_true",
                      help="one row per dynamics step instead of per control cycle")
-    sim.add_argument("--algorithm", help="override planner.algorithm")
-    sim.add_argument("--parquet", action="store_true",
-                    help="also write the log as FILE.parquet (needs pyarrow)")
     sim.set_defaults(func=_cmd_simulate)
 
     rt = sub.add_parser("rt", help="real-time simulation: clock + 3 task processes")
