@@ -47,11 +47,13 @@ BAD = {
     "malformed": ("<robot name='x'><link name='a'>", "malformed XML"),
     "not_a_robot": ("<html><body/></html>", "not a URDF robot"),
     "no_links": ("<robot name='x'/>", "no <link>"),
-    "zero_mass": (None, "mass must be positive"),
-    "not_pd": (None, "not positive definite"),
+    "negative_mass": (None, "mass must be zero or positive"),
+    "not_psd": (None, "not positive semi-definite"),
     "triangle": (None, "triangle inequality"),
-    "branch": (None, "only one serial arm"),
-    "prismatic": (None, "not supported"),
+    "two_arms": (None, "choose the end-effector link"),
+    "prismatic": (None, "is prismatic and lies on the arm's chain"),
+    "planar": (None, "joint type 'planar' is not supported"),
+    "xacro_macro": (None, "<xacro:macro> is not supported"),
 }
 
 
@@ -62,12 +64,29 @@ def _mutated(kind: str) -> str:
     root = ET.fromstring(text)
     link = root.findall("link")[2]
     inertia = link.find("inertial/inertia")
-    if kind == "zero_mass":
-        link.find("inertial/mass").set("value", "0")
-    elif kind == "not_pd":
+    if kind == "negative_mass":
+        link.find("inertial/mass").set("value", "-1")
+    elif kind == "not_psd":
         inertia.attrib.update(ixx="1", iyy="1", izz="-1", ixy="0", ixz="0", iyz="0")
     elif kind == "triangle":
         inertia.attrib.update(ixx="1", iyy="1", izz="5", ixy="0", ixz="0", iyz="0")
+    elif kind == "two_arms":  # a second arm as long as the first: which one is ambiguous
+        text2 = random_robot_urdf(1, n_joints=3).replace("name='", "name='b_").replace(
+            'name="', 'name="b_').replace("link='", "link='b_").replace('link="', 'link="b_')
+        other = ET.fromstring(text2)
+        for el in other:
+            if el.get("name") != "b_base_link":
+                root.append(el)
+        for j in root.findall("joint"):
+            if j.find("parent").get("link") == "b_base_link":
+                j.find("parent").set("link", "base_link")
+    elif kind == "planar":
+        root.findall("joint")[1].set("type", "planar")
+    elif kind == "xacro_macro":
+        root.set("xmlns:xacro", "http://www.ros.org/wiki/xacro")
+        text = ET.tostring(root, encoding="unicode").replace(
+            "</robot>", "<xacro:macro name='m'/></robot>")
+        return text
     elif kind == "branch":
         extra = ET.fromstring(
             "<link name='side'><inertial><mass value='1'/>"

@@ -120,8 +120,16 @@ def test_blow_up_stops_with_reason_and_keeps_the_log(tmp_path):
     r = subprocess.run([sys.executable, "-m", "spacearm", "simulate", str(p), "--dynamic",
                         "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 1, r.stderr
-    assert "joint rate beyond" in r.stdout
+    # the reason names the joint, and the printed peak is the rate that failed (issue 10.6)
+    import re
+
+    m = re.search(r"joint (\d) 'joint\d' rate ([0-9.]+) rad/s beyond the bound "
+                  r"simulation.max_joint_rate_rad_s = 0.05", r.stdout)
+    assert m, r.stdout
+    peak = float(re.search(r"peak joint rate ([0-9.]+) rad/s", r.stdout).group(1))
+    assert peak == pytest.approx(float(m.group(2)), abs=1e-3)
     meta = json.loads(out.with_suffix(".json").read_text())
-    assert meta["status"] == "failed" and "joint rate" in meta["reason"]
+    assert meta["status"] == "failed" and "rate" in meta["reason"]
+    assert meta["summary"]["peak_joint_rate_rad_s"] > 0.05
     lg = read_run_log(out)
     assert 1 < len(lg.t) < 1001

@@ -18,7 +18,9 @@ EX = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 def sampled(path: Path):
-    s = load_scenario(path)
+    # RNS, sampled, crosses its algorithmic singularity and drives joint 7 to its +-270 deg
+    # limit at t = 7.96 s: held there, the rates stay exactly what the log says
+    s = load_scenario(path, {"robot.on_joint_limit": "hold"})
     return replace(s, simulation=replace(s.simulation, kinematic="sampled"))
 
 

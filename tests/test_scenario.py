@@ -22,7 +22,7 @@ from spacearm.scenario import (
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 URDF = ROOT / "src" / "spacearm" / "models" / "zhou2017_7dof.urdf"
-SHIPPED = sorted(SCENARIOS.glob("*.toml"))
+SHIPPED = sorted(p for p in SCENARIOS.glob("*.toml") if "zhou2017" in p.read_text())
 
 EXPECTED = {
     # name: (ee displacement mm, attitude deg or None = reactionless, k_ee = k_att)

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InputError
-from .urdf import UrdfReport, read_urdf_file, tidy_urdf
+from .urdf import UrdfReport, default_ee_link, read_urdf_file, select_arm, tidy_urdf
 
 BUILTIN_ROBOTS = {"zhou2017": "zhou2017_7dof.urdf"}
 #: The paper's initial joint angles (ERRATA 19), deg, for the built-in robot.
@@ -117,8 +117,10 @@ class SpaceRobot:
         ee_offset: tuple[float, float, float] | list[float] = (0.0, 0.0, 0.0),
         q0: tuple[float, ...] | list[float] | None = None,
         name: str | None = None,
+        locked_joints: dict[str, float] | None = None,
     ) -> None:
-        report = tidy_urdf(urdf_text, source)
+        base_dir = Path(urdf_path).parent if urdf_path else None
+        report = tidy_urdf(urdf_text, source, base_dir)
         self._init_args = dict(
             urdf_text=urdf_text,
             source=source,
@@ -128,8 +130,10 @@ class SpaceRobot:
             ee_offset=tuple(ee_offset),
             q0=None if q0 is None else tuple(q0),
             name=name,
+            locked_joints=None if locked_joints is None else dict(locked_joints),
         )
-        self._build(report, source, urdf_path, base_link, ee_link, ee_offset, q0, name)
+        self._build(report, source, urdf_path, base_link, ee_link, ee_offset, q0, name,
+                    locked_joints)
         self._frozen = True
 
     # -- construction -----------------------------------------------------------------------
@@ -142,19 +146,24 @@ class SpaceRobot:
         ee_link: str | None = None,
         ee_offset: tuple[float, float, float] | list[float] = (0.0, 0.0, 0.0),
         q0: tuple[float, ...] | list[float] | None = None,
+        locked_joints: dict[str, float] | None = None,
     ) -> SpaceRobot:
-        """Load a URDF file. ``base_link`` defaults to the URDF's root link, ``ee_link`` to
-        the end of the arm; ``ee_offset`` (m) is the end-effector point in the ``ee_link``
-        frame; ``q0`` (rad) the reference joint angles (default zeros)."""
+        """Load a URDF file (a path or ``package://PACKAGE/PATH``). ``base_link`` defaults to
+        the URDF's root link, ``ee_link`` to the end of the arm
+        (:func:`~spacearm.urdf.default_ee_link`); ``ee_offset`` (m) is the end-effector point
+        in the ``ee_link`` frame; ``q0`` (rad) the reference joint angles (default: zeros,
+        moved inside the joint limits with a note); ``locked_joints`` the values (rad or m)
+        at which joints off the arm's chain are locked (default 0)."""
         text, p = read_urdf_file(path)
         return cls(
             text,
-            source=str(p),
+            source=str(path) if str(path).startswith("package://") else str(p),
             urdf_path=str(p.resolve()),
             base_link=base_link,
             ee_link=ee_link,
             ee_offset=ee_offset,
             q0=q0,
+            locked_joints=locked_joints,
         )
 
     @classmethod
@@ -179,6 +188,7 @@ class SpaceRobot:
         ee_offset: Any,
         q0: Any,
         name: str | None,
+        locked_joints: dict[str, float] | None = None,
     ) -> None:
         links = report.links
         if base_link is None:
@@ -190,37 +200,17 @@ class SpaceRobot:
                 f"{source}: base link '{base_link}' is not the URDF's root link "
                 f"'{report.root_link}' (the free-flyer attaches to the root)"
             )
-        children: dict[str, list[str]] = {lk: [] for lk in links}
-        for c, (_, _, p) in report.parent_of.items():
-            children[p].append(c)
-        moving = [c for c, (_, t, _) in report.parent_of.items() if t != "fixed"]
-        if not moving:
+        if not report.joint_info:
             raise InputError(f"{source}: the robot has no moving joints")
         if ee_link is None:
-            ee_link = self._default_ee(report, children)
+            ee_link = default_ee_link(report, source)
         if ee_link not in links:
             raise InputError(f"{source}: unknown end-effector link '{ee_link}' (links: {links})")
-        # the moving joints from the base to the end-effector, in chain order
-        chain: list[str] = []
-        lk = ee_link
-        while lk != base_link:
-            jname, jtype, parent = report.parent_of[lk]
-            if jtype != "fixed":
-                chain.append(jname)
-            lk = parent
-        chain.reverse()
-        moving_joints = {report.parent_of[c][0] for c in moving}
-        off_chain = sorted(moving_joints - set(chain))
-        if off_chain:
-            raise InputError(
-                f"{source}: moving joints {off_chain} are not on the serial chain from "
-                f"'{base_link}' to '{ee_link}'; only one serial arm is supported (make them "
-                "fixed or pick another ee_link)"
-            )
+        text, chain, arm_notes = select_arm(report, source, base_link, ee_link, locked_joints)
         if not chain:
             raise InputError(f"{source}: no moving joint between '{base_link}' and '{ee_link}'")
         try:
-            model = pin.buildModelFromXML(report.text, pin.JointModelFreeFlyer())
+            model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
         except Exception as exc:  # pinocchio's parser errors are RuntimeError/ValueError
             raise InputError(f"{source}: Pinocchio cannot read the URDF ({exc})") from None
         n = len(chain)
@@ -244,14 +234,24 @@ class SpaceRobot:
             pin.Frame(_EE_FRAME, link_frame.parentJoint, fid, placement, pin.FrameType.OP_FRAME)
         )
         model.gravity = pin.Motion.Zero()
+        lower = np.array(model.lowerPositionLimit[7:], dtype=float)
+        upper = np.array(model.upperPositionLimit[7:], dtype=float)
+        notes = list(report.notes) + arm_notes
         if q0 is None:
-            q0a = np.zeros(n)
+            # zeros, each moved to the nearest point inside its limits (the Panda's joint 4
+            # has no zero inside its range)
+            q0a = np.clip(np.zeros(n), lower, upper)
+            moved = [k for k in range(n) if q0a[k] != 0.0]
+            if moved:
+                notes.append("default q0: zero moved inside the limits for " + ", ".join(
+                    f"'{chain[k]}' ({math.degrees(q0a[k]):.4g} deg)" for k in moved))
         else:
             q0a = np.array([float(v) for v in q0], dtype=float)
             if q0a.shape != (n,) or not np.all(np.isfinite(q0a)):
                 raise InputError(f"{source}: q0 must be {n} finite joint angles (rad)")
-        lower = np.array(model.lowerPositionLimit[7:], dtype=float)
-        upper = np.array(model.upperPositionLimit[7:], dtype=float)
+            bad = joint_outside(q0a, lower, upper, chain)
+            if bad:
+                raise InputError(f"{source}: q0: {bad}")
         vlim = np.array(model.velocityLimit[6:], dtype=float)
         elim = np.array(model.effortLimit[6:], dtype=float)
         # link masses per URDF link (the base includes links fixed to it in Pinocchio's body)
@@ -260,8 +260,8 @@ class SpaceRobot:
         self.name = name or report.robot_name
         self.source = source
         self.urdf_path = urdf_path
-        self.urdf_text = report.text
-        self.notes = tuple(report.notes)
+        self.urdf_text = text
+        self.notes = tuple(notes)
         self.base_link = base_link
         self.ee_link = ee_link
         self.ee_offset = tuple(float(v) for v in off)
@@ -281,23 +281,44 @@ class SpaceRobot:
         self.ee_point_in_joint = tuple(float(v) for v in ee_placement.translation)
         support = set(model.supports[self.ee_parent_joint])
         self.ee_mask = tuple(1.0 if (k + 2) in support else 0.0 for k in range(n))
+        #: URDF ``<dynamics damping friction>`` of the chain joints (N m s/rad, N m), as
+        #: declared; the forward dynamics do not model them (a note says so)
+        self.joint_dynamics = {j: report.joint_dynamics[j] for j in chain
+                               if j in report.joint_dynamics}
         if self.total_mass <= 0.0:
             raise InputError(f"{source}: total mass is not positive")
+        # the arm's joint-space inertia H* must be positive definite (a chain joint that
+        # moves only a point mass on its own axis has none)
+        H = self._h_star(q0a)
+        ev, vec = np.linalg.eigh(H)
+        if not ev[0] > 1e-12 * max(ev[-1], 1e-300):
+            k = int(np.argmax(np.abs(vec[:, 0])))
+            raise InputError(f"{source}: joint '{chain[k]}' moves no inertia about its axis "
+                             f"(the joint-space inertia is singular at q0: smallest eigenvalue "
+                             f"{ev[0]:.3g} kg m^2); give its links an <inertia>")
 
-    @staticmethod
-    def _default_ee(report: UrdfReport, children: dict[str, list[str]]) -> str:
-        """The deepest link of the arm: follow children, preferring moving joints."""
-        lk = report.root_link
-        while children[lk]:
-            kids = children[lk]
-            moving = [c for c in kids if report.parent_of[c][1] != "fixed"]
-            pick = moving if moving else kids
-            if len(pick) > 1 and moving:
-                return lk  # a branch: let the chain check report it
-            lk = pick[0] if len(pick) == 1 else lk
-            if len(pick) > 1:
-                break
-        return lk
+    def _h_star(self, q: np.ndarray) -> np.ndarray:
+        """The arm's joint-space inertia ``H* = H_m - H_bm^T H_b^-1 H_bm`` (n x n, kg m^2 for
+        revolute joints) at joint angles ``q`` (rad); the base pose does not matter."""
+        model = self.model
+        qp = pin.neutral(model)
+        qp[7:] = q
+        M = pin.crba(model, model.createData(), qp)
+        M = np.triu(M) + np.triu(M, 1).T
+        Hb, Hbm, Hm = M[:6, :6], M[:6, 6:], M[6:, 6:]
+        H = Hm - Hbm.T @ np.linalg.solve(Hb, Hbm)
+        return 0.5 * (H + H.T)
+
+    def joint_space_inertia(self, q: Any = None) -> np.ndarray:
+        """``H*`` (n x n, kg m^2) at the joint angles ``q`` (rad; default ``q0``): the inertia
+        the joint torques see with the base free (paper eq. 1 with ``F_b = 0``)."""
+        return self._h_star(np.asarray(self.q0 if q is None else q, dtype=float))
+
+    def limit_violation(self, q: Any, tol: float = 0.0) -> str:
+        """'' when every angle of ``q`` (rad) is inside the URDF limits (widened by ``tol``),
+        else one phrase naming the first joint outside."""
+        return joint_outside(np.asarray(q, dtype=float), np.array(self.lower_limits) - tol,
+                             np.array(self.upper_limits) + tol, self.joint_names)
 
     # -- immutability and pickling ------------------------------------------------------------
     def __setattr__(self, key: str, value: Any) -> None:
@@ -356,6 +377,16 @@ class SpaceRobot:
         return np.concatenate(
             [R.T @ state.base_vel_world, R.T @ state.base_omega_world, state.dq]
         )
+
+
+def joint_outside(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, names: Any) -> str:
+    """'' if ``lower <= q <= upper``, else a phrase naming the first joint outside (rad, deg)."""
+    for k, (v, lo, hi) in enumerate(zip(q, lower, upper, strict=True)):
+        if not lo <= v <= hi:
+            side, lim = ("lower", lo) if v < lo else ("upper", hi)
+            return (f"joint {k + 1} '{names[k]}' at {v:.6g} rad ({math.degrees(v):.4g} deg) is "
+                    f"beyond its {side} limit {lim:.6g} rad ({math.degrees(lim):.4g} deg)")
+    return ""
 
 
 def _rebuild(args: dict[str, Any]) -> SpaceRobot:

@@ -60,6 +60,8 @@ def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController
         params=p.params(),
         gains=ControlGains(k_ee=p.k_ee, k_att=p.k_att),
         rate_limit=None if limit is None else np.array(limit, dtype=float),
+        hold_limits=scenario.robot.on_joint_limit == "hold",
+        dt=p.dt_s,
     )
 
 
@@ -120,6 +122,8 @@ class Stats:
         self.first_sing: dict[int, float] = {}
         self.max_R1 = 0.0
         self.min_sv_JMP = math.inf
+        self.peak_joint = 0
+        self.limit_cycles = 0
 
     def update(self, t: float, state: State, ctrl: CentralController) -> None:
         att = math.degrees(ctrl.att_err_rad)
@@ -127,7 +131,10 @@ class Stats:
         self.max_att = max(self.max_att, att)
         self.max_ee = max(self.max_ee, ee)
         self.final_att, self.final_ee = att, ee
-        self.peak_rate = max(self.peak_rate, float(np.max(np.abs(state.dq))))
+        k = int(np.argmax(np.abs(state.dq)))
+        if abs(float(state.dq[k])) > self.peak_rate:
+            self.peak_rate, self.peak_joint = abs(float(state.dq[k])), k
+        self.limit_cycles += bool(ctrl.limit_held.any())
         self.min_scale = min(self.min_scale, ctrl.rate_scale)
         self.limited += ctrl.rate_scale < 1.0
         self.rows += 1
@@ -146,6 +153,8 @@ class Stats:
             "final_ee_error_mm": self.final_ee,
             "max_ee_error_mm": self.max_ee,
             "peak_joint_rate_rad_s": self.peak_rate,
+            "peak_joint_rate_joint": self.peak_joint + 1,
+            "joint_limit_cycles": int(self.limit_cycles),
             "singularity": "+".join(kinds) if kinds else "none",
             "singular_cycles": {SINGULARITY_NAMES[k]: v for k, v in self.sing.items()},
             "first_singularity_s": {SINGULARITY_NAMES[k]: v for k, v in self.first_sing.items()},
@@ -191,6 +200,8 @@ def plan_scenario(
         status, reason = run_kinematic(
             ctrl, state, scenario.planner.dt_s, scenario.task.total_s, on_row,
             mode=scenario.simulation.kinematic,
+            max_rate=scenario.simulation.max_joint_rate_rad_s,
+            stop_at_limit=scenario.robot.on_joint_limit == "stop",
         )
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user"

@@ -50,6 +50,8 @@ KINEMATIC_MODES: tuple[str, ...] = ("continuous", "sampled")
 TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo")
 
 _PP = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
+#: ``simulation.max_joint_rate_rad_s`` default (rad/s): the blow-up bound of every mode
+DEFAULT_MAX_JOINT_RATE = 10.0
 Vec3 = tuple[float, float, float]
 
 
@@ -61,8 +63,11 @@ class RobotSpec:
     """``[robot]``, resolved. Exactly one of ``builtin`` / ``urdf`` (absolute path) is set.
 
     ``base_link``/``ee_link``: as resolved by the model; ``ee_offset_m``: end-effector point in
-    the ``ee_link`` frame (m); ``q0_rad``: initial joint angles (n); ``joint_rate_limit_rad_s``:
-    per-joint limits (n; URDF value 1e10 = unlimited) or ``None`` when disabled.
+    the ``ee_link`` frame (m); ``q0_rad``: initial joint angles (n), inside the URDF's joint
+    limits; ``joint_rate_limit_rad_s``: per-joint limits (n; URDF value 1e10 = unlimited) or
+    ``None`` when disabled; ``locked_joints``: joints off the arm's chain and the value they
+    are locked at (rad, or m for prismatic ones; others at 0); ``on_joint_limit``: what a run
+    does when a joint reaches a URDF position limit (``"stop"`` or ``"hold"``).
     """
 
     builtin: str | None
@@ -73,6 +78,8 @@ class RobotSpec:
     q0_rad: tuple[float, ...]
     joint_rate_limit_rad_s: tuple[float, ...] | None
     n: int
+    locked_joints: dict[str, float] = field(default_factory=dict)
+    on_joint_limit: str = "stop"
 
     def build(self) -> SpaceRobot:
         """A fresh :class:`SpaceRobot` with ``q0 = q0_rad`` (InputError if the length differs)."""
@@ -85,6 +92,7 @@ class RobotSpec:
             "ee_link": self.ee_link,
             "ee_offset": self.ee_offset_m,
             "q0": self.q0_rad,
+            "locked_joints": dict(self.locked_joints) or None,
         }
         if self.builtin is not None:
             return SpaceRobot.builtin(self.builtin, **kw)
@@ -156,7 +164,7 @@ class SimulationSpec:
     dynamics_dt_s: float = 0.001
     integrator: str = "rk4"
     kinematic: str = "continuous"
-    max_joint_rate_rad_s: float = 10.0
+    max_joint_rate_rad_s: float = DEFAULT_MAX_JOINT_RATE
     kp: tuple[float, ...] = ()
     kd: tuple[float, ...] = ()
     base_force_N: Vec3 = (0.0, 0.0, 0.0)
@@ -307,7 +315,9 @@ def parse_scenario(
 # ------------------------------------------------------------------------------ the tables
 
 _ROBOT_KEYS = ("builtin", "urdf", "base_link", "ee_link", "ee_offset_m", "q0_deg",
-               "joint_rate_limit_rad_s")
+               "joint_rate_limit_rad_s", "locked_joints", "on_joint_limit")
+#: ``robot.on_joint_limit``: stop the run (exit 1) or hold the joint at its limit and go on
+ON_JOINT_LIMIT: tuple[str, ...] = ("stop", "hold")
 _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_attitude_deg",
               "reactionless")
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
@@ -329,7 +339,14 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         t.fail("builtin", f"unknown built-in robot {builtin!r} "
                           f"(expected one of: {', '.join(sorted(BUILTIN_ROBOTS))})")
     urdf_path: Path | None = None
-    if urdf is not None:
+    if urdf is not None and urdf.strip().startswith(("package://", "$(find ")):
+        from .urdf import resolve_package_uri
+
+        try:
+            urdf_path = resolve_package_uri(urdf)
+        except InputError as exc:
+            t.fail("urdf", str(exc))
+    elif urdf is not None:
         if not urdf.strip():
             t.fail("urdf", "expected a file path, got an empty string")
         urdf_path = Path(urdf).expanduser()
@@ -343,6 +360,15 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
     offset = t.vector("ee_offset_m", 3, "m")
     q0_deg = t.numbers("q0_deg", "deg")
     rate = t.get("joint_rate_limit_rad_s")
+    on_limit = t.choice("on_joint_limit", ON_JOINT_LIMIT, "joint-limit policy", default="stop")
+    locked_raw = t.get("locked_joints")
+    locked_in: dict[str, float] = {}
+    if locked_raw is not None:
+        if not isinstance(locked_raw, dict):
+            t.fail("locked_joints", f"expected a table {{joint = value}} (deg, or mm for a "
+                                    f"prismatic joint), got {_kind(locked_raw)}")
+        for jn, v in locked_raw.items():
+            locked_in[jn] = t._float("locked_joints", v, "deg or mm", f" for joint {jn!r}")
 
     kw: dict[str, Any] = {}
     if base_link is not None:
@@ -351,6 +377,28 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         kw["ee_link"] = ee_link
     if offset is not None:
         kw["ee_offset"] = offset
+    locked: dict[str, float] = {}
+    if locked_in:
+        from .urdf import read_urdf_file, tidy_urdf
+
+        # units: a prismatic joint's value is in mm, a revolute one's in deg
+        try:
+            if builtin is not None:
+                from importlib import resources
+
+                text = (resources.files("spacearm") / "models" / BUILTIN_ROBOTS[builtin]
+                        ).read_text(encoding="utf-8")
+            else:
+                text, _ = read_urdf_file(urdf_path)
+            info = tidy_urdf(text, str(urdf_path or builtin), urdf_path.parent
+                             if urdf_path else None).joint_info
+        except InputError as exc:
+            t.fail("builtin" if builtin is not None else "urdf",
+                   f"cannot load the robot: {_one_line(str(exc))}")
+        for jn, v in locked_in.items():
+            prismatic = info.get(jn, ("revolute",))[0] == "prismatic"
+            locked[jn] = v / 1000.0 if prismatic else math.radians(v)
+        kw["locked_joints"] = locked
     try:
         if builtin is not None:
             robot = SpaceRobot.builtin(builtin, **kw)
@@ -365,6 +413,8 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
             key = "base_link"
         elif offset is not None and "ee_offset" in msg:
             key = "ee_offset_m"
+        elif "locked_joints" in msg:
+            key = "locked_joints"
         t.fail(key, f"cannot load the robot: {_one_line(msg)}")
     n = robot.n
     if q0_deg is None:
@@ -374,6 +424,9 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
             t.fail("q0_deg", f"expected {n} joint angles (deg) for the robot's {n} joints "
                              f"{list(robot.joint_names)}, got {len(q0_deg)}")
         q0_rad = tuple(math.radians(a) for a in q0_deg)
+        outside = robot.limit_violation(q0_rad)
+        if outside:
+            t.fail("q0_deg", f"{outside} (the URDF's joint limits)")
     limits: tuple[float, ...] | None
     if rate is None:
         limits = tuple(robot.velocity_limits)
@@ -394,6 +447,8 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         q0_rad=q0_rad,
         joint_rate_limit_rad_s=limits,
         n=n,
+        locked_joints=locked,
+        on_joint_limit=on_limit,
     )
     return spec, robot
 
@@ -455,8 +510,8 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
         integrator=t.choice("integrator", INTEGRATORS, "integrator", default="rk4"),
         kinematic=t.choice("kinematic", KINEMATIC_MODES, "kinematic mode",
                            default="continuous"),
-        max_joint_rate_rad_s=t.number("max_joint_rate_rad_s", 10.0, "rad/s", minimum=0.0,
-                                      strict=True),
+        max_joint_rate_rad_s=t.number("max_joint_rate_rad_s", DEFAULT_MAX_JOINT_RATE, "rad/s",
+                                      minimum=0.0, strict=True),
         kp=t.per_joint("kp", n, "1/s^2", default=400.0),
         kd=t.per_joint("kd", n, "1/s", default=40.0),
         base_force_N=_vec3(t.vector("base_force_N", 3, "N") or (0.0, 0.0, 0.0)),

@@ -1,22 +1,35 @@
 """Reading users' URDF files: validate at the edge, tidy what is reasonably sloppy.
 
-Accepted and tidied (with a note in ``UrdfReport.notes``):
+Accepted and tidied (with a note in ``UrdfReport.notes``; ``docs/robot.md`` says why):
   * ``continuous`` joints become ``revolute`` with unbounded position limits (so every joint
     has one angle coordinate, not Pinocchio's (cos, sin) pair);
   * revolute joints without ``<limit>`` get unbounded limits (no velocity limit);
   * ``<visual>`` and ``<collision>`` elements are dropped (meshes that are not there do not
-    matter: spacearm needs only kinematics and inertia).
+    matter: spacearm needs only kinematics and inertia);
+  * a link with ``<mass value="0"/>`` is read as massless (as a link without ``<inertial>``),
+    an all-zero inertia with a positive mass as a point mass;
+  * ``<dynamics damping= friction=>`` is read and reported: the forward dynamics model no
+    joint damping or friction (:attr:`UrdfReport.joint_dynamics`, a note per joint);
+  * a ``<xacro:include filename="package://PKG/PATH"/>`` (or ``$(find PKG)/PATH``) of a plain
+    URDF is expanded in place (the one xacro feature read: a satellite wrapper around an arm
+    shipped by a package, see :func:`resolve_package_uri`).
+
+Joints off the arm's chain (grippers, other arms, a head) are locked by :func:`select_arm`
+once the base and end-effector links are known.
 
 Refused (``InputError``, one line naming the file and what to fix): a missing or unreadable
-file, malformed XML, a root element that is not ``<robot>``, no links, a non-positive or
-non-finite mass, an inertia that is not symmetric positive definite (or violates the triangle
-inequality), joint types other than revolute/continuous/fixed, and a moving link that carries
-no mass in its whole subtree.
+file, malformed XML, a root element that is not ``<robot>``, no links, a negative or
+non-finite mass, an inertia that is not symmetric positive semi-definite (or violates the
+triangle inequality), joint types other than revolute/continuous/prismatic/fixed, other xacro
+elements, and (in :func:`select_arm`) a prismatic or mimic joint on the arm's chain, and a
+chain joint that moves no mass.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +39,8 @@ import numpy as np
 from .errors import InputError
 
 _UNBOUNDED = 1.0e10
+_XACRO_NS = "http://www.ros.org/wiki/xacro"
+PACKAGE_SCHEME = "package://"
 
 
 @dataclass
@@ -39,11 +54,75 @@ class UrdfReport:
     parent_of: dict[str, tuple[str, str, str]]  # child link -> (joint name, type, parent link)
     masses: dict[str, float]
     notes: list[str] = field(default_factory=list)
+    #: moving joints: name -> (type, lower, upper); revolute limits in rad, prismatic in m
+    joint_info: dict[str, tuple[str, float, float]] = field(default_factory=dict)
+    #: joints declaring ``<dynamics>``: name -> (damping, friction) as written (SI); not
+    #: modelled by the forward dynamics
+    joint_dynamics: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: joints with ``<mimic>`` and the joints they mimic (gripper mechanisms)
+    mimic: set[str] = field(default_factory=set)
+    #: the parsed, tidied tree (what :attr:`text` serialises)
+    tree: ET.Element | None = field(default=None, repr=False)
+
+
+def package_roots(name: str) -> list[Path]:
+    """Where ``package://NAME/...`` may live, in search order: ``ROS_PACKAGE_PATH`` entries
+    (``DIR/NAME``), ``AMENT_PREFIX_PATH`` and ``CMAKE_PREFIX_PATH`` prefixes
+    (``PREFIX/share/NAME``), the share directory of wheels installed with cmeel
+    (``SITE/cmeel.prefix/share/NAME``, e.g. PyPI's ``example-robot-data``), and an
+    importable Python package of that name (e.g. ``SPARTpy``)."""
+    out: list[Path] = []
+    for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+        if d:
+            out.append(Path(d) / name)
+    for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH"):
+        for d in os.environ.get(var, "").split(os.pathsep):
+            if d:
+                out.append(Path(d) / "share" / name)
+    for d in sys.path:
+        if d:
+            out.append(Path(d) / "cmeel.prefix" / "share" / name)
+    if name.isidentifier():
+        import importlib.util
+
+        try:
+            spec = importlib.util.find_spec(name)
+        except (ImportError, ValueError):
+            spec = None
+        if spec is not None and spec.submodule_search_locations:
+            out.extend(Path(p) for p in spec.submodule_search_locations)
+    return out
+
+
+def resolve_package_uri(uri: str, where: str = "") -> Path:
+    """``package://NAME/PATH`` -> the file ``PATH`` of the installed package ``NAME`` (see
+    :func:`package_roots`); ``$(find NAME)/PATH`` is read the same way. Other strings are
+    returned as paths. An ``InputError`` when no installed package has the file."""
+    text = uri.strip()
+    if text.startswith("$(find ") and ")" in text:
+        name, _, rest = text[len("$(find "):].partition(")")
+        text = PACKAGE_SCHEME + name.strip() + "/" + rest.lstrip("/")
+    if not text.startswith(PACKAGE_SCHEME):
+        return Path(text)
+    name, _, rel = text[len(PACKAGE_SCHEME):].partition("/")
+    at = f"{where}: " if where else ""
+    if not name or not rel:
+        raise InputError(f"{at}{uri}: expected package://PACKAGE/PATH")
+    roots = package_roots(name)
+    for root in roots:
+        if (root / rel).is_file():
+            return (root / rel).resolve()
+    if any(r.is_dir() for r in roots):
+        raise InputError(f"{at}{uri}: package '{name}' is installed but has no file '{rel}'")
+    raise InputError(f"{at}{uri}: package '{name}' not found (install it, e.g. pip install "
+                     f"{name}, or add its directory to ROS_PACKAGE_PATH)")
 
 
 def read_urdf_file(path: str | Path) -> tuple[str, Path]:
-    """Read a URDF file's text; missing or unreadable files are an ``InputError``."""
-    p = Path(path)
+    """Read a URDF file's text (a path, or ``package://NAME/PATH``); missing or unreadable
+    files are an ``InputError``."""
+    p = resolve_package_uri(str(path)) if str(path).startswith(
+        (PACKAGE_SCHEME, "$(find ")) else Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file")
     if not p.is_file():
@@ -67,8 +146,45 @@ def _floats(text: str | None, n: int, where: str, default: float = 0.0) -> list[
     return vals
 
 
-def tidy_urdf(text: str, source: str) -> UrdfReport:
-    """Validate and tidy URDF ``text``; ``source`` names the file in messages."""
+def _expand_includes(root: ET.Element, source: str, base_dir: Path | None, depth: int = 0
+                     ) -> list[str]:
+    """Splice ``<xacro:include filename=.../>`` of plain URDF files into ``root`` (in place);
+    returns the notes. Other xacro elements are refused."""
+    notes: list[str] = []
+    for idx, el in enumerate(list(root)):
+        if not isinstance(el.tag, str) or not el.tag.startswith("{" + _XACRO_NS + "}"):
+            continue
+        kind = el.tag.split("}", 1)[1]
+        if kind != "include":
+            raise InputError(f"{source}: <xacro:{kind}> is not supported (spacearm reads "
+                             "plain URDF and xacro:include of plain URDF files; expand other "
+                             "xacro with the xacro tool first)")
+        fname = el.get("filename")
+        if not fname:
+            raise InputError(f"{source}: <xacro:include> without a filename")
+        if depth > 8:
+            raise InputError(f"{source}: xacro:include nested deeper than 8 files")
+        path = resolve_package_uri(fname, source)
+        if not path.is_absolute():
+            path = (base_dir or Path.cwd()) / path
+        text, p = read_urdf_file(path)
+        try:
+            sub = ET.fromstring(text)
+        except ET.ParseError as exc:
+            raise InputError(f"{p}: malformed XML ({exc}) (included by {source})") from None
+        if sub.tag != "robot":
+            raise InputError(f"{p}: included by {source} but not a URDF <robot>")
+        notes += _expand_includes(sub, str(p), p.parent, depth + 1)
+        root.remove(el)
+        for k, child in enumerate(list(sub)):
+            root.insert(idx + k, child)
+        notes.append(f"included '{fname}' ({p})")
+    return notes
+
+
+def tidy_urdf(text: str, source: str, base_dir: Path | None = None) -> UrdfReport:
+    """Validate and tidy URDF ``text``; ``source`` names the file in messages, ``base_dir``
+    resolves relative ``xacro:include`` file names (default: the working directory)."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -76,6 +192,7 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
     if root.tag != "robot":
         raise InputError(f"{source}: not a URDF robot (root element is <{root.tag}>, not <robot>)")
     name = root.get("name", "robot")
+    notes: list[str] = _expand_includes(root, source, base_dir)
     links = [lk.get("name") for lk in root.findall("link")]
     if not links:
         raise InputError(f"{source}: the robot has no <link> elements")
@@ -84,7 +201,6 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
     if len(set(links)) != len(links):
         dup = sorted({n for n in links if links.count(n) > 1})
         raise InputError(f"{source}: duplicate link names {dup}")
-    notes: list[str] = []
     masses: dict[str, float] = {}
     for lk in root.findall("link"):
         lname = lk.get("name")
@@ -103,8 +219,15 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
             m = float(m_el.get("value"))
         except ValueError:
             raise InputError(f"{where}: mass {m_el.get('value')!r} is not a number") from None
-        if not math.isfinite(m) or m <= 0.0:
-            raise InputError(f"{where}: mass must be positive and finite, got {m_el.get('value')}")
+        if not math.isfinite(m) or m < 0.0:
+            raise InputError(f"{where}: mass must be zero or positive and finite, got "
+                             f"{m_el.get('value')}")
+        if m == 0.0:
+            # a frame link (panda_link8, ur5 ee_link, ...): massless, as without <inertial>
+            lk.remove(inertial)
+            masses[lname] = 0.0
+            notes.append(f"link '{lname}': mass 0, read as massless")
+            continue
         masses[lname] = m
         org = inertial.find("origin")
         if org is not None:
@@ -122,17 +245,23 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
         if not np.all(np.isfinite(inertia)):
             raise InputError(f"{where}: inertia has a non-finite value")
         ev = np.linalg.eigvalsh(inertia)
-        if ev[0] <= 0.0:
+        tol = 1e-9 * max(abs(ev[-1]), 1e-300)
+        if ev[0] < -tol or ev[-1] < 0.0:
             raise InputError(
-                f"{where}: inertia is not positive definite (principal moments {ev.tolist()})"
+                f"{where}: inertia is not positive semi-definite (principal moments "
+                f"{ev.tolist()}): a negative moment of inertia is not a rigid body"
             )
-        tol = 1e-9 * ev[-1]
-        if ev[0] + ev[1] < ev[2] - tol:
+        if ev[-1] == 0.0:
+            notes.append(f"link '{lname}': zero inertia, read as a point mass of {m:g} kg")
+        elif ev[0] + ev[1] < ev[2] - tol:
             raise InputError(
                 f"{where}: inertia violates the triangle inequality (principal moments "
                 f"{ev.tolist()}): not a physical rigid body"
             )
     parent_of: dict[str, tuple[str, str, str]] = {}
+    joint_info: dict[str, tuple[str, float, float]] = {}
+    joint_dynamics: dict[str, tuple[float, float]] = {}
+    mimic: set[str] = set()
     link_set = set(links)
     for j in root.findall("joint"):
         jname = j.get("name")
@@ -153,6 +282,12 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
         if org is not None:
             _floats(org.get("xyz"), 3, f"{where} origin xyz")
             _floats(org.get("rpy"), 3, f"{where} origin rpy")
+        mim = j.find("mimic")
+        if mim is not None:  # a gripper mechanism (the mimicked joint too, even if this
+            if jtype != "fixed":  # one is already fixed, as in talos_left_arm)
+                mimic.add(jname)
+            if mim.get("joint"):
+                mimic.add(mim.get("joint"))
         if jtype == "continuous":
             j.set("type", "revolute")
             jtype = "revolute"
@@ -164,7 +299,7 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
             lim.set("lower", str(-_UNBOUNDED))
             lim.set("upper", str(_UNBOUNDED))
             notes.append(f"joint '{jname}': continuous, read as revolute without position limits")
-        elif jtype == "revolute":
+        elif jtype in ("revolute", "prismatic"):
             lim = j.find("limit")
             if lim is None:
                 lim = ET.SubElement(j, "limit")
@@ -179,10 +314,19 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
                         lim.set(key, str(-_UNBOUNDED if key == "lower" else _UNBOUNDED))
                     else:
                         _floats(lim.get(key), 1, f"{where} limit {key}")
+                lo, hi = float(lim.get("lower")), float(lim.get("upper"))
+                if lo > hi:
+                    raise InputError(f"{where}: limit lower {lo:g} > upper {hi:g}")
+                if lo == hi == 0.0 and jtype == "revolute":
+                    # URDF's defaults when a <limit> gives only effort and velocity
+                    lim.set("lower", str(-_UNBOUNDED))
+                    lim.set("upper", str(_UNBOUNDED))
+                    notes.append(f"joint '{jname}': limit lower = upper = 0 (URDF's defaults), "
+                                 "read as without position limits")
         elif jtype != "fixed":
             raise InputError(
-                f"{where}: joint type '{jtype}' is not supported (use revolute, continuous "
-                "or fixed)"
+                f"{where}: joint type '{jtype}' is not supported (use revolute, continuous, "
+                "prismatic or fixed)"
             )
         if jtype != "fixed":
             axis = j.find("axis")
@@ -192,6 +336,13 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
                 ax = [1.0, 0.0, 0.0]
             if np.linalg.norm(ax) < 1e-9:
                 raise InputError(f"{where}: joint axis is zero")
+            lim = j.find("limit")
+            joint_info[jname] = (jtype, float(lim.get("lower")), float(lim.get("upper")))
+            dyn = j.find("dynamics")
+            if dyn is not None:
+                damping = _floats(dyn.get("damping"), 1, f"{where} dynamics damping")[0]
+                friction = _floats(dyn.get("friction"), 1, f"{where} dynamics friction")[0]
+                joint_dynamics[jname] = (damping, friction)
         parent_of[clink] = (jname, jtype, plink)
     roots = [lk for lk in links if lk not in parent_of]
     if len(roots) != 1:
@@ -212,23 +363,160 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
         links.remove(roots[0])
         del masses[roots[0]]
         roots = [child]
-    # every moving joint must carry some mass below it, or the dynamics are singular
-    children: dict[str, list[str]] = {lk: [] for lk in links}
-    for c, (_, _, p) in parent_of.items():
+    tidied = ET.tostring(root, encoding="unicode")
+    return UrdfReport(tidied, name, roots[0], links, parent_of, masses, notes, joint_info,
+                      joint_dynamics, mimic, root)
+
+
+def _children(report: UrdfReport) -> dict[str, list[str]]:
+    children: dict[str, list[str]] = {lk: [] for lk in report.links}
+    for c, (_, _, p) in report.parent_of.items():
         children[p].append(c)
+    return children
+
+
+def default_ee_link(report: UrdfReport, source: str) -> str:
+    """The end of the arm: from the root, follow the child whose subtree holds the longest
+    chain of arm joints (revolute, not part of a ``<mimic>`` gripper mechanism); past the
+    last arm joint, follow a single fixed child (a tool frame such as ``panda_hand_tcp``).
+    Two equally long chains (two arms) are an ``InputError`` asking for ``ee_link``."""
+    children = _children(report)
+    arm = {j for j, (t, _, _) in report.joint_info.items()
+           if t == "revolute" and j not in report.mimic}
+    memo: dict[str, int] = {}
+
+    def depth(lk: str) -> int:
+        if lk not in memo:
+            memo[lk] = max((int(report.parent_of[c][0] in arm) + depth(c)
+                            for c in children[lk]), default=0)
+        return memo[lk]
+
+    lk = report.root_link
+    while True:
+        kids = children[lk]
+        score = {c: int(report.parent_of[c][0] in arm) + depth(c) for c in kids}
+        best = max(score.values(), default=0)
+        if best > 0:
+            tops = [c for c in kids if score[c] == best]
+            if len(tops) > 1:
+                raise InputError(
+                    f"{source}: the robot has {len(tops)} arms of {best} joints branching at "
+                    f"link '{lk}' (towards {', '.join(repr(t) for t in tops)}): choose the "
+                    "end-effector link (robot.ee_link / --ee-link)"
+                )
+            lk = tops[0]
+            continue
+        fixed = [c for c in kids if report.parent_of[c][1] == "fixed"]
+        if len(fixed) == 1:
+            lk = fixed[0]
+            continue
+        return lk
+
+
+def _lock_origin(j: ET.Element, jtype: str, value: float) -> None:
+    """Make moving joint ``j`` fixed at ``value`` (rad or m): its origin becomes
+    ``origin * motion(axis, value)``."""
+    import pinocchio as pin
+
+    org = j.find("origin")
+    xyz = _floats(org.get("xyz") if org is not None else None, 3, "origin")
+    rpy = _floats(org.get("rpy") if org is not None else None, 3, "origin")
+    axis = j.find("axis")
+    ax = np.array(_floats(axis.get("xyz") if axis is not None else "1 0 0", 3, "axis"))
+    ax = ax / np.linalg.norm(ax)
+    M = pin.SE3(pin.rpy.rpyToMatrix(*rpy), np.array(xyz))
+    if jtype == "prismatic":
+        M = M * pin.SE3(np.eye(3), ax * value)
+    else:
+        M = M * pin.SE3(pin.exp3(ax * value), np.zeros(3))
+    if org is None:
+        org = ET.SubElement(j, "origin")
+    org.set("xyz", " ".join(repr(float(v)) for v in M.translation))
+    org.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(M.rotation)))
+
+
+def select_arm(report: UrdfReport, source: str, base_link: str, ee_link: str,
+               locked: dict[str, float] | None = None) -> tuple[str, list[str], list[str]]:
+    """The serial arm from ``base_link`` (the root) to ``ee_link``: every moving joint off
+    that chain is made fixed at ``locked[name]`` (default 0; rad or m) with a note. Returns
+    (the URDF text with the locks, the chain's joint names in order, the notes). Refuses a
+    prismatic or mimic joint on the chain, a lock value outside its joint's limits or naming
+    no off-chain joint, and a chain joint below which no mass moves."""
+    locked = dict(locked or {})
+    chain: list[str] = []
+    lk = ee_link
+    while lk != base_link:
+        jname, jtype, parent = report.parent_of[lk]
+        if jtype != "fixed":
+            chain.append(jname)
+        lk = parent
+    chain.reverse()
+    notes: list[str] = []
+    for jname in chain:
+        jtype = report.joint_info[jname][0]
+        if jtype == "prismatic":
+            raise InputError(
+                f"{source}: joint '{jname}' is prismatic and lies on the arm's chain from "
+                f"'{base_link}' to '{ee_link}': spacearm's arms have revolute joints (angles in "
+                "rad/deg in scenarios and logs); make it fixed in the URDF or choose an "
+                "ee_link before it"
+            )
+        if jname in report.mimic:
+            raise InputError(
+                f"{source}: joint '{jname}' on the arm's chain is part of a <mimic> mechanism "
+                "(a gripper): choose an ee_link before it"
+            )
+        if jname in locked:
+            raise InputError(f"{source}: joint '{jname}' is on the arm's chain and cannot be "
+                             "locked (robot.locked_joints)")
+    root = report.tree
+    assert root is not None
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    unknown = sorted(set(locked) - (set(report.joint_info) - set(chain)))
+    if unknown:
+        raise InputError(f"{source}: robot.locked_joints: {unknown} are not moving joints off "
+                         f"the arm's chain (those are: "
+                         f"{sorted(set(report.joint_info) - set(chain))})")
+    off = [j for j in report.joint_info if j not in chain]
+    for jname in off:
+        jtype, lo, hi = report.joint_info[jname]
+        value = float(locked.get(jname, 0.0))
+        if not math.isfinite(value) or not lo - 1e-12 <= value <= hi + 1e-12:
+            where = "robot.locked_joints: " if jname in locked else ""
+            raise InputError(
+                f"{source}: {where}joint '{jname}' locked at {value:g} "
+                f"{'m' if jtype == 'prismatic' else 'rad'} is outside its limits "
+                f"[{lo:g}, {hi:g}]" + ("" if jname in locked else
+                                       " (give a value with robot.locked_joints)"))
+        j = joints[jname]
+        _lock_origin(j, jtype, value)
+        j.set("type", "fixed")
+        for tag in ("limit", "mimic", "axis", "dynamics", "safety_controller", "calibration"):
+            for el in j.findall(tag):
+                j.remove(el)
+        unit = "m" if jtype == "prismatic" else "rad"
+        notes.append(f"joint '{jname}' ({jtype}) is off the arm's chain to '{ee_link}': locked "
+                     f"at {value:g} {unit}")
+    # every chain joint must move some mass, or the dynamics are singular
+    children = _children(report)
 
     def subtree_mass(lk: str) -> float:
-        return masses[lk] + sum(subtree_mass(c) for c in children[lk])
+        return report.masses[lk] + sum(subtree_mass(c) for c in children[lk])
 
-    for c, (jname, jtype, _) in parent_of.items():
-        if jtype != "fixed" and subtree_mass(c) <= 0.0:
+    for c, (jname, _, _) in report.parent_of.items():
+        if jname in chain and subtree_mass(c) <= 0.0:
             raise InputError(
                 f"{source}: joint '{jname}' moves link '{c}' but no mass is attached below it "
                 "(add an <inertial> to that link)"
             )
-    if masses[roots[0]] <= 0.0 and all(
-        parent_of[c][1] != "fixed" for c in children[roots[0]]
-    ):
-        raise InputError(f"{source}: the base link '{roots[0]}' has no mass")
-    tidied = ET.tostring(root, encoding="unicode")
-    return UrdfReport(tidied, name, roots[0], links, parent_of, masses, notes)
+    if report.masses[base_link] <= 0.0:
+        rigid = [c for c in children[base_link] if report.parent_of[c][1] == "fixed"
+                 or report.parent_of[c][0] in off]
+        if not any(subtree_mass(c) > 0.0 for c in rigid):
+            raise InputError(f"{source}: the base link '{base_link}' has no mass")
+    declared = [f"{j} {report.joint_dynamics[j][0]:g}/{report.joint_dynamics[j][1]:g}"
+                for j in chain if any(report.joint_dynamics.get(j, (0.0, 0.0)))]
+    if declared:
+        notes.append("<dynamics> damping/friction ignored (the forward dynamics model no joint "
+                     "damping or friction): " + ", ".join(declared))
+    return ET.tostring(root, encoding="unicode"), chain, notes

@@ -52,7 +52,7 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
+from ..sim.tasks import TASK_NAMES, Timing, default_params, fault_detail, make_layout
 from . import sched
 
 
@@ -460,7 +460,7 @@ def run_rt(
                 task = TASK_NAMES[int(bus.control[FAULT_TASK]) - 1]
                 status = "failed"
                 reason = (f"t={bus.dyn_t[0]:.3f} s: {task} task: "
-                          f"{FAULT_TEXT.get(int(bus.control[FAULT]), 'fault')}")
+                          f"{fault_detail(int(bus.control[FAULT]), bus, robot, scen)}")
                 break
             if stop_signal:
                 status = "interrupted"

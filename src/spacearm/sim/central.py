@@ -87,6 +87,8 @@ class CentralController:
         params: PlannerParams | None = None,
         gains: ControlGains | None = None,
         rate_limit: np.ndarray | None = None,
+        hold_limits: bool = False,
+        dt: float = 0.01,
     ) -> None:
         self.robot = robot
         self.algorithm = algorithm
@@ -136,6 +138,17 @@ class CentralController:
         self.ee_err_m = 0.0
         self.result = None
         self.rate_limit_engaged_cycles = 0
+        # step 5 (``hold_limits``, robot.on_joint_limit = "hold"): the joints of finite URDF
+        # position limits never plan beyond them within the next cycle ``dt``
+        lo = np.array(robot.lower_limits, dtype=float)
+        hi = np.array(robot.upper_limits, dtype=float)
+        finite = (lo > -1e9) | (hi < 1e9)
+        self.hold_limits = bool(hold_limits and np.any(finite))
+        self._lo, self._hi, self._limit_dt = lo, hi, float(dt)
+        self._rlo, self._rhi = np.zeros(n), np.zeros(n)
+        #: cycles in which step 5 held a joint at (towards) its limit; the joints held then
+        self.limit_held_cycles = 0
+        self.limit_held = np.zeros(n, dtype=bool)
 
     def reset(self, state: State) -> None:
         """Anchor the references at the initial state (end-effector point, base attitude)."""
@@ -240,10 +253,38 @@ class CentralController:
         self._c_keep = (arrays, q_meas)
         return True
 
-    def step(self, t: float, state: State, record: bool = True) -> np.ndarray:
+    def step(self, t: float, state: State, record: bool = True,
+             q_limit: np.ndarray | None = None) -> np.ndarray:
         """Plan at time ``t`` (s) for the measured ``state``; returns ``dq`` (rad/s).
 
-        ``record=False`` for intermediate integrator stages (not counted in statistics)."""
+        ``record=False`` for intermediate integrator stages (not counted in statistics).
+        With :attr:`hold_limits`, step 5 keeps ``q_limit + dq dt`` (default ``state.q``: the
+        joint angles the rates will be integrated from) inside the URDF limits."""
+        dq = self._step(t, state, record)
+        if self.hold_limits:
+            self._hold(state.q if q_limit is None else q_limit, record)
+        return dq
+
+    def _hold(self, q: np.ndarray, record: bool) -> None:
+        """Step 5: clip each joint rate to ``[(lo - q) / dt, (hi - q) / dt]`` and take the base
+        twist again for the clipped rates (momentum conservation, eq. 6)."""
+        dt = self._limit_dt
+        rlo, rhi, dq = self._rlo, self._rhi, self.dq
+        np.subtract(self._lo, q, out=rlo)
+        rlo /= dt
+        np.subtract(self._hi, q, out=rhi)
+        rhi /= dt
+        np.logical_or(dq < rlo, dq > rhi, out=self.limit_held)
+        if not self.limit_held.any():
+            return
+        np.clip(dq, np.minimum(rlo, 0.0), np.maximum(rhi, 0.0), out=dq)
+        v, w = self.ws.base_velocity_zero(dq)
+        self.v_b[:] = v
+        self.w_b[:] = w
+        if record:
+            self.limit_held_cycles += 1
+
+    def _step(self, t: float, state: State, record: bool) -> np.ndarray:
         ws = self.ws
         ws.compute(state)
         impl = self.impl

@@ -15,12 +15,13 @@ from ..model import SpaceRobot
 from ..scenario import Scenario
 from .bus import Bus
 from .tasks import (
-    FAULT_TEXT,
+    FAULT_RATE,
     CentralTask,
     DynamicsTask,
     JointTask,
     Timing,
     default_params,
+    fault_detail,
     log_columns,
     make_layout,
 )
@@ -242,13 +243,18 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         drain()
         if fault:
             status = "failed"
-            reason = f"t={k * timing.servo_dt:.3f} s: {task} task: {FAULT_TEXT[fault]}"
+            reason = (f"t={k * timing.servo_dt:.3f} s: {task} task: "
+                      f"{fault_detail(fault, bus, robot, scenario)}")
+            if fault == FAULT_RATE:  # the faulting state is not a logged row: its rate counts
+                dq = np.asarray(bus.x)[13 + n : 13 + 2 * n]
+                summ.peak = max(summ.peak, float(np.max(np.abs(dq))))
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user"
         raise
     finally:
         s = summ.summary()
-        s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
+        s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm,
+                 joint_limit_cycles=int(tasks.central.ctrl.limit_held_cycles))
         if writer is not None:
             drain()
             writer.close(status=status, reason=reason, summary=s)

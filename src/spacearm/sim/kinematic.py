@@ -24,10 +24,16 @@ import numpy as np
 from ..attitude import quat_integrate
 from ..errors import RunFailure
 from ..model import State
+from ..scenario import DEFAULT_MAX_JOINT_RATE
 from .central import CentralController
 
-#: Joint rates beyond this (rad/s) are a blow-up: the run stops with the reason.
-MAX_JOINT_RATE = 100.0
+#: The default blow-up bound (rad/s): a joint rate beyond ``simulation.max_joint_rate_rad_s``
+#: stops the run with the reason.
+MAX_JOINT_RATE = DEFAULT_MAX_JOINT_RATE
+
+#: a held joint (robot.on_joint_limit = "hold") may end this far beyond its limit (rad):
+#: rounding in the kinematic simulation, the servo's tracking error in the dynamic one
+HOLD_TOLERANCE_RAD = 1e-3
 
 
 def rk4_zero_momentum(ws, state: State, dq: np.ndarray, dt: float) -> None:
@@ -100,13 +106,22 @@ def run_kinematic(
     total_time: float,
     on_row: Callable[[float, State, CentralController], None],
     mode: str = "continuous",
+    max_rate: float = MAX_JOINT_RATE,
+    stop_at_limit: bool = True,
 ) -> tuple[str, str]:
     """Run the closed planning loop from ``state`` (modified in place) for ``total_time``.
 
     ``on_row(t, state, ctrl)`` is called once per cycle with the state at ``t`` whose
     velocities are those of that instant (planned ``dq`` and its zero-momentum base twist).
-    Returns ``(status, reason)``: ``("completed", "")`` or ``("failed", why)``.
+    A joint rate beyond ``max_rate`` (rad/s) fails the run; so does a joint beyond its URDF
+    position limit (``stop_at_limit``, robot.on_joint_limit = "stop"; with "hold" the
+    controller holds it and only a joint beyond by more than :data:`HOLD_TOLERANCE_RAD`
+    fails). Returns ``(status, reason)``: ``("completed", "")`` or ``("failed", why)``.
     """
+    robot = ctrl.robot
+    names = robot.joint_names
+    tol = 0.0 if stop_at_limit else HOLD_TOLERANCE_RAD
+    policy = 'robot.on_joint_limit = "stop"' if stop_at_limit else "held, beyond the tolerance"
     ctrl.reset(state)
     steps = int(round(total_time / dt))
     for k in range(steps + 1):
@@ -122,11 +137,16 @@ def run_kinematic(
             on_row(t, state, ctrl)
             return "failed", f"t={t:.3f} s: non-finite state (NaN or inf)"
         on_row(t, state, ctrl)
-        peak = float(np.max(np.abs(dq)))
-        if peak > MAX_JOINT_RATE:
+        j = int(np.argmax(np.abs(dq)))
+        peak = abs(float(dq[j]))
+        if peak > max_rate:
             return "failed", (
-                f"t={t:.3f} s: joint rate {peak:.3g} rad/s beyond the bound {MAX_JOINT_RATE:g}"
+                f"t={t:.3f} s: joint {j + 1} '{names[j]}' rate {peak:.3g} rad/s beyond the "
+                f"bound simulation.max_joint_rate_rad_s = {max_rate:g}"
             )
+        outside = robot.limit_violation(state.q, tol)
+        if outside:
+            return "failed", f"t={t:.3f} s: joint limit: {outside} ({policy})"
         if k == steps:
             break
         k1 = (state.base_vel_world.copy(), state.base_omega_world.copy(), dq.copy())

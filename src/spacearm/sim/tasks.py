@@ -38,12 +38,39 @@ _sa_momentum_PL = getattr(_clib.lib, "sa_momentum_PL", None) if _clib.lib is not
 #: ee_err_mm.
 CENTRAL_ROW = 33
 
-FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
+FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER, FAULT_LIMIT = 0, 1, 2, 3, 4
 FAULT_TEXT = {
     FAULT_NONFINITE: "non-finite state (NaN or inf)",
     FAULT_RATE: "joint rate beyond the bound simulation.max_joint_rate_rad_s",
     FAULT_PLANNER: "the planner failed",
+    FAULT_LIMIT: "a joint beyond its URDF position limit",
 }
+
+
+def fault_detail(fault: int, bus: Bus, robot: SpaceRobot, scenario: Scenario) -> str:
+    """The fault's text with what failed, read from the bus: the joint and its rate for a
+    rate fault, the joint and its angle for a limit fault."""
+    text = FAULT_TEXT.get(fault, "fault")
+    n = robot.n
+    names = robot.joint_names
+    x = np.asarray(bus.x)
+    if fault == FAULT_RATE:
+        dq = x[13 + n : 13 + 2 * n]
+        j = int(np.argmax(np.abs(dq)))
+        return (f"joint {j + 1} '{names[j]}' rate {abs(float(dq[j])):.4g} rad/s beyond the "
+                f"bound simulation.max_joint_rate_rad_s = "
+                f"{scenario.simulation.max_joint_rate_rad_s:g}")
+    if fault == FAULT_LIMIT:
+        from .kinematic import HOLD_TOLERANCE_RAD
+
+        stop = scenario.robot.on_joint_limit == "stop"
+        tol = 0.0 if stop else HOLD_TOLERANCE_RAD
+        what = robot.limit_violation(x[7 : 7 + n], tol)
+        if not what:
+            what = "command: " + robot.limit_violation(np.asarray(bus.q_ref), tol)
+        policy = 'robot.on_joint_limit = "stop"' if stop else "held, beyond the tolerance"
+        return f"joint limit: {what} ({policy})"
+    return text
 TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
 
 
@@ -168,6 +195,17 @@ class CentralTask:
         #: the tick of the last successful plan: ``ctrl.ws`` then holds the momentum
         #: quantities at that tick's state (offline, the joint task's row reuses them)
         self.ws_tick = -1
+        from .kinematic import HOLD_TOLERANCE_RAD
+
+        self.stop_at_limit = scenario.robot.on_joint_limit == "stop"
+        tol = 0.0 if self.stop_at_limit else HOLD_TOLERANCE_RAD
+        lo = np.array(robot.lower_limits, dtype=float)
+        hi = np.array(robot.upper_limits, dtype=float)
+        self._check_limits = bool(np.any((lo > -1e9) | (hi < 1e9)))
+        self._lo_tol, self._hi_tol = lo - tol, hi + tol
+
+    def _beyond_limits(self, q: np.ndarray) -> bool:
+        return bool(np.any(q < self._lo_tol) or np.any(q > self._hi_tol))
 
     def start(self, bus: Bus) -> None:
         self.state.x[:] = bus.x
@@ -199,18 +237,21 @@ class CentralTask:
         s = self.state
         s.x[:] = bus.x
         ctrl = self.ctrl
-        try:
-            dq = ctrl.step(t, s)
+        tm = self.timing
+        if self.cycle > 0:  # q_ref += dq_ref dt (the rates of the last cycle)
+            np.multiply(self.dq_ref, tm.control_dt, out=self._tmp)
+            self.q_ref += self._tmp
+        if self._check_limits and (self._beyond_limits(s.q) or self._beyond_limits(self.q_ref)):
+            bus.q_ref[:] = self.q_ref
+            return FAULT_LIMIT
+        try:  # holding a joint at its limit: from the command q_ref, which the servo tracks
+            dq = ctrl.step(t, s, q_limit=self.q_ref)
         except (np.linalg.LinAlgError, FloatingPointError):
             return FAULT_PLANNER
         self.ws_tick = tick
-        tm = self.timing
-        if self.cycle > 0:  # q_ref += dq_ref dt; ddq_ref = (dq - dq_ref) / dt
-            dt = tm.control_dt
-            np.multiply(self.dq_ref, dt, out=self._tmp)
-            self.q_ref += self._tmp
+        if self.cycle > 0:  # ddq_ref = (dq - dq_ref) / dt
             np.subtract(dq, self.dq_ref, out=self.ddq_ref)
-            self.ddq_ref /= dt
+            self.ddq_ref /= tm.control_dt
         self.dq_ref[:] = dq
         ct = self.ct
         if ct.fast:  # C++: into tau_ff, with its all-finite check
@@ -364,4 +405,4 @@ class JointTask:
 
 
 __all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "log_columns",
-           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT"]
+           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT", "fault_detail"]
