@@ -343,7 +343,12 @@ def test_gains_validated() -> None:
 def test_servo_defaults_and_limits() -> None:
     robot = ROBOTS["zhou2017"]
     sv = JointServo.for_robot(robot)
-    assert np.all(sv.kp == DEFAULT_KP) and np.all(sv.kd == DEFAULT_KD)
+    from spacearm.gains import design_servo_gains
+
+    d = design_servo_gains(robot, 1e-3, DEFAULT_LAG_S)  # the robot's own, not absolute gains
+    np.testing.assert_array_equal(sv.kp, d.kp)
+    np.testing.assert_array_equal(sv.kd, d.kd)
+    assert JointServo(robot.n).kp[0] == DEFAULT_KP and JointServo(robot.n).kd[0] == DEFAULT_KD
     assert sv.lag_s == DEFAULT_LAG_S == 0.002 and sv.dt == 1e-3
     np.testing.assert_array_equal(sv.torque_limit, robot.effort_limits)
     n = robot.n
@@ -377,17 +382,20 @@ def test_servo_lag_step_response() -> None:
 
 def test_servo_closed_loop_holds_setpoint() -> None:
     """Default servo gains alone on the free-floating zhou2017 arm: from 0.05 rad off, the
-    joints settle on the setpoint and stay there while the base floats."""
+    joints settle on the setpoint and stay there while the base floats. (The robot-derived
+    gains are sized for the lightest inertia each joint sees over the workspace, so at q0,
+    where joint 3 carries the whole arm, the slowest mode's time constant is about 1.3 s:
+    the computed torque, not the servo alone, tracks the plan.)"""
     robot = ROBOTS["zhou2017"]
     dyn = FreeFloatingDynamics(robot)
     dyn.set_state(robot.state())
     sv = JointServo.for_robot(robot)
     q_cmd = np.array(robot.q0) + 0.05
     z = np.zeros(robot.n)
-    for k in range(8000):
+    for k in range(14000):
         tau = sv.step(dyn.q_pin[7:], dyn.v_pin[6:], q_cmd, z, z)
         dyn.advance(tau)
-        if k >= 6000:
+        if k >= 12000:
             assert np.max(np.abs(dyn.q_pin[7:] - q_cmd)) < 1e-4
     assert np.max(np.abs(dyn.v_pin[6:])) < 1e-3
     assert np.all(np.abs(tau) <= sv.torque_limit)

@@ -58,7 +58,8 @@ def regular_workspaces(robot: SpaceRobot, seed: int, count: int, *, min_ratio: f
                        min_sv_JMP: float = 0.0):
     """``count`` snapshots of the workspace at random states well away from dynamic
     singularities (smallest/largest singular value of I_M and of J_M above ``min_ratio``)
-    and with the smallest singular value of J_M P above ``min_sv_JMP`` (m)."""
+    and with the smallest singular value of J_M P above ``min_sv_JMP`` times the largest of
+    J_M (CTP's damping threshold is relative to it)."""
     rng = np.random.default_rng(seed)
     ws = robot.workspace()
     out = []
@@ -69,7 +70,7 @@ def regular_workspaces(robot: SpaceRobot, seed: int, count: int, *, min_ratio: f
         _, _, Vt = np.linalg.svd(ws.I_M)
         P = np.eye(robot.n) - Vt[:3].T @ Vt[:3]
         sJP = np.linalg.svd(ws.J_M @ P, compute_uv=False)
-        if sI[-1] < min_ratio * sI[0] or sJ[-1] < min_ratio * sJ[0] or sJP[-1] < min_sv_JMP:
+        if sI[-1] < min_ratio * sI[0] or sJ[-1] < min_ratio * sJ[0] or sJP[-1] < min_sv_JMP * sJ[0]:
             continue
         out.append(snapshot(ws))
         if len(out) == count:
@@ -145,10 +146,22 @@ def example_runs(tmp_path_factory):
 @pytest.mark.parametrize("alg", ALGORITHMS)
 @pytest.mark.parametrize("ex", EXAMPLES)
 def test_every_planner_completes_every_example_within_the_rate_limit(example_runs, ex, alg):
+    """Every run completes inside the joint limits, or stops where a joint reaches one: RNS
+    and EJ at their algorithmic singularities in examples 1-2 spin joint 7 to the robot's
+    assumed +-270 deg (robot.on_joint_limit = "stop", issue 10.2)."""
     res, log = example_runs[ex, alg]
-    assert res.status == "completed", res.reason
-    assert log.meta["algorithm"] == alg and log.meta["status"] == "completed"
-    assert len(log) == 1001  # 10 s at 0.01 s, both ends logged
+    lo, hi = -4.7124, 4.7124
+    if res.status == "failed":
+        assert alg in ("rns", "ej") and ex != "paper-example3", res.reason
+        assert "joint limit: joint 7 'joint7'" in res.reason and "upper limit" in res.reason
+        assert log.meta["status"] == "failed" and 1 < len(log) < 1001
+        assert log.q[-1, 6] > hi and np.all(log.q[:-1] <= hi + 1e-4)  # stopped on the row
+    else:
+        assert res.status == "completed", res.reason
+        assert log.meta["status"] == "completed"
+        assert len(log) == 1001  # 10 s at 0.01 s, both ends logged
+        assert np.all((log.q >= lo) & (log.q <= hi + 1e-4))
+    assert log.meta["algorithm"] == alg
     assert np.all(np.isfinite(log.data)), "NaN or inf in the run log"
     peak = float(np.max(np.abs(log.dq)))
     assert math.isfinite(res.summary["peak_joint_rate_rad_s"])
@@ -339,6 +352,7 @@ def _compatible_workspaces():
     out = []
     for i, (_, robot) in enumerate(ROBOTS):
         # CTP's damping is off when the smallest singular value of J_M P exceeds ctp_epsilon
+        # times the largest of J_M
         for ws in regular_workspaces(robot, 50 + i, 3, min_sv_JMP=1.2 * PINV.ctp_epsilon):
             out.append((robot.n, ws))
     return out

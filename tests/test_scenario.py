@@ -138,7 +138,11 @@ def test_defaults_are_the_papers(tmp_path):
     assert s.kp == (400.0,) * 7 and s.kd == (40.0,) * 7
     assert s.base_force_N == (0.0, 0.0, 0.0) and s.base_torque_Nm == (0.0, 0.0, 0.0)
     assert (v.rate_hz, v.lag_s) == (1000.0, 0.002)
-    assert v.kp == (2000.0,) * 7 and v.kd == (100.0,) * 7
+    from spacearm.gains import design_servo_gains
+
+    d = design_servo_gains(sc.build_robot(), 1e-3, 0.002)  # derived from the robot
+    assert v.kp == d.kp and v.kd == d.kd and v.gains == "robot"
+    assert v.bandwidth_rad_s == d.bandwidth_rad_s and v.damping_ratio == 1.0
     assert v.torque_limit_Nm == urdf_robot.effort_limits  # the URDF's effort limits
     d = sc.to_dict()
     json.dumps(d, allow_nan=False)

@@ -116,6 +116,8 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     s = res.summary
     if dynamic:
         tail = (f", peak torque {s['peak_joint_torque_Nm']:.2f} N m, {res.rows} rows")
+        if s.get("servo_saturated_rows"):
+            tail += f", servo saturated in {s['servo_saturated_rows']} rows"
     else:
         tail = f", singularity {s['singularity']}"
         if s["rate_limit_engaged_cycles"]:
@@ -127,7 +129,10 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
         + f"; final attitude error {s['final_attitude_error_deg']:.4f} deg"
         f" (max {s['max_attitude_error_deg']:.4f}), final ee error "
         f"{s['final_ee_error_mm']:.2f} mm (max {s['max_ee_error_mm']:.2f}), peak joint rate "
-        f"{s['peak_joint_rate_rad_s']:.3f} rad/s{tail} -> {args.out}"
+        f"{s['peak_joint_rate_rad_s']:.3f} rad/s{tail}"
+        + (f", joint limit held in {s['joint_limit_cycles']} cycles"
+           if s.get("joint_limit_cycles") else "")
+        + f" -> {args.out}"
     )
     return 0 if res.status == "completed" else 1
 

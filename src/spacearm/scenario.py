@@ -173,15 +173,23 @@ class SimulationSpec:
 
 @dataclass(frozen=True)
 class ServoSpec:
-    """``[servo]``: the joint controller. ``kp`` (N m/rad), ``kd`` (N m s/rad) per joint;
-    ``torque_limit_Nm`` per joint (URDF value 1e10 = unlimited); ``lag_s``: first-order
-    actuator lag time constant (0 = none)."""
+    """``[servo]``: the joint controller. ``kp`` (N m/rad), ``kd`` (N m s/rad) per joint, by
+    default derived from the robot (:mod:`spacearm.gains`: bandwidth ``bandwidth_rad_s``,
+    damping ratio ``damping_ratio``, scaled by the joint-space inertia); ``gains``: "robot"
+    (both derived), "scenario" (both given) or "mixed"; ``design_inertia_kg_m2`` and
+    ``coupling``: what the derivation used; ``torque_limit_Nm`` per joint (URDF value 1e10 =
+    unlimited); ``lag_s``: first-order actuator lag time constant (0 = none)."""
 
     rate_hz: float = 1000.0
     kp: tuple[float, ...] = ()
     kd: tuple[float, ...] = ()
     torque_limit_Nm: tuple[float, ...] = ()
     lag_s: float = 0.002
+    bandwidth_rad_s: float = 0.0
+    damping_ratio: float = 1.0
+    gains: str = "robot"
+    design_inertia_kg_m2: tuple[float, ...] = ()
+    coupling: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -325,7 +333,8 @@ _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", 
                  "k_ee", "k_att", "dt_s")
 _SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
              "base_force_N", "base_torque_Nm")
-_SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
+_SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s", "bandwidth_rad_s",
+               "damping_ratio")
 
 
 def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
@@ -520,16 +529,33 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
 
 
 def _parse_servo(t: _Table, n: int, robot: SpaceRobot) -> ServoSpec:
+    from .gains import DEFAULT_DAMPING_RATIO, design_servo_gains
+
     if t.get("torque_limit_Nm") is None:
         torque = tuple(robot.effort_limits)
     else:
         torque = t.per_joint("torque_limit_Nm", n, "N m", positive=True)
+    rate = t.number("rate_hz", 1000.0, "Hz", minimum=0.0, strict=True)
+    lag = t.number("lag_s", 0.002, "s", minimum=0.0)
+    bw = t.get("bandwidth_rad_s")
+    bw = None if bw is None else t.number("bandwidth_rad_s", 0.0, "rad/s", minimum=0.0,
+                                          strict=True)
+    zeta = t.number("damping_ratio", DEFAULT_DAMPING_RATIO, minimum=0.0, strict=True)
+    design = design_servo_gains(robot, 1.0 / rate, lag, bandwidth_rad_s=bw, damping_ratio=zeta)
+    given = [k for k in ("kp", "kd") if t.get(k) is not None]
+    kp = t.per_joint("kp", n, "N m/rad") if "kp" in given else design.kp
+    kd = t.per_joint("kd", n, "N m s/rad") if "kd" in given else design.kd
     return ServoSpec(
-        rate_hz=t.number("rate_hz", 1000.0, "Hz", minimum=0.0, strict=True),
-        kp=t.per_joint("kp", n, "N m/rad", default=2000.0),
-        kd=t.per_joint("kd", n, "N m s/rad", default=100.0),
+        rate_hz=rate,
+        kp=kp,
+        kd=kd,
         torque_limit_Nm=torque,
-        lag_s=t.number("lag_s", 0.002, "s", minimum=0.0),
+        lag_s=lag,
+        bandwidth_rad_s=design.bandwidth_rad_s,
+        damping_ratio=zeta,
+        gains={0: "robot", 1: "mixed", 2: "scenario"}[len(given)],
+        design_inertia_kg_m2=design.inertia_kg_m2,
+        coupling=design.coupling,
     )
 
 

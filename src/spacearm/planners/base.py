@@ -41,7 +41,8 @@ class PlannerParams:
     ``inverse`` is the robust inverse for ``I_M`` (sigma0_I) and, with ``sigma0_J``, for the
     end-effector blocks; ``lambda_b``/``lambda_x`` weight EJ's rows (eq. 18); ``rank_tol`` is
     the relative threshold of the singularity flags; ``ctp_lambda_max``/``ctp_epsilon`` set the
-    variable damping of our planner's projected inverse.
+    variable damping of our planner's projected inverse, relative to the largest singular
+    value of ``J_M`` (dimensionless; :mod:`spacearm.planners.ctp`).
     """
 
     inverse: str = "svf"
@@ -54,8 +55,8 @@ class PlannerParams:
     lambda_b: float = 1.0
     lambda_x: float = 1.0
     rank_tol: float = 1e-3
-    ctp_lambda_max: float = 0.1
-    ctp_epsilon: float = 0.1
+    ctp_lambda_max: float = 0.02
+    ctp_epsilon: float = 0.02
 
     def spec_I(self) -> InverseSpec:
         return InverseSpec(self.inverse, sigma0=self.sigma0, nu=self.nu, damping=self.damping,

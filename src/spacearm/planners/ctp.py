@@ -8,8 +8,13 @@ of ``I_M``, not the filtered ``I - I_M^# I_M``):
 ``dq_tp = I_M^# b + P J_M^# x_C``  (TP-RNS with the exact projector; ``b = L0 - I_S w_b``),
 ``dq = dq_tp + (J_M P)^#_dls (x_C - J_M dq_tp)``,
 
-where ``(J_M P)^#_dls`` is damped least squares with variable damping (the damping rises only
-as the smallest singular value of ``J_M P`` falls below ``ctp_epsilon``). Both added terms lie
+where ``(J_M P)^#_dls`` is damped least squares with variable damping: the damping rises only
+as the smallest singular value of ``J_M P`` falls below ``ctp_epsilon * s_max(J_M)``, up to
+``ctp_lambda_max * s_max(J_M)`` (both relative to the arm's own scale, the largest singular
+value of ``J_M`` at the state: an absolute threshold in metres damped real arms, whose
+``J_M P`` has singular values of a few centimetres, all the time; issue 10.4). It is computed
+as the damped inverse of ``J_M P / s_max(J_M)`` with the relative parameters, divided by
+``s_max(J_M)``. Both added terms lie
 in the range of ``P``, so the end-effector task never disturbs the base task:
 ``R1 = -(I - I_M I_M^#) b`` exactly (ERRATA 17). Away from algorithmic singularities the
 correction is undamped and ``dq`` is the exact classical task-priority solution (= RNS = EJ for
@@ -47,5 +52,6 @@ class CTP(Planner):
         P = self._eye - Vt[:r].T @ Vt[:r]
         x_C = x_dot - x0_dot - ws.J_S @ w_b
         dq = X_I @ (L0 - ws.I_S @ w_b) + P @ (X_J @ x_C)
-        X_JP, e3 = self.inv_JP(ws.J_M @ P)
-        return dq + X_JP @ (x_C - ws.J_M @ dq), e1 or e2 or e3
+        c = max(float(self.inv_J.singular_values[0]), 1e-300)  # s_max(J_M), m
+        X_JP, e3 = self.inv_JP((ws.J_M @ P) / c)
+        return dq + (X_JP @ (x_C - ws.J_M @ dq)) / c, e1 or e2 or e3

@@ -35,10 +35,21 @@ class DynamicRun:
     rows: int
 
 
-class DynamicSummary:
-    """Final/max task errors, peak rates and torques from the rows of a dynamic run."""
+#: a joint whose servo torque turns back (the sign of its row-to-row change flips) in more than
+#: this fraction of the rows, by more than :data:`CHATTER_STEP` of its limit, chatters: a
+#: smooth torque turns back only at its extrema, a torque held over control cycles once per
+#: cycle (1/10 of the rows at 1 kHz and 100 Hz), an unstable servo at nearly every row
+CHATTER_FRACTION = 0.3
+#: the smallest torque change (fraction of the joint's torque limit, at most 1e4 N m) counted
+CHATTER_STEP = 1e-4
 
-    def __init__(self, n: int) -> None:
+
+class DynamicSummary:
+    """Final/max task errors, peak rates and torques from the rows of a dynamic run; servo
+    saturation (rows with a torque at its limit) and chatter (:data:`CHATTER_FRACTION`)."""
+
+    def __init__(self, n: int, torque_limit: np.ndarray | None = None,
+                 joint_names: tuple[str, ...] | None = None) -> None:
         cols = log_columns(n)
         self.i_att = cols.index("att_err_deg")
         self.i_ee = cols.index("ee_err_mm")
@@ -52,11 +63,28 @@ class DynamicSummary:
         self.limited = 0
         self.sing: set[int] = set()
         self.rows = 0
+        lim = np.full(n, np.inf) if torque_limit is None else np.asarray(torque_limit, float)
+        self.tau_limit = lim
+        self.chatter_step = CHATTER_STEP * np.minimum(lim, 1e4)
+        self.names = joint_names or tuple(f"joint{k + 1}" for k in range(n))
+        self.saturated = 0
+        self.turns = np.zeros(n, dtype=np.int64)
+        self.turn_amp = np.zeros(n)
+        self._tail = np.zeros((0, n))  # the last two torque rows of the previous batch
 
     def update(self, rows: np.ndarray) -> None:
         if len(rows) == 0:
             return
         n = self.n
+        tau = rows[:, self.i_tau : self.i_tau + n]
+        self.saturated += int(np.sum(np.any(np.abs(tau) >= self.tau_limit * (1 - 1e-9), axis=1)))
+        seq = np.vstack([self._tail, tau])
+        if len(seq) >= 3:
+            d = np.diff(seq, axis=0)
+            turn = (d[1:] * d[:-1] < 0) & (np.abs(d[1:]) > self.chatter_step)
+            self.turns += turn.sum(axis=0)
+            self.turn_amp = np.maximum(self.turn_amp, np.max(np.abs(d[1:]) * turn, axis=0))
+        self._tail = seq[-2:]
         self.max_att = max(self.max_att, float(rows[:, self.i_att].max()))
         self.max_ee = max(self.max_ee, float(rows[:, self.i_ee].max()))
         self.final_att = float(rows[-1, self.i_att])
@@ -68,6 +96,25 @@ class DynamicSummary:
         self.sing.update(int(v) for v in np.unique(rows[:, self.i_sing]) if v)
         self.rows += len(rows)
 
+    def chatter(self) -> list[str]:
+        """The joints whose servo torque chatters (:data:`CHATTER_FRACTION`)."""
+        if self.rows < 3:
+            return []
+        frac = self.turns / (self.rows - 2)
+        return [self.names[k] for k in range(self.n) if frac[k] > CHATTER_FRACTION]
+
+    def chatter_reason(self) -> str:
+        joints = self.chatter()
+        if not joints:
+            return ""
+        frac = self.turns / max(self.rows - 2, 1)
+        k = self.names.index(joints[0])
+        return (f"servo chatter on joint {k + 1} '{joints[0]}'"
+                + (f" and {len(joints) - 1} more" if len(joints) > 1 else "")
+                + f" (its torque turns back in {100 * frac[k]:.0f}% of the rows, by up to "
+                f"{self.turn_amp[k]:.3g} N m): the servo gains are too high for the arm "
+                "(remove servo.kp/kd for the robot's own, docs/scenario.md)")
+
     def summary(self) -> dict[str, Any]:
         names = {1: "dynamic", 2: "algorithmic"}
         return {
@@ -78,6 +125,8 @@ class DynamicSummary:
             "peak_joint_rate_rad_s": self.peak,
             "peak_joint_torque_Nm": self.peak_tau,
             "rate_limit_engaged_rows": self.limited,
+            "servo_saturated_rows": self.saturated,
+            "servo_chatter_joints": self.chatter(),
             "singularity": "+".join(names[k] for k in sorted(self.sing)) or "none",
             "rows": self.rows,
             # the peaks are over the logged rows; between control cycles only --log-every-step
@@ -212,7 +261,14 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                   "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
                   "log_every_step": log_every_step},
         )
-    summ = DynamicSummary(n)
+    lim = np.array(scenario.servo.torque_limit_Nm, dtype=float)
+    lim[lim <= 0.0] = np.inf
+    summ = DynamicSummary(n, lim, robot.joint_names)
+    from ..gains import servo_instability
+
+    sv = scenario.servo
+    unstable = servo_instability(robot, np.array(sv.kp), np.array(sv.kd), timing.servo_dt,
+                                 sv.lag_s)
     head = 0
     status, reason = "completed", ""
 
@@ -248,6 +304,9 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
             if fault == FAULT_RATE:  # the faulting state is not a logged row: its rate counts
                 dq = np.asarray(bus.x)[13 + n : 13 + 2 * n]
                 summ.peak = max(summ.peak, float(np.max(np.abs(dq))))
+        elif unstable or summ.chatter():  # never a false success: a chattering servo fails
+            status = "failed"
+            reason = "servo chatter: " + unstable if unstable else summ.chatter_reason()
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user"
         raise

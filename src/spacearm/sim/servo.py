@@ -11,8 +11,11 @@ at the end of the period, which the dynamics then holds over the next step; a co
 combination of clipped commands, it never exceeds the limit. The servo's whole state is the
 lagged torque ``tau`` (n, N m), a small preallocated array.
 
-Defaults: ``kp = 2000 N m/rad``, ``kd = 100 N m s/rad``, ``lag_s = 0.002 s``, ``dt = 1 ms``;
-``torque_limit`` is required here, :meth:`JointServo.for_robot` takes the URDF effort limits.
+Gains: :meth:`JointServo.for_robot` (and every scenario run) derives them from the robot,
+a bandwidth and damping ratio scaled by its joint-space inertia (:mod:`spacearm.gains`).
+A bare ``JointServo(n)`` has the placeholders ``kp = 2000 N m/rad``, ``kd = 100 N m s/rad``
+(for tests of the servo arithmetic; no arm's numbers), ``lag_s = 0.002 s``, ``dt = 1 ms``;
+:meth:`JointServo.for_robot` takes the URDF effort limits as ``torque_limit``.
 """
 
 from __future__ import annotations
@@ -73,8 +76,17 @@ class JointServo:
 
     @classmethod
     def for_robot(cls, robot: SpaceRobot, **kwargs: float | np.ndarray) -> JointServo:
-        """A servo for ``robot``; ``torque_limit`` defaults to its URDF effort limits (a limit
-        of 0, i.e. none given, means unlimited)."""
+        """A servo for ``robot``; ``kp``/``kd`` default to the gains derived from it
+        (:func:`spacearm.gains.design_servo_gains` for ``dt`` and ``lag_s``),
+        ``torque_limit`` to its URDF effort limits (a limit of 0, i.e. none given, means
+        unlimited)."""
+        if "kp" not in kwargs or "kd" not in kwargs:
+            from ..gains import design_servo_gains
+
+            d = design_servo_gains(robot, float(kwargs.get("dt", 1e-3)),  # type: ignore[arg-type]
+                                   float(kwargs.get("lag_s", DEFAULT_LAG_S)))  # type: ignore
+            kwargs.setdefault("kp", np.array(d.kp))
+            kwargs.setdefault("kd", np.array(d.kd))
         if "torque_limit" not in kwargs:
             lim = np.array(robot.effort_limits, dtype=float)
             lim[lim <= 0.0] = math.inf
