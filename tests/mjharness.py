@@ -91,10 +91,11 @@ def _with_compiler_block(urdf_text: str) -> str:
     return text[: m.end()] + "\n  " + _COMPILER_BLOCK + text[m.end():]
 
 
-def mujoco_model_from_urdf(urdf_text: str) -> mujoco.MjModel:
+def mujoco_model_from_urdf(urdf_text: str, base: str = BASE_BODY) -> mujoco.MjModel:
     """Compile a URDF into a free-floating, zero-gravity, constraint-free MuJoCo model.
 
-    The root link ``base_link`` gets a free joint (at its frame origin); inertias are taken
+    The root link ``base`` (default ``base_link``) gets a free joint (at its frame origin);
+    inertias are taken
     verbatim from the URDF (no fusing, no inertia from geometry, no balancing or bounds).
     Joint names/order/axes are checked against the URDF's.
     """
@@ -108,9 +109,10 @@ def mujoco_model_from_urdf(urdf_text: str) -> mujoco.MjModel:
     c.boundinertia = 0.0
     c.alignfree = False
 
-    base = spec.body(BASE_BODY)
+    root = base
+    base = spec.body(root)
     if base is None or base.parent.name != "world":
-        raise ValueError(f"URDF root link must be {BASE_BODY!r}")
+        raise ValueError(f"URDF root link must be {root!r}")
     if any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in spec.joints):
         raise ValueError("URDF already has a free joint")
     fj = base.add_freejoint()
@@ -165,7 +167,8 @@ def _check_model(model: mujoco.MjModel, urdf_text: str) -> None:
 
 
 def base_body_id(model: mujoco.MjModel) -> int:
-    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
+    """The body of the free joint (joint 0)."""
+    return int(model.jnt_bodyid[0])
 
 
 def hinge_joint_ids(model: mujoco.MjModel) -> np.ndarray:

@@ -106,7 +106,8 @@ def test_blow_up_stops_at_the_same_tick(tmp_path, bound):
     out = _both(load_scenario(p), tmp_path)
     _assert_same(out)
     r = out[True][0]
-    assert r.status == "failed" and "dynamics task: joint " in r.reason and "beyond the bound" in r.reason
+    assert r.status == "failed" and "dynamics task: joint " in r.reason
+    assert "beyond the bound" in r.reason
     assert 1 < r.rows < 401
 
 

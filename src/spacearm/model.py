@@ -317,8 +317,12 @@ class SpaceRobot:
     def limit_violation(self, q: Any, tol: float = 0.0) -> str:
         """'' when every angle of ``q`` (rad) is inside the URDF limits (widened by ``tol``),
         else one phrase naming the first joint outside."""
-        return joint_outside(np.asarray(q, dtype=float), np.array(self.lower_limits) - tol,
-                             np.array(self.upper_limits) + tol, self.joint_names)
+        q = np.asarray(q, dtype=float)
+        lo, hi = np.array(self.lower_limits), np.array(self.upper_limits)
+        if not joint_outside(q, lo - tol, hi + tol, self.joint_names):
+            return ""
+        far = (q < lo - tol) | (q > hi + tol)  # name a joint beyond the tolerance
+        return joint_outside(np.where(far, q, np.clip(q, lo, hi)), lo, hi, self.joint_names)
 
     # -- immutability and pickling ------------------------------------------------------------
     def __setattr__(self, key: str, value: Any) -> None:

@@ -34,11 +34,29 @@ def open_run_log(out_csv: str | Path, robot: SpaceRobot, scenario: Scenario, *,
     out_csv = Path(out_csv)
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     extras = list(STANDARD_EXTRAS) + (dynamic_columns(robot.n) if dynamic else [])
+    meta = {**meta, "robot": robot_meta(robot)}
     return RunLogWriter(
         out_csv, robot.n, extras, robot_urdf_text=robot.urdf_text, base_link=robot.base_link,
         ee_link=robot.ee_link, ee_offset=robot.ee_offset, joints=robot.joint_names,
         algorithm=scenario.planner.algorithm, scenario=scenario.to_dict(), meta=meta,
     )
+
+
+def robot_meta(robot: SpaceRobot) -> dict[str, Any]:
+    """The sidecar's ``robot``: the loader's notes (what was read as massless, locked, ...),
+    the URDF joint limits (rad) and the declared joint damping/friction with whether the
+    forward dynamics model them (they do not)."""
+    return {
+        "name": robot.name,
+        "notes": list(robot.notes),
+        "lower_limits_rad": list(robot.lower_limits),
+        "upper_limits_rad": list(robot.upper_limits),
+        "joint_dynamics": {
+            "modelled": False,
+            "declared": {j: {"damping_N_m_s_per_rad": d, "friction_N_m": f}
+                         for j, (d, f) in robot.joint_dynamics.items()},
+        },
+    }
 
 
 def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController:

@@ -36,6 +36,14 @@ MAX_JOINT_RATE = DEFAULT_MAX_JOINT_RATE
 HOLD_TOLERANCE_RAD = 1e-3
 
 
+def limit_policy(stop: bool) -> str:
+    """How a joint-limit failure came about, for the run's reason."""
+    if stop:
+        return 'robot.on_joint_limit = "stop"'
+    return (f'robot.on_joint_limit = "hold": a held joint may overshoot by at most '
+            f"{HOLD_TOLERANCE_RAD:g} rad")
+
+
 def rk4_zero_momentum(ws, state: State, dq: np.ndarray, dt: float) -> None:
     """Advance ``state``'s pose by ``dt`` with the joint rates ``dq`` held (zero-order hold),
     the base twist from zero momentum at every RK4 stage (eq. 6; world frame)."""
@@ -121,7 +129,7 @@ def run_kinematic(
     robot = ctrl.robot
     names = robot.joint_names
     tol = 0.0 if stop_at_limit else HOLD_TOLERANCE_RAD
-    policy = 'robot.on_joint_limit = "stop"' if stop_at_limit else "held, beyond the tolerance"
+    policy = limit_policy(stop_at_limit)
     ctrl.reset(state)
     steps = int(round(total_time / dt))
     for k in range(steps + 1):

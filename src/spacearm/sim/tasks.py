@@ -61,15 +61,14 @@ def fault_detail(fault: int, bus: Bus, robot: SpaceRobot, scenario: Scenario) ->
                 f"bound simulation.max_joint_rate_rad_s = "
                 f"{scenario.simulation.max_joint_rate_rad_s:g}")
     if fault == FAULT_LIMIT:
-        from .kinematic import HOLD_TOLERANCE_RAD
+        from .kinematic import HOLD_TOLERANCE_RAD, limit_policy
 
         stop = scenario.robot.on_joint_limit == "stop"
         tol = 0.0 if stop else HOLD_TOLERANCE_RAD
         what = robot.limit_violation(x[7 : 7 + n], tol)
         if not what:
             what = "command: " + robot.limit_violation(np.asarray(bus.q_ref), tol)
-        policy = 'robot.on_joint_limit = "stop"' if stop else "held, beyond the tolerance"
-        return f"joint limit: {what} ({policy})"
+        return f"joint limit: {what} ({limit_policy(stop)})"
     return text
 TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
 
