@@ -32,6 +32,10 @@ install: $(STAMP) $(PINFAST)
 
 demo: $(STAMP) $(PINFAST)
 	$(VENV)/bin/spacearm reproduce --out results
+	$(VENV)/bin/spacearm simulate scenarios/panda-on-satellite.toml --dynamic \
+	  --out results/panda-on-satellite/dynamic.csv
+	$(VENV)/bin/spacearm simulate scenarios/panda-on-satellite-reactionless.toml --dynamic \
+	  --out results/panda-on-satellite-reactionless/dynamic.csv
 
 test: $(TSTAMP) $(PINFAST)
 	$(VPY) -m pytest

@@ -382,3 +382,20 @@ def test_the_documented_example_loads(tmp_path):
     block = doc.split("```toml\n", 1)[1].split("```", 1)[0]
     sc = load_scenario(write(tmp_path, block))
     assert sc.planner.algorithm == "tprns" and sc.task.ee_displacement_m[1] == pytest.approx(0.105)
+
+
+def test_documented_planner_defaults_are_the_codes():
+    """docs/scenario.md's [planner] table and PlannerParams say the same defaults (one source:
+    the docs once said 0.02 for CTP's damping while the code used 0.1)."""
+    import dataclasses
+    import re
+
+    from spacearm.planners.base import PlannerParams
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
+    defaults = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
+    for key in ("ctp_lambda_max", "ctp_epsilon", "sigma0", "nu", "damping", "lambda_max",
+                "epsilon", "rank_tol"):
+        m = re.search(rf"^\| `{key}` \|[^|]*\|[^|]*\| ([^|]+) \|", doc, re.M)
+        assert m, key
+        assert float(m.group(1)) == defaults[key], key
