@@ -45,7 +45,9 @@ def runs(tmp_path_factory):
             path = write_random_scenario(out, int(seed), int(n))
         else:
             path = SCENARIOS / f"{case}.toml"
-        scenario = load_scenario(path)
+        # RNS and EJ reach joint 7's +-270 deg at their singularity: held there, the logs
+        # still cross it (and momentum conservation must hold with a joint held)
+        scenario = load_scenario(path, {"robot.on_joint_limit": "hold"})
         robot = scenario.build_robot()
         for alg in ALGORITHMS:
             res = plan_scenario(scenario, out / case / f"{alg}.csv", algorithm=alg, robot=robot)

@@ -55,7 +55,7 @@ class PlannerParams:
     lambda_b: float = 1.0
     lambda_x: float = 1.0
     rank_tol: float = 1e-3
-    ctp_lambda_max: float = 0.02
+    ctp_lambda_max: float = 0.1
     ctp_epsilon: float = 0.02
 
     def spec_I(self) -> InverseSpec:

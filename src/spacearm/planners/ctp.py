@@ -11,8 +11,10 @@ of ``I_M``, not the filtered ``I - I_M^# I_M``):
 where ``(J_M P)^#_dls`` is damped least squares with variable damping: the damping rises only
 as the smallest singular value of ``J_M P`` falls below ``ctp_epsilon * s_max(J_M)``, up to
 ``ctp_lambda_max * s_max(J_M)`` (both relative to the arm's own scale, the largest singular
-value of ``J_M`` at the state: an absolute threshold in metres damped real arms, whose
-``J_M P`` has singular values of a few centimetres, all the time; issue 10.4). It is computed
+value of ``J_M`` at the state: an absolute 0.1 m damped real arms, whose
+``J_M P`` has singular values of a few centimetres, all the time; issue 10.4; the
+maximum 0.1 keeps the paper examples on zhou2017 clear of the algorithmic singularity, which
+0.02 did not). It is computed
 as the damped inverse of ``J_M P / s_max(J_M)`` with the relative parameters, divided by
 ``s_max(J_M)``. Both added terms lie
 in the range of ``P``, so the end-effector task never disturbs the base task:
