@@ -31,7 +31,7 @@ from spacearm.urdf import resolve_package_uri
 ROOT = Path(__file__).resolve().parents[1]
 PANDA_SCENARIO = ROOT / "scenarios" / "panda-on-satellite.toml"
 ERD = "package://example-robot-data/robots/"
-SPART = "package://SPARTpy/urdf/floating_7dof_manipulator.urdf"
+SPART_URI = "package://SPARTpy/urdf/floating_7dof_manipulator.urdf"
 
 # name: (URDF, extra robot-info arguments, dof, ee link, a note that must be there)
 ARMS = {
@@ -48,7 +48,7 @@ ARMS = {
                "left_gripper", "joint 'right_s0' (revolute) is off the arm's chain"),
     "xarm7": (ERD + "xarm_description/urdf/xarm7.urdf", [], 7, "link_eef",
               "damping/friction ignored"),
-    "spart": (SPART, [], 7, "Link_EE", "no <limit>, read as unlimited"),
+    "spart": (SPART_URI, [], 7, "Link_EE", "no <limit>, read as unlimited"),
 }
 
 
@@ -80,7 +80,7 @@ def test_robot_info_loads_the_arm_as_shipped(name, capsys):
 def test_package_uris_resolve_to_the_installed_files():
     p = resolve_package_uri(ARMS["panda"][0])
     assert p.is_file() and p.name == "panda.urdf" and "example-robot-data" in str(p)
-    assert resolve_package_uri(SPART).is_file()
+    assert resolve_package_uri(SPART_URI).is_file()
     with pytest.raises(InputError, match="package 'no-such-pkg' not found"):
         resolve_package_uri("package://no-such-pkg/robot.urdf")
     with pytest.raises(InputError, match="has no file"):
@@ -351,3 +351,30 @@ def test_the_reloaded_urdf_text_is_plain_urdf(panda_sat):
     assert types["panda_finger_joint1"] == "fixed" and types["panda_joint4"] == "revolute"
     again = SpaceRobot(panda_sat.urdf_text, ee_link="panda_hand_tcp", q0=panda_sat.q0)
     assert again.n == 7 and again.total_mass == pytest.approx(panda_sat.total_mass)
+
+
+def test_spart_robot_dynamics_agree_with_spart():
+    """SPART's own forward dynamics (SPARTpy, its C code) on its floating 7-DOF robot: from
+    rest, joint torques give the same joint and base angular accelerations as spacearm's
+    (base at the origin, identity attitude, so SPART's body and inertial axes coincide)."""
+    from SPARTpy import SPART
+
+    from spacearm.sim.dynamics import FreeFloatingDynamics
+
+    sp = SPART(str(resolve_package_uri(SPART_URI)))
+    robot = load("spart")
+    dyn = FreeFloatingDynamics(robot)
+    n = sp.robot.n_links_joints
+    rng = np.random.default_rng(0)
+    R0, r0, u0, um = np.eye(3), np.zeros(3), np.zeros(6), np.zeros(7)
+    for _ in range(3):
+        q, tau = rng.uniform(-1.0, 1.0, 7), rng.standard_normal(7)
+        _, RL, _, rL, e, g = sp.kinematics(R0, r0, q)
+        Bij, Bi0, P0, pm = sp.diff_kinematics(R0, r0, rL, e, g)
+        t0, tL = sp.velocities(Bij, Bi0, P0, pm, u0, um)
+        I0, Im = sp.i_i(R0, RL)
+        u0dot, umdot = sp.forward_dynamics(np.zeros(6), tau, np.zeros(6), np.zeros((6, n)), t0,
+                                           tL, P0, pm, I0, Im, Bij, Bi0, u0, um)[:2]
+        _, alpha, ddq = dyn.accelerations(robot.state(q), tau)
+        np.testing.assert_allclose(umdot, ddq, rtol=1e-10, atol=1e-12 * np.abs(ddq).max())
+        np.testing.assert_allclose(u0dot[:3], alpha, rtol=1e-9, atol=1e-12)

@@ -505,6 +505,13 @@ def run_rt(
             except Exception:
                 break
             stats[kind] = out
+        if status == "completed":  # never a false success: an unstable servo chattered
+            from ..gains import servo_instability
+
+            why = servo_instability(robot, np.array(scen.servo.kp), np.array(scen.servo.kd),
+                                    1.0 / scen.servo.rate_hz, scen.servo.lag_s)
+            if why:
+                status, reason = "failed", "servo chatter: " + why
         misses = int(bus.control[MISSES])
         cycles = int(bus.control[PERIODS]) if not cfg.lockstep else \
             -(-int(bus.control[TICKS]) // per_period)
