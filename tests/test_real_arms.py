@@ -378,3 +378,25 @@ def test_spart_robot_dynamics_agree_with_spart():
         _, alpha, ddq = dyn.accelerations(robot.state(q), tau)
         np.testing.assert_allclose(umdot, ddq, rtol=1e-10, atol=1e-12 * np.abs(ddq).max())
         np.testing.assert_allclose(u0dot[:3], alpha, rtol=1e-9, atol=1e-12)
+
+
+def test_null_space_limit_avoidance_centres_the_joints_without_touching_the_tasks(tmp_path):
+    """planner.limit_avoidance = 1/s pulls the joints towards the middle of their ranges in
+    the null space of both tasks: the weighted distance from the middle ends lower, both tasks
+    are still met exactly, and 0 (the default) changes nothing."""
+    path = PANDA_SCENARIO.with_name("panda-on-satellite-reactionless.toml")
+    out = {}
+    for k in (None, 0.0, 1.0):
+        sc = load_scenario(path, None if k is None else {"planner.limit_avoidance": k})
+        res = plan_scenario(sc, tmp_path / f"{k}.csv")
+        out[k] = (res, read_run_log(tmp_path / f"{k}.csv").q)
+    robot = sc.build_robot()
+    lo, hi = np.array(robot.lower_limits), np.array(robot.upper_limits)
+    assert np.array_equal(out[None][1], out[0.0][1])
+    h, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
+    w = (h.min() / h) ** 2
+    cost = {k: float(w @ (q[-1] - mid) ** 2) for k, (_, q) in out.items()}
+    assert cost[1.0] < 0.95 * cost[0.0]
+    res = out[1.0][0]
+    assert res.status == "completed"
+    assert res.summary["final_ee_error_mm"] < 1e-4 and res.summary["max_attitude_error_deg"] < 1e-6

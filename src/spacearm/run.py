@@ -80,6 +80,7 @@ def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController
         rate_limit=None if limit is None else np.array(limit, dtype=float),
         hold_limits=scenario.robot.on_joint_limit == "hold",
         dt=p.dt_s,
+        limit_avoidance=p.limit_avoidance,
     )
 
 

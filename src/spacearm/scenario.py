@@ -127,7 +127,9 @@ class TaskSpec:
 @dataclass(frozen=True)
 class PlannerSpec:
     """``[planner]``, resolved (``sigma0_J`` filled). ``k_ee``, ``k_att`` (1/s): feedback gains
-    on the end-effector position and attitude errors, 0 = open loop; ``dt_s``: control cycle."""
+    on the end-effector position and attitude errors, 0 = open loop; ``dt_s``: control cycle;
+    ``limit_avoidance`` (1/s): gain of the null-space pull away from the joint limits (0 =
+    off; :class:`~spacearm.sim.central.CentralController`)."""
 
     algorithm: str
     inverse: str = _PP["inverse"]
@@ -145,6 +147,7 @@ class PlannerSpec:
     k_ee: float = 0.0
     k_att: float = 0.0
     dt_s: float = 0.01
+    limit_avoidance: float = 0.0
 
     def params(self) -> PlannerParams:
         """The :class:`PlannerParams` for the planner."""
@@ -330,7 +333,7 @@ _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_atti
               "reactionless")
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
-                 "k_ee", "k_att", "dt_s")
+                 "k_ee", "k_att", "dt_s", "limit_avoidance")
 _SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
              "base_force_N", "base_torque_Nm")
 _SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s", "bandwidth_rad_s",
@@ -502,11 +505,12 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
         t.fail("rank_tol", f"expected 0 < rank_tol < 1, got {vals['rank_tol']:g}")
     k_ee = t.number("k_ee", 0.0, "1/s", minimum=0.0)
     k_att = t.number("k_att", 0.0, "1/s", minimum=0.0)
+    avoid = t.number("limit_avoidance", 0.0, "1/s", minimum=0.0)
     dt = t.number("dt_s", 0.01, "s", minimum=0.0, strict=True)
     if dt > task.duration_s:
         t.fail("dt_s", f"expected dt_s <= task.duration_s = {task.duration_s:g} s, got {dt:g}")
     return PlannerSpec(algorithm=algorithm, inverse=inverse, sigma0=sigma0, sigma0_J=sigma0_J,
-                       k_ee=k_ee, k_att=k_att, dt_s=dt, **vals)
+                       k_ee=k_ee, k_att=k_att, dt_s=dt, limit_avoidance=avoid, **vals)
 
 
 def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:

@@ -89,6 +89,7 @@ class CentralController:
         rate_limit: np.ndarray | None = None,
         hold_limits: bool = False,
         dt: float = 0.01,
+        limit_avoidance: float = 0.0,
     ) -> None:
         self.robot = robot
         self.algorithm = algorithm
@@ -146,6 +147,17 @@ class CentralController:
         self.hold_limits = bool(hold_limits and np.any(finite))
         self._lo, self._hi, self._limit_dt = lo, hi, float(dt)
         self._rlo, self._rhi = np.zeros(n), np.zeros(n)
+        # step 2b (``limit_avoidance`` k > 0, 1/s): the planner's rates plus, in the null space
+        # of both tasks [I_M; J_M] (one dimension for n = 7), -k D (q - q_mid): a pull towards
+        # the middle of each joint's range, weighted by D = diag(h_ref^2 / h_j^2) (h_j: half
+        # range, h_ref: the smallest; unlimited joints 0). It changes neither task.
+        self.k_avoid = float(limit_avoidance)
+        half = np.where(finite, 0.5 * (hi - lo), np.inf)
+        self._mid = np.where(finite, 0.5 * (hi + lo), 0.0)
+        h_ref = float(np.min(half)) if np.any(finite) else 1.0
+        self._wavoid = np.where(finite, (h_ref / half) ** 2, 0.0)
+        if not np.any(finite):
+            self.k_avoid = 0.0
         #: cycles in which step 5 held a joint at (towards) its limit; the joints held then
         self.limit_held_cycles = 0
         self.limit_held = np.zeros(n, dtype=bool)
@@ -296,6 +308,8 @@ class CentralController:
             if _refs_fn(ctypes.c_double(t), *self._c_refs) == 0:
                 self.ee_err_m, self.att_err_rad = self._c_err.tolist()
                 res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+                if self.k_avoid:
+                    self._avoid(res.dq, state.q)
                 self.result = res
                 if res.dq is self._c_objs[4]:
                     scale = _post_fn(*self._c_post)
@@ -312,8 +326,23 @@ class CentralController:
         else:
             self._references(t, state)
         res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+        if self.k_avoid:
+            self._avoid(res.dq, state.q)
         self.result = res
         return self._finish(res, record)
+
+    def _avoid(self, dq: np.ndarray, q: np.ndarray) -> None:
+        """Step 2b: add ``-k N D (q - q_mid)`` to ``dq`` in place, ``N`` the projector onto the
+        null space of ``[I_M; J_M]`` (rank from the SVD, relative tolerance 1e-9)."""
+        ws = self.ws
+        A = np.vstack([ws.I_M / max(np.linalg.norm(ws.I_M), 1e-300),
+                       ws.J_M / max(np.linalg.norm(ws.J_M), 1e-300)])
+        _, s, Vt = np.linalg.svd(A)
+        r = int(np.sum(s > 1e-9 * s[0]))
+        Z = Vt[r:]
+        if len(Z):
+            z = -self.k_avoid * self._wavoid * (q - self._mid)
+            dq += Z.T @ (Z @ z)
 
     def _finish(self, res, record: bool) -> np.ndarray:
         """Steps 3-4 on the planner's result: joint-rate limit, base twist."""
