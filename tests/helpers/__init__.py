@@ -1,0 +1,1 @@
+"""Shared test helpers (not test modules): robot generators, the MuJoCo harness, golden runs."""
