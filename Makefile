@@ -14,12 +14,12 @@ $(VPY):
 	$(PY) -m venv $(VENV)
 	$(PIP) install -q --upgrade "pip>=23"
 
-$(STAMP): $(VPY) pyproject.toml setup.py $(CONSTR) src/spacearm/_kernels.c src/spacearm/_svd.c
+$(STAMP): $(VPY) pyproject.toml setup.py $(CONSTR) src/spacearm/native/kernels.c src/spacearm/native/svd.c
 	$(PIP) install -q -c $(CONSTR) -e .
 	touch $@
 
 # optional C++ fast path over Pinocchio's C++ API (falls back to Python if it cannot build)
-$(PINFAST): $(STAMP) build_pinfast.py src/spacearm/_pinfast.cpp
+$(PINFAST): $(STAMP) build_pinfast.py src/spacearm/native/pinfast.cpp
 	$(PIP) install -q -c $(CONSTR) -e '.[fast]'
 	$(VPY) build_pinfast.py --quiet --optional --check
 	touch $@
@@ -43,4 +43,4 @@ bench: $(STAMP) $(PINFAST)
 	$(VPY) benchmarks/model_quantities.py
 
 clean:
-	rm -rf $(VENV) build src/*.egg-info
+	rm -rf $(VENV) build src/*.egg-info src/spacearm/native/*.so

@@ -1,4 +1,5 @@
-"""Build the optional C++ extension ``spacearm._pinfast`` (``src/spacearm/_pinfast.cpp``).
+"""Build the optional C++ extension ``spacearm.native._pinfast``
+(``src/spacearm/native/pinfast.cpp``).
 
 Usage: ``python build_pinfast.py [--quiet] [--check]`` with the project's interpreter (the one
 that has ``pin`` installed). Everything is found from the installed packages at build time:
@@ -13,9 +14,9 @@ that has ``pin`` installed). Everything is found from the installed packages at 
 * ``-lpinocchio_default -lpinocchio_parsers`` with an rpath to that ``lib`` folder.
 
 No ``-march=native``: Eigen's alignment (and so the layout of Pinocchio's Model / Data) must
-match the compiled library. The output is ``src/spacearm/_pinfast<EXT_SUFFIX>``, written
+match the compiled library. The output is ``src/spacearm/native/_pinfast<EXT_SUFFIX>``, written
 atomically. The build is optional: on any failure this script prints why and exits 1 (0 with
-``--optional``), and :mod:`spacearm.sim.fastdyn` falls back to the Python path.
+``--optional``), and :mod:`spacearm.plant.dynamics_native` falls back to the Python path.
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
-SRC = ROOT / "src" / "spacearm" / "_pinfast.cpp"
-OUT_DIR = ROOT / "src" / "spacearm"
+SRC = ROOT / "src" / "spacearm" / "native" / "pinfast.cpp"
+OUT_DIR = ROOT / "src" / "spacearm" / "native"
 # defines that pull in coal (collision) headers / ABI we do not use
 _SKIP_DEFINES = {"PINOCCHIO_WITH_COLLISION", "PINOCCHIO_WITH_HPP_FCL"}
 # what pinocchio 4.1.0's pinocchioTargets.cmake says, should the file be missing
@@ -150,7 +151,8 @@ def build(quiet: bool = False) -> Path:
 def check() -> None:
     """Import the fresh module in a subprocess and step zhou2017 once."""
     code = (
-        "import numpy as np; from spacearm import _pinfast; from spacearm.model import SpaceRobot;"
+        "import numpy as np; from spacearm.native import _pinfast;"
+        "from spacearm.model import SpaceRobot;"
         "r = SpaceRobot.builtin('zhou2017'); e = _pinfast.Engine(r.urdf_text);"
         "q = np.zeros(e.nq); q[6] = 1.0; v = np.zeros(e.nv); v[3] = 0.1;"
         "e.advance(q, v, np.ones(e.n), 1e-3, 1, None); assert np.all(np.isfinite(q)); print('ok')"

@@ -4,8 +4,8 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension(
-            "spacearm._kernels",
-            sources=["src/spacearm/_kernels.c", "src/spacearm/_svd.c"],
+            "spacearm.native._kernels",
+            sources=["src/spacearm/native/kernels.c", "src/spacearm/native/svd.c"],
             extra_compile_args=["-O2", "-std=c99"],
             optional=True,
         )

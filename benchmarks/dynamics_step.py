@@ -1,6 +1,6 @@
 """Benchmark: one 1 ms forward-dynamics step of the free-floating robot, ours against MuJoCo.
 
-Ours: :class:`spacearm.sim.dynamics.FreeFloatingDynamics` (4 ABA + 5 exponentials, CF4), in
+Ours: :class:`spacearm.plant.dynamics.FreeFloatingDynamics` (4 ABA + 5 exponentials, CF4), in
 Pinocchio coordinates (``advance``), with a world base wrench, and on a ``State`` in place
 (``step``: converts both ways). MuJoCo: ``mj_step`` with the RK4 integrator at 1 ms on the same
 URDF (``tests/mjharness.py``). Also the computed-torque law and the joint servo. Median over
@@ -22,10 +22,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import mujoco  # noqa: E402
 from mjharness import mujoco_model_from_urdf, set_state  # noqa: E402
 
-from spacearm.model import SpaceRobot  # noqa: E402
-from spacearm.sim.computed_torque import ComputedTorque  # noqa: E402
-from spacearm.sim.dynamics import FreeFloatingDynamics  # noqa: E402
-from spacearm.sim.servo import JointServo  # noqa: E402
+from spacearm.control.computed_torque import ComputedTorque  # noqa: E402
+from spacearm.control.servo import JointServo  # noqa: E402
+from spacearm.model.robot import SpaceRobot  # noqa: E402
+from spacearm.plant.dynamics import FreeFloatingDynamics  # noqa: E402
 
 
 def _median_us(fn, args: tuple, steps: int) -> float:
@@ -61,11 +61,11 @@ def main() -> None:
     s = state.copy()
     ours_state = _median_us(dyn.step, (s, tau), steps)
 
-    from spacearm.sim import fastdyn
+    from spacearm.plant import dynamics_native
 
     fast = None
-    if fastdyn.AVAILABLE:  # the C++ path the simulators use when it is built
-        fdyn = fastdyn.FastFreeFloatingDynamics(robot, dt=1e-3)
+    if dynamics_native.AVAILABLE:  # the C++ path the simulators use when it is built
+        fdyn = dynamics_native.FastFreeFloatingDynamics(robot, dt=1e-3)
         fdyn.set_state(state)
         fast = _median_us(fdyn.advance, (tau,), steps)
 

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from spacearm.model import SpaceRobot
-from spacearm.momentum import Workspace
+from spacearm.model.momentum import Workspace
+from spacearm.model.robot import SpaceRobot
 
 
 def _states(robot: SpaceRobot, count: int, seed: int) -> list:

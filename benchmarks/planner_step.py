@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from spacearm.inverse import ENGAGE_TOL
-from spacearm.momentum import Workspace
+from spacearm.config.scenario import load_scenario
+from spacearm.maths.inverse import ENGAGE_TOL
+from spacearm.model.momentum import Workspace
 from spacearm.planners.base import classify
 from spacearm.planners.tprns import TPRNS
-from spacearm.run import build_controller
-from spacearm.scenario import load_scenario
-from spacearm.sim.kinematic import run_kinematic
+from spacearm.runners.kinematic import run_kinematic
+from spacearm.runners.plan import build_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,7 +52,7 @@ def example1_states():
 
 
 def svf_np(A, s0, nu):
-    """SVF inverse (eq. 34, ERRATA 13) from a fresh numpy SVD; also returns the SVD."""
+    """SVF inverse (eq. 34, notes E13) from a fresh numpy SVD; also returns the SVD."""
     U, s, Vt = np.linalg.svd(A, full_matrices=False)
     q = s * s + nu * s + 2.0
     X = (Vt.T / (s + 2.0 * s0 / q)) @ U.T

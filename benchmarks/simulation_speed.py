@@ -23,8 +23,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mjharness import mujoco_model_from_urdf, set_state  # noqa: E402
 
-from spacearm.scenario import load_scenario  # noqa: E402
-from spacearm.sim.dynamic import simulate_dynamic  # noqa: E402
+from spacearm.config.scenario import load_scenario  # noqa: E402
+from spacearm.runners.dynamic import simulate_dynamic  # noqa: E402
 
 
 def run_ours(scen) -> tuple[float, int]:

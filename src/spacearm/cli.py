@@ -9,12 +9,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import __version__
-from .errors import InputError, RunFailure
+from spacearm import __version__
+from spacearm.errors import InputError, NativeUnavailable, RunFailure
 
 
 def _load_robot(args: argparse.Namespace):
-    from .model import SpaceRobot
+    from spacearm.model.robot import SpaceRobot
 
     if args.urdf is None:
         if args.base_link is not None or args.ee_link is not None:
@@ -99,17 +99,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     """plan / simulate [--dynamic]: run, write the log, print the one-line result."""
-    from .scenario import load_scenario
+    from spacearm.config.scenario import load_scenario
 
     overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
     scen = load_scenario(args.scenario, overrides=overrides)
     _check_out(args.out)
     if dynamic:
-        from .sim.dynamic import simulate_dynamic
+        from spacearm.runners.dynamic import simulate_dynamic
 
         res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
     else:
-        from .run import plan_scenario
+        from spacearm.runners.plan import plan_scenario
 
         res = plan_scenario(scen, args.out)
     _maybe_parquet(args)
@@ -133,7 +133,7 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
 
 
 def _cmd_rt(args: argparse.Namespace) -> int:
-    from .rt.executive import main_entry
+    from spacearm.rt.executive import main_entry
 
     if args.out is not None:
         _check_out(args.out)
@@ -147,10 +147,10 @@ def _cmd_rt(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from .runlog import OptionalDependencyError
+    from spacearm.telemetry.runlog import OptionalDependencyError
 
     try:
-        from .monitor.recorder import export_mcap
+        from spacearm.telemetry.mcap import export_mcap
     except ImportError as exc:
         raise InputError(f"export needs the monitor's packages ({exc.name} is missing)") from None
     try:
@@ -166,7 +166,7 @@ def _maybe_parquet(args: argparse.Namespace) -> None:
     if getattr(args, "parquet", False) and args.out:
         from pathlib import Path
 
-        from .runlog import OptionalDependencyError, export_parquet
+        from spacearm.telemetry.runlog import OptionalDependencyError, export_parquet
 
         dest = Path(args.out).with_suffix(".parquet")
         try:
@@ -189,7 +189,7 @@ def _check_out(out: str) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .reproduce import format_table, reproduce
+    from spacearm.experiments.reproduce import format_table, reproduce
 
     out = Path(args.out)
     rows = reproduce(out, Path(args.scenarios) if args.scenarios else None,
@@ -280,6 +280,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
+        print(f"spacearm: error: {exc}", file=sys.stderr)
+        return 2
+    except NativeUnavailable as exc:
         print(f"spacearm: error: {exc}", file=sys.stderr)
         return 2
     except RunFailure as exc:

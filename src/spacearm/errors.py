@@ -7,3 +7,8 @@ class InputError(ValueError):
 
 class RunFailure(RuntimeError):
     """A run that cannot go on (blow-up, NaN). Carries the reason; the log so far is kept."""
+
+
+class NativeUnavailable(ImportError):
+    """``SPACEARM_NATIVE=on`` and a compiled module is missing or unusable, or the switch has
+    an unknown value (see :mod:`spacearm.native.loader`). Shown as one line, exit status 2."""

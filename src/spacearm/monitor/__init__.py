@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .source import FAKE_PARAMS, FakeSource, MonitorSource
+from spacearm.monitor.source import FAKE_PARAMS, FakeSource, MonitorSource
 
 __all__ = [
     "FAKE_PARAMS",

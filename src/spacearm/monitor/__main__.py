@@ -21,8 +21,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.fake:
         p.error("no source: use --fake (a real run connects through spacearm.monitor.run_monitor)")
-    from .server import run_monitor
-    from .source import FakeSource
+    from spacearm.monitor.server import run_monitor
+    from spacearm.monitor.source import FakeSource
 
     # A token from the environment (never on the command line, where `ps` shows it).
     token = os.environ.get("SPACEARM_MONITOR_TOKEN") or None

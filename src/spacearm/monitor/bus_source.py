@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from ..sim.bus import (
+from spacearm.runners.tasks import log_columns
+from spacearm.telemetry.bus import (
     FAULT,
     FINISHED,
     MISSES,
@@ -33,7 +34,6 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import log_columns
 
 
 class BusSource:
@@ -124,7 +124,7 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
     try:
         if opts.get("serve"):
-            from .server import run_monitor
+            from spacearm.monitor.server import run_monitor
 
             def ready(url: str) -> None:
                 sys.stdout.flush()
@@ -133,7 +133,7 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
                         on_ready=ready, stop_event=stop, robot_meta=robot_meta,
                         handle_signals=False)
         else:  # record only
-            from .recorder import McapRecorder
+            from spacearm.telemetry.mcap import McapRecorder
 
             rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,
                                params=source.params())

@@ -31,8 +31,8 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
-from .recorder import McapRecorder, dumps, dumps_clean, rows_to_lists
-from .source import MonitorSource
+from spacearm.monitor.source import MonitorSource
+from spacearm.telemetry.mcap import McapRecorder, dumps, dumps_clean, rows_to_lists
 
 __all__ = ["Limits", "MonitorServer", "run_monitor", "validate_changes"]
 

@@ -14,7 +14,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..runlog import STANDARD_EXTRAS, base_columns
+from spacearm.telemetry.runlog import STANDARD_EXTRAS, base_columns
 
 __all__ = ["FAKE_PARAMS", "FakeSource", "MonitorSource"]
 

@@ -1,20 +1,20 @@
 """What every planner shares: the task command, the step result, residuals and flags.
 
 A planner maps the two tasks' velocities to joint rates at a state whose momentum quantities
-are already in a :class:`~spacearm.momentum.Workspace` (``ws.compute(state)`` first):
+are already in a :class:`~spacearm.model.momentum.Workspace` (``ws.compute(state)`` first):
 
 * base task (l = 3): the base angular velocity ``w_b`` (world, rad/s), with the total angular
   momentum ``L0`` about the system CoM (world, kg m^2/s; 0 for a robot starting at rest);
 * end-effector task (m = 3): the end-effector point velocity ``x_dot`` (world, m/s), with the
-  system-CoM velocity ``x0_dot = P / M`` (world, m/s; 0 here, ERRATA 3).
+  system-CoM velocity ``x0_dot = P / M`` (world, m/s; 0 here, notes E3).
 
-Residuals (eqs. 42-43 as corrected in ERRATA 17-18), for the rates actually returned:
+Residuals (eqs. 42-43 as corrected in notes E17-E18), for the rates actually returned:
 ``R1 = I_S w_b - L0 + I_M dq`` (kg m^2/s: the angular momentum equation (4) missed by the
 base task) and ``R2 = x_dot - J_S w_b - J_M dq - x0_dot`` (m/s: eq. 5 missed by the
 end-effector task if the base did follow ``w_b``). The true end-effector velocity error is
-``R2 + J_S I_S^-1 R1`` (ERRATA 18).
+``R2 + J_S I_S^-1 R1`` (notes E18).
 
-Singularity flags (ERRATA 7): *dynamic* when ``I_M`` or ``J_M`` loses rank, *algorithmic* when
+Singularity flags (notes E7): *dynamic* when ``I_M`` or ``J_M`` loses rank, *algorithmic* when
 ``J_M P`` loses rank while both have full rank, ``P = I - I_M^+ I_M``. "Loses rank" means a
 smallest singular value below ``rank_tol`` times the largest (a relative test: the blocks
 carry different units).
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..inverse import InverseSpec
+from spacearm.maths.inverse import InverseSpec
 
 SINGULARITY_NONE = 0
 SINGULARITY_DYNAMIC = 1
@@ -87,7 +87,7 @@ class PlanResult:
 
 
 def classify(sv_I: np.ndarray, sv_J: np.ndarray, sv_JP: np.ndarray, rank_tol: float) -> int:
-    """ERRATA 7: dynamic if I_M or J_M loses rank, else algorithmic if J_M P does."""
+    """notes E7: dynamic if I_M or J_M loses rank, else algorithmic if J_M P does."""
     if sv_I[-1] <= rank_tol * sv_I[0] or sv_J[-1] <= rank_tol * sv_J[0]:
         return SINGULARITY_DYNAMIC
     if sv_JP[-1] <= rank_tol * max(sv_J[0], 1e-300):
@@ -99,12 +99,11 @@ class Planner:
     """Base of the planners: subclasses implement :meth:`solve` (the paper's equation).
 
     ``step(ws, w_b, x_dot)`` solves for the joint rates at the state in ``ws`` and adds the
-    residuals (ERRATA 17-18) and the singularity diagnostics (ERRATA 7). ``reactionless``
+    residuals (notes E17-E18) and the singularity diagnostics (notes E7). ``reactionless``
     planners ignore ``w_b`` and use ``w_b = 0`` (eqs. 20, 30).
     """
 
     name = "base"
-    equation = ""
 
     def __init__(self, n: int, params: PlannerParams | None = None, *,
                  reactionless: bool = False) -> None:
@@ -138,7 +137,7 @@ class Planner:
         return res
 
     def diagnose(self, ws, w_b, x_dot, L0, x0_dot, res: PlanResult) -> None:
-        """Residuals R1, R2 (ERRATA 17-18) and singular values / flags (ERRATA 7)."""
+        """Residuals R1, R2 (notes E17-E18) and singular values / flags (notes E7)."""
         dq = res.dq
         res.R1[:] = ws.I_S @ w_b - L0 + ws.I_M @ dq
         res.R2[:] = x_dot - ws.J_S @ w_b - ws.J_M @ dq - x0_dot

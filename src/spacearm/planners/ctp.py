@@ -1,5 +1,5 @@
 """CTP: task priority with the exact projector and a damped null-space correction
-(spacearm's own planner; ERRATA 12 and 17).
+(spacearm's own planner; notes E12 and E17).
 
 Base task first, exactly as TP-RNS (eq. 41), then the end-effector residual that TP-RNS
 leaves is corrected inside the *exact* reaction null space ``P = I - V_r V_r^T`` (from the SVD
@@ -11,9 +11,9 @@ of ``I_M``, not the filtered ``I - I_M^# I_M``):
 where ``(J_M P)^#_dls`` is damped least squares with variable damping (the damping rises only
 as the smallest singular value of ``J_M P`` falls below ``ctp_epsilon``). Both added terms lie
 in the range of ``P``, so the end-effector task never disturbs the base task:
-``R1 = -(I - I_M I_M^#) b`` exactly (ERRATA 17). Away from algorithmic singularities the
+``R1 = -(I - I_M I_M^#) b`` exactly (notes E17). Away from algorithmic singularities the
 correction is undamped and ``dq`` is the exact classical task-priority solution (= RNS = EJ for
-compatible tasks, ERRATA 12), so it does not keep TP-RNS's secondary-task residual
+compatible tasks, notes E12), so it does not keep TP-RNS's secondary-task residual
 ``J_M I_M^+ b``; near them the damping bounds the correction and CTP falls back towards
 TP-RNS, which has no algorithmic singularity.
 """
@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..inverse import InverseSpec, RobustInverse
-from .base import Planner, PlannerParams
+from spacearm.maths.inverse import InverseSpec, RobustInverse
+from spacearm.planners.base import Planner, PlannerParams
 
 
 class CTP(Planner):
     name = "ctp"
-    equation = "TP-RNS + damped correction in the exact null space (ERRATA 12, 17)"
 
     def __init__(self, n: int, params: PlannerParams | None = None, **kw) -> None:
         super().__init__(n, params, **kw)

@@ -1,24 +1,23 @@
-"""Extended Jacobian planner (EJ): eqs. 17-18, robust form eq. 40 (ERRATA 8, 9, 10);
+"""Extended Jacobian planner (EJ): eqs. 17-18, robust form eq. 40 (notes E8, E9, E10);
 with ``reactionless`` the zero-reaction maneuver of eq. 20.
 
 ``dq = [-lambda_b I_S^-1 I_M ; lambda_x J_G]^# (lambda_b (w_b - I_S^-1 L0) ;
-lambda_x (x_dot - xhat0_dot))`` with ``xhat0_dot = x0_dot + J_S I_S^-1 L0`` (ERRATA 5, 9).
+lambda_x (x_dot - xhat0_dot))`` with ``xhat0_dot = x0_dot + J_S I_S^-1 L0`` (notes E5, E9).
 Eq. 20 stacks ``-I_M`` instead of ``-I_S^-1 I_M`` (the momentum equation itself) with
 ``w_b = 0``. Both tasks are weighted equally in one inverse: under filtering or rank loss the
-error spreads over both (ERRATA 8).
+error spreads over both (notes E8).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..inverse import RobustInverse
-from .base import Planner, PlannerParams
+from spacearm.maths.inverse import RobustInverse
+from spacearm.planners.base import Planner, PlannerParams
 
 
 class EJ(Planner):
     name = "ej"
-    equation = "eq. 40 (robust form of eq. 18); eq. 20 when reactionless"
 
     def __init__(self, n: int, params: PlannerParams | None = None, **kw) -> None:
         super().__init__(n, params, **kw)

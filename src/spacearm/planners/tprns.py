@@ -1,41 +1,40 @@
 """Task-priority reaction null-space planner (TP-RNS): eq. 28, robust form eq. 41; with
-``reactionless`` the reactionless form eq. 30 (ERRATA 10, 12, 16, 17).
+``reactionless`` the reactionless form eq. 30 (notes E10, E12, E16, E17).
 
 ``dq = I_M^# (L0 - I_S w_b) + (I - I_M^# I_M) J_M^# x_C``, ``x_C = x_dot - x0_dot - J_S w_b``
-(eq. 22). This is Chiaverini's singularity-robust task-priority law (ERRATA 12): no
+(eq. 22). This is Chiaverini's singularity-robust task-priority law (notes E12): no
 algorithmic singularity, but the secondary (end-effector) task keeps a residual unless
 ``J_M I_M^+ = 0``; under filtering ``I - I_M^# I_M`` is not a projector, so the secondary
-task leaks into the primary (ERRATA 16-17).
+task leaks into the primary (notes E16-E17).
 
 :meth:`TPRNS.solve` is the equation in numpy (the reference path). With ``inverse="svf"`` and
 the compiled kernels available, :meth:`TPRNS.step` instead computes the same step, residuals
-and diagnostics in one C call (``sa_tprns_svf``, see :mod:`._fast_tprns`); the two paths agree
+and diagnostics in one C call (``sa_tprns_svf``, see :mod:`.tprns_native`); the two paths agree
 to rounding (tests/test_fast_tprns.py). ``use_kernels=False`` forces the numpy path.
 """
 
 from __future__ import annotations
 
-from ..inverse import RobustInverse
-from . import _fast_tprns
-from .base import Planner, PlannerParams, PlanResult
+from spacearm.maths.inverse import RobustInverse
+from spacearm.planners import tprns_native
+from spacearm.planners.base import Planner, PlannerParams, PlanResult
 
 
 class TPRNS(Planner):
     name = "tprns"
-    equation = "eq. 41 (robust form of eq. 28); eq. 30 when reactionless"
 
     def __init__(self, n: int, params: PlannerParams | None = None, *,
                  use_kernels: bool | None = None, **kw) -> None:
         super().__init__(n, params, **kw)
         self.inv_I = RobustInverse(self.params.spec_I(), 3, n)
         self.inv_J = RobustInverse(self.params.spec_J(), 3, n)
-        fits = self.params.inverse == "svf" and _fast_tprns.fits(n)
+        fits = self.params.inverse == "svf" and tprns_native.fits(n)
         if use_kernels is None:
-            use_kernels = _fast_tprns.AVAILABLE and fits
-        elif use_kernels and not (_fast_tprns.AVAILABLE and fits):
+            use_kernels = tprns_native.AVAILABLE and fits
+        elif use_kernels and not (tprns_native.AVAILABLE and fits):
             raise RuntimeError("the TP-RNS kernel needs the compiled kernels, inverse='svf' "
-                               f"and 3 <= n <= {_fast_tprns.MAX_N}")
-        self._fast = _fast_tprns.FastTPRNS(self) if use_kernels else None
+                               f"and 3 <= n <= {tprns_native.MAX_N}")
+        self._fast = tprns_native.FastTPRNS(self) if use_kernels else None
 
     @property
     def uses_kernel(self) -> bool:

@@ -1,22 +1,21 @@
-"""Swapped priority (end-effector first), in the consistent form of ERRATA 11.
+"""Swapped priority (end-effector first), in the consistent form of notes E11.
 
 Eq. 29 as printed uses the *desired* ``w_b`` in ``x_C``; with the base task secondary the
 base actually turns at ``I_S^-1 (L0 - I_M dq)``, so the end-effector task is missed. The
 consistent form solves the end-effector task through the generalized Jacobian (eq. 7):
 ``dq = J_G^# (x_dot - xhat0_dot) + (I - J_G^# J_G) I_M^# (L0 - I_S w_b)``,
-``xhat0_dot = x0_dot + J_S I_S^-1 L0`` (ERRATA 5). Its end-effector residual is zero away
+``xhat0_dot = x0_dot + J_S I_S^-1 L0`` (notes E5). Its end-effector residual is zero away
 from singularities of ``J_G``.
 """
 
 from __future__ import annotations
 
-from ..inverse import RobustInverse
-from .base import Planner, PlannerParams
+from spacearm.maths.inverse import RobustInverse
+from spacearm.planners.base import Planner, PlannerParams
 
 
 class TPRNSSwapped(Planner):
     name = "tprns_swapped"
-    equation = "ERRATA 11 (consistent form of eq. 29)"
 
     def __init__(self, n: int, params: PlannerParams | None = None, **kw) -> None:
         super().__init__(n, params, **kw)

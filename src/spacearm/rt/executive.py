@@ -35,9 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..scenario import Scenario, load_scenario
-from ..sim.bus import (
+from spacearm.config.scenario import Scenario, load_scenario
+from spacearm.errors import InputError
+from spacearm.rt import sched
+from spacearm.runners.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
+from spacearm.telemetry.bus import (
     FAULT,
     FAULT_TASK,
     FINISHED,
@@ -52,8 +54,6 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
-from . import sched
 
 
 @dataclass
@@ -149,7 +149,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
     bus, stats, bus_shm, stats_shm = _child_setup(cfg)
     policy = {"policy": "SCHED_OTHER", "warnings": []}
     try:
-        from ..sim.tasks import CentralTask, DynamicsTask, JointTask
+        from spacearm.runners.tasks import CentralTask, DynamicsTask, JointTask
 
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
         robot = scen.build_robot()
@@ -402,7 +402,7 @@ def run_rt(
     mon = None
     try:
         if out_csv is not None:
-            from ..run import open_run_log
+            from spacearm.runners.plan import open_run_log
 
             writer = open_run_log(
                 out_csv, robot, scen, dynamic=True,
@@ -430,7 +430,7 @@ def run_rt(
             if time.monotonic() > t_wait:
                 raise RuntimeError("the task processes did not start within 120 s")
         if monitor is not None:
-            from ..monitor.bus_source import start_monitor_process
+            from spacearm.monitor.bus_source import start_monitor_process
 
             mon = start_monitor_process(ctx, child_cfg, scen, monitor)
         if cfg.lockstep:

@@ -1,0 +1,624 @@
+"""The scenario file: a TOML description of one run (robot, task, planner, simulation, servo).
+
+The schema is documented in ``docs/scenario.md``; the paper's examples are in ``scenarios/``
+(read as in docs/paper-notes.md, notes X1-X7). Values are given in the file's units (mm, deg) and
+stored in SI (m, rad). Every problem raises :class:`~spacearm.errors.InputError` with one line
+``<file>: <table.key>: <what was expected>``. Nothing is written.
+
+Infeasible or contradictory targets are not errors here: they are what the planners are for.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NoReturn
+
+from spacearm.errors import InputError
+from spacearm.maths.inverse import METHODS
+from spacearm.model.robot import BUILTIN_ROBOTS, SpaceRobot
+from spacearm.planners.base import PlannerParams
+from spacearm.planners.registry import ALGORITHMS as REGISTRY_ALGORITHMS
+
+__all__ = [
+    "ALGORITHMS",
+    "INTEGRATORS",
+    "TABLES",
+    "PlannerSpec",
+    "RobotSpec",
+    "Scenario",
+    "ServoSpec",
+    "SimulationSpec",
+    "TaskSpec",
+    "load_scenario",
+    "parse_scenario",
+]
+
+#: Planner algorithms: those of the registry (spacearm.planners.registry).
+ALGORITHMS: tuple[str, ...] = REGISTRY_ALGORITHMS
+#: Integrators accepted by ``[simulation] integrator``.
+INTEGRATORS: tuple[str, ...] = ("rk4",)
+#: Kinematic integration modes of ``[simulation] kinematic``.
+KINEMATIC_MODES: tuple[str, ...] = ("continuous", "sampled")
+#: Top-level tables, in file order; ``simulation`` and ``servo`` are optional.
+TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo")
+
+_PP = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
+Vec3 = tuple[float, float, float]
+
+
+# ------------------------------------------------------------------------------ the specs
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """``[robot]``, resolved. Exactly one of ``builtin`` / ``urdf`` (absolute path) is set.
+
+    ``base_link``/``ee_link``: as resolved by the model; ``ee_offset_m``: end-effector point in
+    the ``ee_link`` frame (m); ``q0_rad``: initial joint angles (n); ``joint_rate_limit_rad_s``:
+    per-joint limits (n; URDF value 1e10 = unlimited) or ``None`` when disabled.
+    """
+
+    builtin: str | None
+    urdf: Path | None
+    base_link: str
+    ee_link: str
+    ee_offset_m: Vec3
+    q0_rad: tuple[float, ...]
+    joint_rate_limit_rad_s: tuple[float, ...] | None
+    n: int
+
+    def build(self) -> SpaceRobot:
+        """A fresh :class:`SpaceRobot` with ``q0 = q0_rad`` (InputError if the length differs)."""
+        if len(self.q0_rad) != self.n:
+            where = self.builtin or self.urdf
+            raise InputError(f"{where}: robot.q0_deg: expected {self.n} joint angles (deg), "
+                             f"got {len(self.q0_rad)}")
+        kw: dict[str, Any] = {
+            "base_link": self.base_link,
+            "ee_link": self.ee_link,
+            "ee_offset": self.ee_offset_m,
+            "q0": self.q0_rad,
+        }
+        if self.builtin is not None:
+            return SpaceRobot.builtin(self.builtin, **kw)
+        return SpaceRobot.from_urdf(str(self.urdf), **kw)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """``[task]`` in SI. The motion lasts ``duration_s`` (trapezoids with ``ramp_s`` ramps),
+    then the references hold for ``hold_s``. ``ee_displacement_m``: end-effector displacement
+    (world). ``base_attitude_rad``: target (roll, pitch, yaw), R = Rz(yaw) Ry(pitch) Rx(roll)
+    from the initial attitude 0 (notes E14); ``None`` when ``reactionless`` (w_b = 0)."""
+
+    duration_s: float
+    ramp_s: float
+    hold_s: float
+    ee_displacement_m: Vec3
+    base_attitude_rad: Vec3 | None
+    reactionless: bool
+
+    @property
+    def base_attitude_target_rad(self) -> Vec3:
+        """The attitude target, (0, 0, 0) when reactionless."""
+        return self.base_attitude_rad if self.base_attitude_rad is not None else (0.0, 0.0, 0.0)
+
+    @property
+    def total_s(self) -> float:
+        """Motion plus hold time (s)."""
+        return self.duration_s + self.hold_s
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """``[planner]``, resolved (``sigma0_J`` filled). ``k_ee``, ``k_att`` (1/s): feedback gains
+    on the end-effector position and attitude errors, 0 = open loop; ``dt_s``: control cycle."""
+
+    algorithm: str
+    inverse: str = _PP["inverse"]
+    sigma0: float = _PP["sigma0"]
+    sigma0_J: float = _PP["sigma0"]
+    nu: float = _PP["nu"]
+    damping: float = _PP["damping"]
+    lambda_max: float = _PP["lambda_max"]
+    epsilon: float = _PP["epsilon"]
+    lambda_b: float = _PP["lambda_b"]
+    lambda_x: float = _PP["lambda_x"]
+    rank_tol: float = _PP["rank_tol"]
+    ctp_lambda_max: float = _PP["ctp_lambda_max"]
+    ctp_epsilon: float = _PP["ctp_epsilon"]
+    k_ee: float = 0.0
+    k_att: float = 0.0
+    dt_s: float = 0.01
+
+    def params(self) -> PlannerParams:
+        """The :class:`PlannerParams` for the planner."""
+        return PlannerParams(**{name: getattr(self, name) for name in _PP})
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """``[simulation]``: ``kinematic``: how the kinematic simulation integrates the planner
+    ("continuous": the planning law as an ODE, RK4 re-planning at every stage; "sampled": the
+    planned rates held over each control cycle, as a sampled controller commands them); the
+    dynamic simulation's ``dynamics_dt_s``, ``integrator`` (CF4 Lie-group RK4);
+    ``max_joint_rate_rad_s``: blow-up bound;
+    ``kp`` (1/s^2), ``kd`` (1/s): computed-torque gains per joint; ``base_force_N``,
+    ``base_torque_Nm``: constant external wrench on the base (world)."""
+
+    dynamics_dt_s: float = 0.001
+    integrator: str = "rk4"
+    kinematic: str = "continuous"
+    max_joint_rate_rad_s: float = 10.0
+    kp: tuple[float, ...] = ()
+    kd: tuple[float, ...] = ()
+    base_force_N: Vec3 = (0.0, 0.0, 0.0)
+    base_torque_Nm: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ServoSpec:
+    """``[servo]``: the joint controller. ``kp`` (N m/rad), ``kd`` (N m s/rad) per joint;
+    ``torque_limit_Nm`` per joint (URDF value 1e10 = unlimited); ``lag_s``: first-order
+    actuator lag time constant (0 = none)."""
+
+    rate_hz: float = 1000.0
+    kp: tuple[float, ...] = ()
+    kd: tuple[float, ...] = ()
+    torque_limit_Nm: tuple[float, ...] = ()
+    lag_s: float = 0.002
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``raw``: the TOML as read (before overrides), for the run log;
+    ``overrides``: what :func:`load_scenario` applied on top."""
+
+    path: Path
+    name: str
+    robot: RobotSpec
+    task: TaskSpec
+    planner: PlannerSpec
+    simulation: SimulationSpec
+    servo: ServoSpec
+    raw: dict[str, Any] = field(repr=False, compare=False)
+    overrides: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def build_robot(self) -> SpaceRobot:
+        """The robot, with ``q0`` from ``robot.q0_deg`` (rad)."""
+        return self.robot.build()
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved values (defaults filled, SI, paths absolute), JSON-serialisable."""
+        out: dict[str, Any] = {"name": self.name, "path": str(self.path.resolve())}
+        for key in TABLES:
+            out[key] = _jsonable(dataclasses.asdict(getattr(self, key)))
+        out["overrides"] = _jsonable(dict(self.overrides))
+        return out
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+# ------------------------------------------------------------------------------ loading
+
+
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario file.
+
+    ``overrides`` maps ``"table.key"`` to a value (``None`` removes the key), applied before
+    validation, e.g. ``{"planner.algorithm": "tprns"}``.
+    """
+    p = Path(path)
+    source = str(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"{source}: cannot read scenario file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{source}: not a UTF-8 text file") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: TOML syntax error: {_one_line(str(exc))}") from None
+    data = apply_overrides(raw, overrides or {}, source)
+    return parse_scenario(data, source, p.resolve().parent, raw=raw, overrides=overrides)
+
+
+def apply_overrides(data: dict[str, Any], overrides: dict[str, Any], source: str) -> dict:
+    """A deep copy of ``data`` with ``{"table.key": value}`` set (``None``: key removed)."""
+    out = copy.deepcopy(data)
+    for dotted, value in overrides.items():
+        parts = str(dotted).split(".")
+        if len(parts) != 2 or not all(parts):
+            raise InputError(f"{source}: override {dotted!r}: expected 'table.key'")
+        table, key = parts
+        tab = out.setdefault(table, {})
+        if not isinstance(tab, dict):
+            raise InputError(f"{source}: {table}: expected a table")
+        if value is None:
+            tab.pop(key, None)
+        else:
+            tab[key] = value
+    return out
+
+
+def parse_scenario(
+    data: dict[str, Any],
+    source: str,
+    base_dir: Path,
+    *,
+    raw: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> Scenario:
+    """Validate a parsed TOML dict. ``source`` names the file in errors (and gives ``path`` and
+    ``name``); a relative ``robot.urdf`` is resolved against ``base_dir``. Loads the robot to
+    check the per-joint vectors and fill the URDF defaults."""
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a TOML document of tables")
+    for key, value in data.items():
+        if key not in TABLES:
+            hint = _hint(key, TABLES)
+            raise InputError(
+                f"{source}: {key}: unknown table{hint} (expected: {', '.join(TABLES)})"
+            )
+        if not isinstance(value, dict):
+            raise InputError(f"{source}: {key}: expected a table [{key}], got {_kind(value)}")
+    t_rob = _Table(source, "robot", data.get("robot"), _ROBOT_KEYS, required=True)
+    t_task = _Table(source, "task", data.get("task"), _TASK_KEYS)
+    t_plan = _Table(source, "planner", data.get("planner"), _PLANNER_KEYS)
+    t_sim = _Table(source, "simulation", data.get("simulation"), _SIM_KEYS)
+    t_servo = _Table(source, "servo", data.get("servo"), _SERVO_KEYS)
+
+    task = _parse_task(t_task)
+    planner = _parse_planner(t_plan, task)
+    robot_spec, robot = _parse_robot(t_rob, base_dir)
+    n = robot.n
+    simulation = _parse_simulation(t_sim, task, n)
+    servo = _parse_servo(t_servo, n, robot)
+    p = Path(source)
+    return Scenario(
+        path=p,
+        name=p.stem,
+        robot=robot_spec,
+        task=task,
+        planner=planner,
+        simulation=simulation,
+        servo=servo,
+        raw=copy.deepcopy(data if raw is None else raw),
+        overrides=dict(overrides or {}),
+    )
+
+
+# ------------------------------------------------------------------------------ the tables
+
+_ROBOT_KEYS = ("builtin", "urdf", "base_link", "ee_link", "ee_offset_m", "q0_deg",
+               "joint_rate_limit_rad_s")
+_TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_attitude_deg",
+              "reactionless")
+_PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
+                 "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
+                 "k_ee", "k_att", "dt_s")
+_SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
+             "base_force_N", "base_torque_Nm")
+_SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
+
+
+def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
+    builtin = t.string("builtin")
+    urdf = t.string("urdf")
+    if builtin is not None and urdf is not None:
+        t.fail("urdf", "give either robot.builtin or robot.urdf, not both")
+    if builtin is None and urdf is None:
+        t.fail("builtin", "missing (expected builtin = \"zhou2017\" or urdf = \"path\")")
+    if builtin is not None and builtin not in BUILTIN_ROBOTS:
+        t.fail("builtin", f"unknown built-in robot {builtin!r} "
+                          f"(expected one of: {', '.join(sorted(BUILTIN_ROBOTS))})")
+    urdf_path: Path | None = None
+    if urdf is not None:
+        if not urdf.strip():
+            t.fail("urdf", "expected a file path, got an empty string")
+        urdf_path = Path(urdf).expanduser()
+        if not urdf_path.is_absolute():
+            urdf_path = base_dir / urdf_path
+        urdf_path = urdf_path.resolve()
+        if not urdf_path.is_file():
+            t.fail("urdf", f"file not found: {urdf_path}")
+    base_link = t.string("base_link")
+    ee_link = t.string("ee_link")
+    offset = t.vector("ee_offset_m", 3, "m")
+    q0_deg = t.numbers("q0_deg", "deg")
+    rate = t.get("joint_rate_limit_rad_s")
+
+    kw: dict[str, Any] = {}
+    if base_link is not None:
+        kw["base_link"] = base_link
+    if ee_link is not None:
+        kw["ee_link"] = ee_link
+    if offset is not None:
+        kw["ee_offset"] = offset
+    try:
+        if builtin is not None:
+            robot = SpaceRobot.builtin(builtin, **kw)
+        else:
+            robot = SpaceRobot.from_urdf(str(urdf_path), **kw)
+    except InputError as exc:
+        msg = str(exc)
+        key = "builtin" if builtin is not None else "urdf"
+        if ee_link is not None and f"'{ee_link}'" in msg:
+            key = "ee_link"
+        elif base_link is not None and f"'{base_link}'" in msg:
+            key = "base_link"
+        elif offset is not None and "ee_offset" in msg:
+            key = "ee_offset_m"
+        t.fail(key, f"cannot load the robot: {_one_line(msg)}")
+    n = robot.n
+    if q0_deg is None:
+        q0_rad = tuple(robot.q0)
+    else:
+        if len(q0_deg) != n:
+            t.fail("q0_deg", f"expected {n} joint angles (deg) for the robot's {n} joints "
+                             f"{list(robot.joint_names)}, got {len(q0_deg)}")
+        q0_rad = tuple(math.radians(a) for a in q0_deg)
+    limits: tuple[float, ...] | None
+    if rate is None:
+        limits = tuple(robot.velocity_limits)
+    elif rate is False or (_is_number(rate) and rate == 0):
+        limits = None
+    elif rate is True:
+        t.fail("joint_rate_limit_rad_s", "expected a number (rad/s), "
+                                         f"{n} numbers or false, got true")
+    else:
+        limits = t.per_joint("joint_rate_limit_rad_s", n, "rad/s", positive=True,
+                             allow_false=True)
+    spec = RobotSpec(
+        builtin=builtin,
+        urdf=urdf_path,
+        base_link=robot.base_link,
+        ee_link=robot.ee_link,
+        ee_offset_m=_vec3(robot.ee_offset),
+        q0_rad=q0_rad,
+        joint_rate_limit_rad_s=limits,
+        n=n,
+    )
+    return spec, robot
+
+
+def _parse_task(t: _Table) -> TaskSpec:
+    duration = t.number("duration_s", 10.0, "s", minimum=0.0, strict=True)
+    ramp = t.number("ramp_s", 2.0, "s", minimum=0.0, strict=True)
+    if ramp > duration / 2:
+        t.fail("ramp_s", f"expected 0 < ramp_s <= duration_s / 2 = {duration / 2:g} s, "
+                         f"got {ramp:g}")
+    hold = t.number("hold_s", 0.0, "s", minimum=0.0)
+    disp = t.vector("ee_displacement_mm", 3, "mm", required=True)
+    att = t.vector("base_attitude_deg", 3, "deg")
+    reactionless = t.boolean("reactionless", False)
+    if reactionless and att is not None:
+        t.fail("reactionless", "reactionless = true holds the base attitude (w_b = 0); "
+                               "remove task.base_attitude_deg")
+    if not reactionless and att is None:
+        t.fail("base_attitude_deg", "missing (expected base_attitude_deg = [roll, pitch, yaw] "
+                                    "in deg, or reactionless = true)")
+    return TaskSpec(
+        duration_s=duration,
+        ramp_s=ramp,
+        hold_s=hold,
+        ee_displacement_m=_vec3([v / 1000.0 for v in disp]),
+        base_attitude_rad=None if att is None else _vec3([math.radians(a) for a in att]),
+        reactionless=reactionless,
+    )
+
+
+def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
+    algorithm = t.choice("algorithm", ALGORITHMS, "algorithm", required=True)
+    inverse = t.choice("inverse", METHODS, "inverse", default=_PP["inverse"])
+    sigma0 = t.number("sigma0", _PP["sigma0"], minimum=0.0, strict=True)
+    sigma0_J = t.number("sigma0_J", sigma0, minimum=0.0, strict=True)
+    vals: dict[str, float] = {}
+    for key, strict in (("nu", True), ("damping", False), ("lambda_max", False),
+                        ("epsilon", True), ("lambda_b", True), ("lambda_x", True),
+                        ("rank_tol", True), ("ctp_lambda_max", False), ("ctp_epsilon", True)):
+        vals[key] = t.number(key, _PP[key], minimum=0.0, strict=strict)
+    if vals["rank_tol"] >= 1.0:
+        t.fail("rank_tol", f"expected 0 < rank_tol < 1, got {vals['rank_tol']:g}")
+    k_ee = t.number("k_ee", 0.0, "1/s", minimum=0.0)
+    k_att = t.number("k_att", 0.0, "1/s", minimum=0.0)
+    dt = t.number("dt_s", 0.01, "s", minimum=0.0, strict=True)
+    if dt > task.duration_s:
+        t.fail("dt_s", f"expected dt_s <= task.duration_s = {task.duration_s:g} s, got {dt:g}")
+    return PlannerSpec(algorithm=algorithm, inverse=inverse, sigma0=sigma0, sigma0_J=sigma0_J,
+                       k_ee=k_ee, k_att=k_att, dt_s=dt, **vals)
+
+
+def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
+    dt = t.number("dynamics_dt_s", 0.001, "s", minimum=0.0, strict=True)
+    if dt > task.duration_s:
+        t.fail("dynamics_dt_s", f"expected dynamics_dt_s <= task.duration_s = "
+                                f"{task.duration_s:g} s, got {dt:g}")
+    return SimulationSpec(
+        dynamics_dt_s=dt,
+        integrator=t.choice("integrator", INTEGRATORS, "integrator", default="rk4"),
+        kinematic=t.choice("kinematic", KINEMATIC_MODES, "kinematic mode",
+                           default="continuous"),
+        max_joint_rate_rad_s=t.number("max_joint_rate_rad_s", 10.0, "rad/s", minimum=0.0,
+                                      strict=True),
+        kp=t.per_joint("kp", n, "1/s^2", default=400.0),
+        kd=t.per_joint("kd", n, "1/s", default=40.0),
+        base_force_N=_vec3(t.vector("base_force_N", 3, "N") or (0.0, 0.0, 0.0)),
+        base_torque_Nm=_vec3(t.vector("base_torque_Nm", 3, "N m") or (0.0, 0.0, 0.0)),
+    )
+
+
+def _parse_servo(t: _Table, n: int, robot: SpaceRobot) -> ServoSpec:
+    if t.get("torque_limit_Nm") is None:
+        torque = tuple(robot.effort_limits)
+    else:
+        torque = t.per_joint("torque_limit_Nm", n, "N m", positive=True)
+    return ServoSpec(
+        rate_hz=t.number("rate_hz", 1000.0, "Hz", minimum=0.0, strict=True),
+        kp=t.per_joint("kp", n, "N m/rad", default=2000.0),
+        kd=t.per_joint("kd", n, "N m s/rad", default=100.0),
+        torque_limit_Nm=torque,
+        lag_s=t.number("lag_s", 0.002, "s", minimum=0.0),
+    )
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def _vec3(v: Any) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _one_line(s: str) -> str:
+    return " ".join(s.split())
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _kind(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"boolean {str(v).lower()}"
+    if isinstance(v, str):
+        return f"string {v!r}"
+    if isinstance(v, int | float):
+        return f"number {v!r}"
+    if isinstance(v, list):
+        return f"an array of {len(v)}"
+    if isinstance(v, dict):
+        return "a table"
+    return type(v).__name__ + f" {v!s}"
+
+
+def _hint(key: str, options: tuple[str, ...]) -> str:
+    close = difflib.get_close_matches(key, options, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+class _Table:
+    """One table's keys, with typed getters that raise the one-line InputError."""
+
+    def __init__(self, source: str, name: str, data: dict[str, Any] | None,
+                 keys: tuple[str, ...], *, required: bool = False) -> None:
+        self.source = source
+        self.name = name
+        if data is None and required:
+            raise InputError(f"{source}: {name}: missing table [{name}]")
+        self.data = data or {}
+        for key in self.data:
+            if key not in keys:
+                self.fail(key, f"unknown key{_hint(key, keys)} (expected one of: "
+                               f"{', '.join(keys)})")
+
+    def fail(self, key: str, what: str) -> NoReturn:
+        raise InputError(_one_line(f"{self.source}: {self.name}.{key}: {what}"))
+
+    def get(self, key: str) -> Any:
+        return self.data.get(key)
+
+    def _require(self, key: str, what: str) -> Any:
+        if key not in self.data:
+            self.fail(key, f"missing (expected {what})")
+        return self.data[key]
+
+    def string(self, key: str) -> str | None:
+        v = self.data.get(key)
+        if v is not None and not isinstance(v, str):
+            self.fail(key, f"expected a string, got {_kind(v)}")
+        return v
+
+    def boolean(self, key: str, default: bool) -> bool:
+        v = self.data.get(key, default)
+        if not isinstance(v, bool):
+            self.fail(key, f"expected true or false, got {_kind(v)}")
+        return v
+
+    def choice(self, key: str, options: tuple[str, ...], noun: str, *,
+               required: bool = False, default: str | None = None) -> str:
+        opts = ", ".join(options)
+        if required:
+            v = self._require(key, f"one of: {opts}")
+        else:
+            v = self.data.get(key, default)
+        if not isinstance(v, str):
+            self.fail(key, f"expected a string, one of: {opts}; got {_kind(v)}")
+        if v not in options:
+            self.fail(key, f"unknown {noun} {v!r} (expected one of: {opts})")
+        return v
+
+    def _float(self, key: str, v: Any, unit: str, where: str = "") -> float:
+        u = f" ({unit})" if unit else ""
+        if not _is_number(v):
+            self.fail(key, f"expected a number{u}{where}, got {_kind(v)}")
+        x = float(v)
+        if not math.isfinite(x):
+            self.fail(key, f"expected a finite number{u}{where}, got {v!r}")
+        return x
+
+    def number(self, key: str, default: float, unit: str = "", *, minimum: float | None = None,
+               strict: bool = False) -> float:
+        if key not in self.data:
+            return float(default)
+        x = self._float(key, self.data[key], unit)
+        if minimum is not None and (x < minimum or (strict and x == minimum)):
+            rel = ">" if strict else ">="
+            u = f" ({unit})" if unit else ""
+            self.fail(key, f"expected a number {rel} {minimum:g}{u}, got {self.data[key]!r}")
+        return x
+
+    def numbers(self, key: str, unit: str) -> tuple[float, ...] | None:
+        if key not in self.data:
+            return None
+        v = self.data[key]
+        if not isinstance(v, list):
+            self.fail(key, f"expected an array of numbers ({unit}), got {_kind(v)}")
+        return tuple(self._float(key, x, unit, f" at index {i}") for i, x in enumerate(v))
+
+    def vector(self, key: str, size: int, unit: str, *,
+               required: bool = False) -> tuple[float, ...] | None:
+        if required:
+            self._require(key, f"{size} numbers ({unit})")
+        v = self.numbers(key, unit)
+        if v is not None and len(v) != size:
+            self.fail(key, f"expected {size} numbers ({unit}), got {len(v)}")
+        return v
+
+    def per_joint(self, key: str, n: int, unit: str, *, default: float | None = None,
+                  positive: bool = False, allow_false: bool = False) -> tuple[float, ...]:
+        """A number (all joints) or n numbers, each >= 0 (> 0 if ``positive``)."""
+        rel = "> 0" if positive else ">= 0"
+        alt = " or false" if allow_false else ""
+        what = f"a number {rel} ({unit}) or {n} such numbers{alt}"
+        if key not in self.data:
+            if default is None:
+                self.fail(key, f"missing (expected {what})")
+            return (float(default),) * n
+        v = self.data[key]
+        if isinstance(v, list):
+            vals = tuple(self._float(key, x, unit, f" at index {i}") for i, x in enumerate(v))
+            if len(vals) != n:
+                self.fail(key, f"expected {n} numbers ({unit}), one per joint, got {len(vals)}")
+        elif _is_number(v):
+            vals = (self._float(key, v, unit),) * n
+        else:
+            self.fail(key, f"expected {what}, got {_kind(v)}")
+        for x in vals:
+            if x < 0 or (positive and x == 0):
+                self.fail(key, f"expected {what}, got {v!r}")
+        return vals

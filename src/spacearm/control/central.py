@@ -1,0 +1,304 @@
+"""The central controller's planning part (paper Fig. 1 and Fig. 4): references, feedback,
+the planner and the joint-rate limit, as one step function over an explicit state.
+
+Each control cycle at time ``t`` and measured state:
+
+1. references: end-effector point on a straight line with a trapezoidal velocity profile;
+   base attitude on a constant-axis rotation (SLERP) with a trapezoidal angle profile, or
+   held (reactionless, ``w_b = 0``);
+2. feedback (gains 0 = open loop, the paper's default): ``x_dot = v_ref + k_ee (p_ref - p)``,
+   ``w_b = w_ref + k_att e`` with ``e`` the quaternion attitude error (world);
+3. the planner gives ``dq``; if it exceeds a joint-rate limit the whole vector is scaled by
+   one factor ``rate_scale <= 1`` (direction kept);
+4. the base twist from momentum conservation for that ``dq`` (eq. 6, L0 = P = 0).
+
+The same object serves the kinematic, the dynamic and the real-time simulations.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from spacearm.maths.attitude import attitude_error, attitude_error_f, quat_from_euler_zyx
+from spacearm.maths.trajectory import HoldAttitude, LinearPath, SlerpAttitudePath, Trapezoid
+from spacearm.model.robot import SpaceRobot, State
+from spacearm.native import kernels
+from spacearm.planners import PlannerParams, make_planner
+
+#: entries of :attr:`CentralController.head`
+HEAD = 14
+_FAST_ATT = (SlerpAttitudePath, HoldAttitude)
+_ZERO3 = np.zeros(3)  # never written
+_refs_fn = getattr(kernels.lib, "sa_central_refs", None) if kernels.lib is not None else None
+_post_fn = getattr(kernels.lib, "sa_central_post", None) if kernels.lib is not None else None
+if _refs_fn is None or _post_fn is None:
+    _refs_fn = _post_fn = None
+else:
+    _refs_fn.restype = ctypes.c_int
+    _post_fn.restype = ctypes.c_double
+
+
+#: the default :attr:`CentralController.impl` for new controllers (None: the fastest built)
+IMPL: str | None = None
+
+
+def _c_ready(a) -> bool:
+    """Can a kernel read ``a`` in place (C-contiguous float64)?"""
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+
+
+@dataclass
+class TaskConfig:
+    """The two tasks (SI): end-effector displacement (world, m), base attitude target as ZYX
+    (roll, pitch, yaw) rad from the initial attitude, or reactionless; timing (s)."""
+
+    ee_displacement_m: tuple[float, float, float]
+    base_attitude_rad: tuple[float, float, float] | None = None
+    reactionless: bool = False
+    duration_s: float = 10.0
+    ramp_s: float = 2.0
+    hold_s: float = 0.0
+
+
+@dataclass
+class ControlGains:
+    """Feedback gains (1/s) on the end-effector position and base attitude errors."""
+
+    k_ee: float = 0.0
+    k_att: float = 0.0
+
+
+class CentralController:
+    """References + feedback + planner + joint-rate limit. ``step`` returns the cycle's joint
+    rates; the cycle's values are then in :attr:`head` (cmd_v, cmd_w, rate_scale, ee_ref,
+    q_ref), :attr:`dq`, :attr:`v_b`, :attr:`w_b` (world), :attr:`result` (the planner's
+    :class:`~spacearm.planners.PlanResult`), :attr:`ee_err_m`, :attr:`att_err_rad`; all are
+    reused by the next cycle."""
+
+    def __init__(
+        self,
+        robot: SpaceRobot,
+        algorithm: str,
+        task: TaskConfig,
+        params: PlannerParams | None = None,
+        gains: ControlGains | None = None,
+        rate_limit: np.ndarray | None = None,
+    ) -> None:
+        self.robot = robot
+        self.algorithm = algorithm
+        self.task = task
+        self.params = params or PlannerParams()
+        self.gains = gains or ControlGains()
+        n = robot.n
+        if rate_limit is not None:
+            rate_limit = np.asarray(rate_limit, dtype=float)
+            if rate_limit.shape != (n,):
+                raise ValueError(f"rate_limit must have {n} entries")
+            if not np.all(rate_limit > 0):
+                raise ValueError("rate limits must be positive")
+            if np.all(~np.isfinite(rate_limit)) or np.all(rate_limit >= 1e9):
+                rate_limit = None
+        self.rate_limit = rate_limit
+        self._rate_limit_list = None if rate_limit is None else rate_limit.tolist()
+        self.ws = robot.workspace()
+        self.planner = make_planner(algorithm, n, self.params, reactionless=task.reactionless)
+        self.profile = Trapezoid(task.duration_s, task.ramp_s)
+        self.ee_path: LinearPath | None = None
+        self.att_path = None
+        self.dq = np.zeros(n)
+        self.v_b = np.zeros(3)
+        self.w_b = np.zeros(3)
+        #: the cycle's command and references in the order of a log row: cmd_v (3), cmd_w
+        #: (3), rate_scale, ee_ref (3), q_ref (4); the named arrays below are views of it
+        self.head = np.zeros(HEAD)
+        self.cmd_v = self.head[0:3]
+        self.cmd_w = self.head[3:6]
+        self.rate_scale = 1.0
+        self.ee_ref = self.head[7:10]
+        self.q_ref = self.head[10:14]
+        self.q_ref[0] = 1.0
+        self.head[6] = 1.0
+        #: how steps 1-4 around the planner are evaluated: "c" (the kernels
+        #: ``sa_central_refs`` / ``sa_central_post``, when built), "floats" (Python floats) or
+        #: "arrays" (numpy, the reference); the same arithmetic (tests/test_fast_central.py)
+        self.impl = IMPL or ("c" if _refs_fn is not None else "floats")
+        self._c_objs: tuple = ()  # what the arguments were bound to
+        self._c_refs: tuple = ()
+        self._c_post: tuple = ()
+        self._c_par = np.zeros(8)
+        self._c_err = np.zeros(2)
+        self._c_keep: tuple = ()
+        self.att_err_rad = 0.0
+        self.ee_err_m = 0.0
+        self.result = None
+        self.rate_limit_engaged_cycles = 0
+
+    def reset(self, state: State) -> None:
+        """Anchor the references at the initial state (end-effector point, base attitude)."""
+        ws = self.ws
+        ws.compute(state)
+        p0 = ws.p_ee_world.copy()
+        self.ee_path = LinearPath(p0, np.array(self.task.ee_displacement_m), self.profile)
+        q0 = state.base_quat_wxyz.copy()
+        if self.task.reactionless or self.task.base_attitude_rad is None:
+            self.att_path = HoldAttitude(q0)
+        else:
+            from spacearm.maths.attitude import quat_mul
+
+            target = quat_mul(quat_from_euler_zyx(*self.task.base_attitude_rad), q0)
+            self.att_path = SlerpAttitudePath(q0, target, self.profile)
+
+    def set_params(self, params: PlannerParams, gains: ControlGains | None = None) -> None:
+        """Change the planner parameters (and gains) at a cycle boundary."""
+        self.params = params
+        self.planner = make_planner(self.algorithm, self.robot.n, params,
+                                    reactionless=self.task.reactionless)
+        if gains is not None:
+            self.gains = gains
+
+    def _references(self, t: float, state: State) -> None:
+        """Steps 1-2 (references, errors, feedback) on arrays: the reference path. Needs
+        ``ws`` computed at ``state``."""
+        ws = self.ws
+        ee_path, att = self.ee_path, self.att_path
+        self.ee_ref[:] = ee_path.position(t)
+        self.q_ref[:] = att.attitude(t)
+        e_pos = self.ee_ref - ws.p_ee_world
+        e_att, ang = attitude_error(self.q_ref, state.base_quat_wxyz)
+        self.ee_err_m = math.sqrt(float(e_pos @ e_pos))
+        self.att_err_rad = float(ang)
+        g = self.gains
+        self.cmd_v[:] = ee_path.velocity(t)
+        self.cmd_w[:] = att.omega(t)
+        if g.k_ee:
+            self.cmd_v += g.k_ee * e_pos
+        if g.k_att and not self.task.reactionless:
+            self.cmd_w += g.k_att * e_att
+        elif g.k_att and self.task.reactionless:
+            # reactionless: the base task is w_b = 0 by construction (eqs. 20, 30)
+            pass
+
+    def _references_f(self, t: float, state: State) -> None:
+        """:meth:`_references` with the values in Python floats (same arithmetic, per
+        component), written into :attr:`head` in one assignment."""
+        ee_path, att = self.ee_path, self.att_path
+        p_ref, v = ee_path.position_velocity_f(t)
+        q_ref, w = att.attitude_omega_f(t)
+        px, py, pz = p_ref
+        ax, ay, az = self.ws.p_ee_world.tolist()
+        ex, ey, ez = px - ax, py - ay, pz - az  # e_pos = p_ref - p
+        self.ee_err_m = math.sqrt(ex * ex + ey * ey + ez * ez)
+        rx, ry, rz, self.att_err_rad = attitude_error_f(*q_ref, *state.base_quat_wxyz.tolist())
+        g = self.gains
+        if g.k_ee:  # x_dot = v_ref + k_ee e_pos
+            k = g.k_ee
+            v = [v[0] + k * ex, v[1] + k * ey, v[2] + k * ez]
+        if g.k_att and not self.task.reactionless:  # w_b = w_ref + k_att e_att
+            k = g.k_att
+            w = [w[0] + k * rx, w[1] + k * ry, w[2] + k * rz]
+        self.head[:] = [*v, *w, self.rate_scale, *p_ref, *q_ref]
+
+    def _bind_c(self) -> bool:
+        """Bind the kernels' arguments to the current paths, workspace and planner result
+        (again when one of them is replaced); False when the kernels do not apply."""
+        ee, att, ws, res = self.ee_path, self.att_path, self.ws, self.planner.result
+        o = self._c_objs
+        if o and (ee is o[0] and att is o[1] and ws is o[2] and res is o[3] and res.dq is o[4]
+                  and self.rate_limit is o[5]):
+            return bool(self._c_refs)
+        self._c_objs = (ee, att, ws, res, res.dq, self.rate_limit)
+        self._c_refs = self._c_post = ()
+        hold = type(att) is HoldAttitude
+        prof = ee.profile if type(ee) is LinearPath else None
+        if (prof is None or type(prof) is not Trapezoid or not ws.use_kernels
+                or not (hold or (type(att) is SlerpAttitudePath and att.profile is prof))
+                or not all(_c_ready(a) for a in (res.dq, ws.I_S_inv, ws.I_M, ws.J_Tw,
+                                                 ws.A_vw, ws.p_ee_world, ws._x))):
+            return False
+        rotvec = _ZERO3 if hold else att.rotvec
+        arrays = (ee.p0, ee.displacement, rotvec, att.q0)
+        if not all(_c_ready(a) for a in arrays) or not (
+                self.rate_limit is None or _c_ready(self.rate_limit)):
+            return False
+        par = self._c_par
+        par[0:4] = (prof.duration_s, prof.ramp_s, prof.peak_rate, prof.accel)
+        par[6] = 1.0 if self.task.reactionless else 0.0
+        par[7] = 1.0 if hold else 0.0
+        P = kernels.ptr
+        q_meas = ws._x[3:7]  # the quaternion of the state ws.compute copied in
+        self._c_refs = (P(par), *(P(a) for a in arrays), P(ws.p_ee_world), P(q_meas),
+                        P(self.head), P(self._c_err))
+        lim = None if self.rate_limit is None else P(self.rate_limit)
+        self._c_post = (ctypes.c_int(self.robot.n), P(res.dq), lim, P(self.dq),
+                        P(ws.I_S_inv), P(ws.I_M), P(ws.J_Tw), P(ws.A_vw),
+                        ctypes.c_double(ws._M), P(_ZERO3), P(self.v_b), P(self.w_b),
+                        P(self.head))
+        self._c_keep = (arrays, q_meas)
+        return True
+
+    def step(self, t: float, state: State, record: bool = True) -> np.ndarray:
+        """Plan at time ``t`` (s) for the measured ``state``; returns ``dq`` (rad/s).
+
+        ``record=False`` for intermediate integrator stages (not counted in statistics)."""
+        ws = self.ws
+        ws.compute(state)
+        impl = self.impl
+        if impl == "c" and self._bind_c():
+            # steps 1-2 (as _references_f), the planner, steps 3-4 (as below) in two calls
+            g, par = self.gains, self._c_par
+            par[4] = g.k_ee
+            par[5] = g.k_att
+            if _refs_fn(ctypes.c_double(t), *self._c_refs) == 0:
+                self.ee_err_m, self.att_err_rad = self._c_err.tolist()
+                res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+                self.result = res
+                if res.dq is self._c_objs[4]:
+                    scale = _post_fn(*self._c_post)
+                    self.rate_scale = scale
+                    if scale < 1.0 and record:
+                        self.rate_limit_engaged_cycles += 1
+                    if self.task.reactionless:
+                        self.cmd_w[:] = 0.0
+                    return self.dq
+                return self._finish(res, record)
+        if impl != "arrays" and type(self.ee_path) is LinearPath and type(
+                self.att_path) in _FAST_ATT:
+            self._references_f(t, state)
+        else:
+            self._references(t, state)
+        res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+        self.result = res
+        return self._finish(res, record)
+
+    def _finish(self, res, record: bool) -> np.ndarray:
+        """Steps 3-4 on the planner's result: joint-rate limit, base twist."""
+        ws = self.ws
+        dq = self.dq
+        dq[:] = res.dq
+        scale = 1.0
+        if self.rate_limit is not None:
+            # max(|dq| / rate_limit) (as np.max: a NaN wins), in floats: one call fewer
+            worst = -math.inf
+            for d, r in zip(dq.tolist(), self._rate_limit_list, strict=True):
+                w = abs(d) / r
+                if w > worst or w != w:
+                    worst = w
+                    if w != w:
+                        break
+            if worst > 1.0:
+                scale = 1.0 / worst
+                dq *= scale
+                if record:
+                    self.rate_limit_engaged_cycles += 1
+        self.rate_scale = scale
+        self.head[6] = scale
+        v, w = ws.base_velocity_zero(dq)
+        self.v_b[:] = v
+        self.w_b[:] = w
+        if self.task.reactionless:
+            self.cmd_w[:] = 0.0
+        return dq

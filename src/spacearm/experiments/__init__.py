@@ -1,0 +1,2 @@
+"""The paper's experiments: ``spacearm reproduce`` (:mod:`.reproduce`), the parameter study
+(:mod:`.study`) and the figures (:mod:`.figures`)."""

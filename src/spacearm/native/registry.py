@@ -1,0 +1,116 @@
+"""Every native function paired with the reference it stands in for, and the tests that hold
+them equal.
+
+A native twin computes what its reference computes, with the same formulas in the same
+order, to rounding (``bitwise`` entries: bit for bit). The reference is the readable code that
+says what is meant; the twin exists for speed. ``tests/parity/test_registry.py`` iterates over
+:data:`REGISTRY`: each entry's reference and binding must resolve, its twin must be loaded
+(the test fails when ``SPACEARM_NATIVE=on`` and the build is missing), its parity tests must
+exist, and every ``sa_*`` symbol the Python code calls and every method of the C++ ``Engine``
+must belong to an entry. The entries are dotted names, not imports, so this layer stays at the
+bottom (the references live in higher layers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["REGISTRY", "NativePair"]
+
+
+@dataclass(frozen=True)
+class NativePair:
+    #: what is computed
+    name: str
+    #: the compiled module: ``"kernels"`` (C, ctypes) or ``"pinfast"`` (C++ extension)
+    module: str
+    #: native symbols (``sa_*`` functions of the C kernels, ``Engine.*`` / module functions of
+    #: the C++ extension)
+    symbols: tuple[str, ...]
+    #: ``module:attribute`` of the Python code that calls the native symbols
+    binding: str
+    #: ``module:attribute`` of the reference implementation
+    reference: str
+    #: the tests comparing them (paths under tests/, ``file::function``)
+    tests: tuple[str, ...]
+    #: equal bit for bit (else to rounding, the tolerance in the tests)
+    bitwise: bool = False
+
+
+REGISTRY: tuple[NativePair, ...] = (
+    NativePair(
+        "thin SVD of a small wide matrix (one-sided Jacobi)", "kernels",
+        ("sa_svd", "sa_max_m", "sa_max_n"),
+        "spacearm.native.svd:SvdWorkspace", "numpy.linalg:svd",
+        ("unit/test_inverse.py::test_kernel_svd_random",
+         "unit/test_inverse.py::test_kernel_svd_rank_deficient_and_tiny",
+         "parity/test_svd_robust.py::test_rank_deficient_with_zero_columns")),
+    NativePair(
+        "robust inverses pinv / SVF / DLS / variable DLS (eqs. 33-34)", "kernels",
+        ("sa_robust_inverse", "sa_filtered_pinv", "sa_pinv_svf"),
+        "spacearm.native.svd:InverseWorkspace", "spacearm.maths.inverse:_np_inverse",
+        ("unit/test_inverse.py::test_fast_equals_numpy",
+         "unit/test_inverse.py::test_fast_equals_numpy_svf_rank_deficient",
+         "unit/test_inverse.py::test_kernel_filtered_pinv_and_pinv_svf")),
+    NativePair(
+        "momentum quantities I_S, I_M, J_S, J_M, J_G (eqs. 4-7)", "kernels",
+        ("sa_fill_qpin", "sa_momentum"),
+        "spacearm.model.momentum:Workspace.compute", "spacearm.model.momentum:compute_numpy",
+        ("unit/test_momentum.py::test_quantities_match_explicit_sums_and_numpy_reference",)),
+    NativePair(
+        "base twist from the momentum (eq. 6)", "kernels", ("sa_base_velocity", "sa_inv3"),
+        "spacearm.model.momentum:Workspace.base_velocity",
+        "spacearm.model.momentum:Workspace.base_velocity",
+        ("unit/test_momentum.py::test_base_velocity_from_given_momentum_reproduces_it",
+         "parity/test_fast_tprns.py::test_all_numpy_matches_fast")),
+    NativePair(
+        "total momentum P, L of a log row", "kernels", ("sa_momentum_PL",),
+        "spacearm.runners.tasks:JointTask.assemble_row",
+        "spacearm.runners.tasks:JointTask.assemble_row",
+        ("parity/test_fast_central.py::test_row_momentum_kernel_equals_numpy",)),
+    NativePair(
+        "central controller cycle around the planner (references, feedback, rate limit)",
+        "kernels", ("sa_central_refs", "sa_central_post"),
+        "spacearm.control.central:CentralController.step",
+        "spacearm.control.central:CentralController.step",
+        ("parity/test_fast_central.py::test_controller_fast_paths_equal_reference",
+         "parity/test_fast_central.py::test_dynamic_run_equal_across_impls"), bitwise=True),
+    NativePair(
+        "TP-RNS with SVF (eq. 41) in one call", "kernels", ("sa_tprns_svf",),
+        "spacearm.planners.tprns_native:FastTPRNS", "spacearm.planners.tprns:TPRNS.solve",
+        ("parity/test_fast_tprns.py::test_zhou2017_random_states",
+         "parity/test_fast_tprns.py::test_random_robots",
+         "parity/test_fast_tprns.py::test_kernels_disabled_by_environment")),
+    NativePair(
+        "free-floating forward dynamics step (ABA, Lie-group CF4)", "pinfast",
+        ("Engine.advance",),
+        "spacearm.plant.dynamics_native:FastFreeFloatingDynamics",
+        "spacearm.plant.dynamics:FreeFloatingDynamics.advance",
+        ("parity/test_fastdyn.py::test_1000_steps_match_python",
+         "parity/test_fastdyn.py::test_python_fallback_matches")),
+    NativePair(
+        "the State vector of the plant and the dynamics task's checks", "pinfast",
+        ("Engine.publish",),
+        "spacearm.runners.tasks:DynamicsTask._publish",
+        "spacearm.runners.tasks:DynamicsTask._publish",
+        ("parity/test_native_off.py::test_dynamic_run_native_off_matches",)),
+    NativePair(
+        "computed torque with the free-floating inertia H*", "pinfast",
+        ("Engine.computed_torque",),
+        "spacearm.control.computed_torque:ComputedTorque",
+        "spacearm.control.computed_torque:ComputedTorque.torque",
+        ("crosscheck/test_dynamics.py::test_computed_torque_fast_equals_python",)),
+    NativePair(
+        "joint task's per-tick servo command and servo (PD + lag + limit)", "pinfast",
+        ("servo_tick",),
+        "spacearm.runners.tasks:JointTask.step", "spacearm.control.servo:JointServo.step",
+        ("parity/test_fastdyn.py::test_servo_tick_matches_numpy",
+         "parity/test_fastdyn.py::test_servo_tick_same_state_exact")),
+    NativePair(
+        "the offline ticks between two control cycles, fused", "pinfast",
+        ("Engine.run_ticks",),
+        "spacearm.runners.dynamic:TaskSet.run_to_cycle", "spacearm.runners.dynamic:TaskSet.tick",
+        ("parity/test_fast_loop.py::test_example1_fused_equals_per_tick",
+         "parity/test_fast_loop.py::test_random_robot_fused_equals_per_tick",
+         "parity/test_fast_loop.py::test_blow_up_stops_at_the_same_tick"), bitwise=True),
+)

@@ -1,0 +1,71 @@
+"""The planner registry: the one list of algorithms. Scenario validation, the CLI, the
+reproduction, the study, the figures and the golden tests all read it.
+
+Each entry names the planner, its class, the equation it implements (the paper's numbering;
+notes E items: docs/paper-notes.md), the label and line style of the figures, and whether the
+reproduction compares it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from spacearm.planners.base import Planner, PlannerParams
+from spacearm.planners.ctp import CTP
+from spacearm.planners.ej import EJ
+from spacearm.planners.rns import RNS
+from spacearm.planners.tprns import TPRNS
+from spacearm.planners.tprns_swapped import TPRNSSwapped
+
+
+@dataclass(frozen=True)
+class PlannerEntry:
+    name: str
+    cls: type[Planner]
+    equation: str
+    label: str
+    color: str
+    linestyle: str
+    #: run by ``spacearm reproduce`` (and the study)
+    compared: bool
+    #: one of the paper's own planners
+    paper: bool
+
+
+#: In the order the CLI and the docs list them.
+REGISTRY: tuple[PlannerEntry, ...] = (
+    PlannerEntry("rns", RNS, "eq. 39 (robust form of eq. 12)", "RNS (39)",
+                 "tab:red", "--", compared=True, paper=True),
+    PlannerEntry("ej", EJ, "eq. 40 (robust form of eq. 18); eq. 20 when reactionless",
+                 "EJ (40)", "tab:green", "-.", compared=True, paper=True),
+    PlannerEntry("tprns", TPRNS, "eq. 41 (robust form of eq. 28); eq. 30 when reactionless",
+                 "TP-RNS (41)", "tab:blue", "-", compared=True, paper=True),
+    PlannerEntry("tprns_swapped", TPRNSSwapped, "notes E11 (consistent form of eq. 29)",
+                 "TP-RNS swapped", "tab:orange", "-", compared=False, paper=False),
+    PlannerEntry("ctp", CTP,
+                 "TP-RNS + damped correction in the exact null space (notes E12, E17)",
+                 "CTP (ours)", "tab:purple", ":", compared=True, paper=False),
+)
+
+ENTRIES: dict[str, PlannerEntry] = {e.name: e for e in REGISTRY}
+PLANNERS: dict[str, type[Planner]] = {e.name: e.cls for e in REGISTRY}
+#: Every algorithm name, in registry order.
+ALGORITHMS: tuple[str, ...] = tuple(PLANNERS)
+#: The algorithms compared in every reproduction (the paper's three and ours).
+COMPARED: tuple[str, ...] = tuple(e.name for e in REGISTRY if e.compared)
+#: The paper's own planners.
+PAPER: tuple[str, ...] = tuple(e.name for e in REGISTRY if e.paper)
+
+
+def make_planner(name: str, n: int, params: PlannerParams | None = None, *,
+                 reactionless: bool = False) -> Planner:
+    """A planner by name (one of :data:`ALGORITHMS`)."""
+    try:
+        cls = PLANNERS[name]
+    except KeyError:
+        raise ValueError(f"unknown algorithm {name!r} (expected one of {list(PLANNERS)})") from None
+    return cls(n, params, reactionless=reactionless)
+
+
+__all__ = ["ALGORITHMS", "COMPARED", "ENTRIES", "PAPER", "PLANNERS", "REGISTRY", "PlannerEntry",
+           "make_planner"]

@@ -1,0 +1,255 @@
+"""Offline dynamic simulation: the three tasks of :mod:`spacearm.runners.tasks` run in order on an
+in-process bus, one servo tick at a time (dynamics -> central controller -> joint controller).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spacearm.config.scenario import Scenario
+from spacearm.errors import InputError
+from spacearm.model.robot import SpaceRobot
+from spacearm.runners.tasks import (
+    FAULT_TEXT,
+    CentralTask,
+    DynamicsTask,
+    JointTask,
+    Timing,
+    default_params,
+    log_columns,
+    make_layout,
+)
+from spacearm.telemetry.bus import Bus
+
+
+@dataclass
+class DynamicRun:
+    status: str
+    reason: str
+    summary: dict[str, Any]
+    rows: int
+
+
+class DynamicSummary:
+    """Final/max task errors, peak rates and torques from the rows of a dynamic run."""
+
+    def __init__(self, n: int) -> None:
+        cols = log_columns(n)
+        self.i_att = cols.index("att_err_deg")
+        self.i_ee = cols.index("ee_err_mm")
+        self.i_dq = cols.index("dq1")
+        self.i_tau = cols.index("tau1")
+        self.i_scale = cols.index("rate_scale")
+        self.i_sing = cols.index("singularity")
+        self.n = n
+        self.max_att = self.max_ee = self.peak = self.peak_tau = 0.0
+        self.final_att = self.final_ee = 0.0
+        self.limited = 0
+        self.sing: set[int] = set()
+        self.rows = 0
+
+    def update(self, rows: np.ndarray) -> None:
+        if len(rows) == 0:
+            return
+        n = self.n
+        self.max_att = max(self.max_att, float(rows[:, self.i_att].max()))
+        self.max_ee = max(self.max_ee, float(rows[:, self.i_ee].max()))
+        self.final_att = float(rows[-1, self.i_att])
+        self.final_ee = float(rows[-1, self.i_ee])
+        self.peak = max(self.peak, float(np.abs(rows[:, self.i_dq : self.i_dq + n]).max()))
+        self.peak_tau = max(self.peak_tau,
+                            float(np.abs(rows[:, self.i_tau : self.i_tau + n]).max()))
+        self.limited += int(np.sum(rows[:, self.i_scale] < 1.0))
+        self.sing.update(int(v) for v in np.unique(rows[:, self.i_sing]) if v)
+        self.rows += len(rows)
+
+    def summary(self) -> dict[str, Any]:
+        names = {1: "dynamic", 2: "algorithmic"}
+        return {
+            "final_attitude_error_deg": self.final_att,
+            "max_attitude_error_deg": self.max_att,
+            "final_ee_error_mm": self.final_ee,
+            "max_ee_error_mm": self.max_ee,
+            "peak_joint_rate_rad_s": self.peak,
+            "peak_joint_torque_Nm": self.peak_tau,
+            "rate_limit_engaged_rows": self.limited,
+            "singularity": "+".join(names[k] for k in sorted(self.sing)) or "none",
+            "rows": self.rows,
+            # the peaks are over the logged rows; between control cycles only --log-every-step
+            # sees every dynamics step (the servo's peaks can be higher there)
+            "peaks_from": "logged rows",
+        }
+
+
+class TaskSet:
+    """The three tasks on one bus, stepped in the paper's order.
+
+    :meth:`tick` runs one servo tick through the three tasks; :meth:`run_to_cycle` (offline
+    only, C++ dynamics) runs the ticks up to the next control cycle with the central command
+    held in one C++ call (``Engine.run_ticks``: per tick the dynamics, then the very servo
+    arithmetic of :meth:`JointTask.step <spacearm.runners.tasks.JointTask.step>`), leaving the bus
+    as the per-tick path would (state, torque, ticks), so both give the same log bit for bit.
+    """
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario, bus: Bus,
+                 log_every_step: bool = False) -> None:
+        self.bus = bus
+        self.timing = Timing(scenario)
+        self.dynamics = DynamicsTask(robot, scenario)
+        self.central = CentralTask(robot, scenario)
+        self.joint = JointTask(robot, scenario, log_every_step)
+        # one process: the rows of planning ticks reuse the plan's workspace (same state)
+        self.joint.shared = self.central
+        self._args: tuple | None = None
+        bus.set_params(default_params(scenario))
+
+    @property
+    def can_fuse(self) -> bool:
+        """:meth:`run_to_cycle` applies: C++ dynamics, and log rows only on cycle ticks."""
+        return getattr(self.dynamics.dyn, "fast", False) and not self.joint.log_every_step
+
+    def start(self, state0) -> int:
+        self._args = None
+        self.dynamics.start(self.bus, state0)
+        self.central.start(self.bus)
+        self.joint.start(self.bus)
+        return self.tick(0, first=True)
+
+    def tick(self, k: int, first: bool = False) -> tuple[str, int]:
+        """Tick ``k``: returns (task name, fault code) of the first fault, or ("", 0).
+        ``first``: the dynamics has already run (or, at tick 0, does not step)."""
+        bus = self.bus
+        if not first:
+            f = self.dynamics.step(bus)
+            if f:
+                return "dynamics", f
+        f = self.central.step(bus, k)
+        if f:
+            return "central", f
+        f = self.joint.step(bus, k)
+        if f:
+            return "joint", f
+        return "", 0
+
+    def run_to_cycle(self, k: int, last: int) -> tuple[int, str, int]:
+        """From the completed tick ``k``, the ticks up to the next control-cycle tick (or
+        ``last``) in one C++ call, that tick's central and joint steps in Python. Returns
+        (the last tick run, task name, fault code). The C++ loop stops early on a tick whose
+        state faults (the check of :meth:`DynamicsTask._publish`) or whose servo torque might
+        (then not kept); the per-tick path's checks decide that tick."""
+        bus, d, j = self.bus, self.dynamics, self.joint
+        tm = self.timing
+        c = tm.cycle_ticks
+        end = min((k // c + 1) * c, last)
+        sv = j.servo
+        if bus.params_seq[0] != j.params_seq:  # tunables changed: the per-tick path applies them
+            self._args = None
+            task, f = self.tick(k + 1)
+            return k + 1, task, f
+        dyn = d.dyn
+        if self._args is None:  # the arrays are updated in place: bind them once
+            self._args = (dyn._q, dyn._v, sv.tau, j.q_cmd, bus.q_ref, bus.dq_ref, bus.tau_ff,
+                          sv.kp, sv.kd, sv.torque_limit, sv.alpha, dyn.dt, tm.substeps,
+                          tm.servo_dt)
+            self._run_ticks = dyn._eng.run_ticks
+        ndyn, nservo = self._run_ticks(*self._args, float(bus.t_cycle[0]), k + 1, end - k,
+                                       end % c != 0, d.max_rate2, d.max_rate, d.F_b)
+        t, dt = dyn.t, dyn.dt
+        for _ in range(ndyn * tm.substeps):  # the same rounding of t as single steps
+            t += dt
+        dyn.t = t
+        kk = k + ndyn
+        bus.tau[:] = sv.tau
+        bus.joint_tick[0] = k + nservo
+        d.tick = kk
+        f = d._publish(bus)
+        if f:
+            return kk, "dynamics", f
+        if nservo < ndyn:  # the cycle tick, or a tick stopped on suspicion
+            task, f = self.tick(kk, first=True)
+            return kk, task, f
+        return kk, "", 0
+
+
+def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> None:
+    if log_every_step and timing.substeps != 1:
+        raise InputError(
+            f"{where}: --log-every-step needs simulation.dynamics_dt_s equal to the servo "
+            f"period ({timing.servo_dt:g} s)"
+        )
+
+
+def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
+                     log_every_step: bool = False, robot: SpaceRobot | None = None,
+                     algorithm: str | None = None, fused: bool = True) -> DynamicRun:
+    """Run the closed loop (planner + computed torque + servo + forward dynamics) offline.
+
+    ``fused`` (default): with the C++ dynamics and rows on control cycles only, the ticks
+    between two control cycles run in one C++ call (:meth:`TaskSet.run_to_cycle`); the log is
+    the per-tick path's (``fused=False``) bit for bit."""
+    from dataclasses import replace
+
+    if algorithm is not None:
+        scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
+    robot = robot or scenario.build_robot()
+    timing = Timing(scenario)
+    check_log_every_step(timing, log_every_step, str(scenario.path))
+    n = robot.n
+    bus = Bus(make_layout(n, ring_rows=512))  # drained by halves: the summary every 256 rows
+    tasks = TaskSet(robot, scenario, bus, log_every_step)
+    writer = None
+    if out_csv is not None:
+        from spacearm.runners.plan import open_run_log
+
+        writer = open_run_log(
+            out_csv, robot, scenario, dynamic=True,
+            meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
+                  "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
+                  "log_every_step": log_every_step},
+        )
+    summ = DynamicSummary(n)
+    head = 0
+    status, reason = "completed", ""
+
+    ring_head = bus.ring_head
+    batch = bus.layout.ring_rows // 2  # rows per drain (the summary and the log see them all)
+
+    def drain(final: bool = True) -> None:
+        nonlocal head
+        pending = ring_head[0] - head
+        if pending == 0 or (not final and pending < batch):
+            return
+        rows, head, _ = bus.rows_since(head)
+        summ.update(rows)
+        if writer is not None and len(rows):
+            writer.write_rows(rows)
+
+    try:
+        task, fault = tasks.start(robot.state())
+        k = 0
+        fuse = fused and tasks.can_fuse
+        while not fault and k < timing.ticks:
+            drain(False)
+            if fuse:
+                k, task, fault = tasks.run_to_cycle(k, timing.ticks)
+            else:
+                k += 1
+                task, fault = tasks.tick(k)
+        drain()
+        if fault:
+            status = "failed"
+            reason = f"t={k * timing.servo_dt:.3f} s: {task} task: {FAULT_TEXT[fault]}"
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "interrupted by the user"
+        raise
+    finally:
+        s = summ.summary()
+        s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
+        if writer is not None:
+            drain()
+            writer.close(status=status, reason=reason, summary=s)
+    return DynamicRun(status, reason, s, summ.rows)

@@ -1,0 +1,203 @@
+"""Run a scenario: build the robot and controller, simulate, write the run log, summarise."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spacearm.config.scenario import Scenario
+from spacearm.control.central import CentralController, ControlGains, TaskConfig
+from spacearm.model.robot import SpaceRobot, State
+from spacearm.planners import SINGULARITY_NAMES
+from spacearm.runners.kinematic import run_kinematic
+from spacearm.telemetry.runlog import STANDARD_EXTRAS, RunLogWriter, base_columns, dynamic_columns
+
+
+@dataclass
+class RunResult:
+    """What a run ended with: status, reason, the summary numbers and the log path."""
+
+    status: str
+    reason: str
+    summary: dict[str, Any]
+    csv_path: Path | None
+
+
+def open_run_log(out_csv: str | Path, robot: SpaceRobot, scenario: Scenario, *,
+                 dynamic: bool, meta: dict[str, Any]) -> RunLogWriter:
+    """The run log of a scenario run: the standard columns (+ ``q_ref, dq_ref, tau`` for the
+    dynamic simulations) and a sidecar naming the robot, its joints and the scenario."""
+    out_csv = Path(out_csv)
+    out_csv.parent.mkdir(parents=True, exist_ok=True)
+    extras = list(STANDARD_EXTRAS) + (dynamic_columns(robot.n) if dynamic else [])
+    return RunLogWriter(
+        out_csv, robot.n, extras, robot_urdf_text=robot.urdf_text, base_link=robot.base_link,
+        ee_link=robot.ee_link, ee_offset=robot.ee_offset, joints=robot.joint_names,
+        algorithm=scenario.planner.algorithm, scenario=scenario.to_dict(), meta=meta,
+    )
+
+
+def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController:
+    task = scenario.task
+    tc = TaskConfig(
+        ee_displacement_m=tuple(task.ee_displacement_m),
+        base_attitude_rad=None if task.reactionless else tuple(task.base_attitude_rad),
+        reactionless=task.reactionless,
+        duration_s=task.duration_s,
+        ramp_s=task.ramp_s,
+        hold_s=task.hold_s,
+    )
+    p = scenario.planner
+    limit = scenario.robot.joint_rate_limit_rad_s
+    return CentralController(
+        robot,
+        p.algorithm,
+        tc,
+        params=p.params(),
+        gains=ControlGains(k_ee=p.k_ee, k_att=p.k_att),
+        rate_limit=None if limit is None else np.array(limit, dtype=float),
+    )
+
+
+class RowBuilder:
+    """Fills one log row (``base_columns(n) + STANDARD_EXTRAS``) from a state and controller."""
+
+    def __init__(self, robot: SpaceRobot, extra: int = 0) -> None:
+        self.n = robot.n
+        self.columns = base_columns(robot.n) + list(STANDARD_EXTRAS)
+        self.width = len(self.columns) + extra
+        self.row = np.zeros(self.width)
+        self._M = robot.total_mass
+
+    def fill(self, t: float, state: State, ctrl: CentralController) -> np.ndarray:
+        n, r, ws, res = self.n, self.row, ctrl.ws, ctrl.result
+        r[0] = t
+        r[1:14] = state.x[0:7].tolist() + state.x[7 + n : 13 + n].tolist()
+        i = 14
+        r[i : i + n] = state.q
+        r[i + n : i + 2 * n] = state.dq
+        i += 2 * n
+        ws.compute(state)
+        r[i : i + 3] = ws.p_ee_world
+        r[i + 3 : i + 6] = ctrl.cmd_v
+        r[i + 6 : i + 9] = ctrl.cmd_w
+        r[i + 9] = ctrl.rate_scale
+        r[i + 10 : i + 13] = ctrl.ee_ref
+        r[i + 13 : i + 17] = ctrl.q_ref
+        i += 17
+        r[i : i + 3] = res.R1
+        r[i + 3 : i + 6] = res.R2
+        r[i + 6 : i + 9] = res.sv_I_M
+        r[i + 9 : i + 12] = res.sv_J_M
+        r[i + 12 : i + 15] = res.sv_J_M_P
+        r[i + 15] = res.singularity
+        r[i + 16] = 1.0 if res.inverse_engaged else 0.0
+        r[i + 17] = math.degrees(ctrl.att_err_rad)
+        r[i + 18] = ctrl.ee_err_m * 1e3
+        w = state.base_omega_world
+        r[i + 19 : i + 22] = self._M * state.base_vel_world + ws.A_vw @ w + ws.J_Tw @ state.dq
+        r[i + 22 : i + 25] = ws.I_S @ w + ws.I_M @ state.dq
+        return r
+
+
+class Stats:
+    """Running summary of a run (errors, peaks, singularities, rate-limit engagement)."""
+
+    def __init__(self) -> None:
+        self.max_att = 0.0
+        self.max_ee = 0.0
+        self.final_att = 0.0
+        self.final_ee = 0.0
+        self.peak_rate = 0.0
+        self.min_scale = 1.0
+        self.limited = 0
+        self.rows = 0
+        self.sing = {1: 0, 2: 0}
+        self.first_sing: dict[int, float] = {}
+        self.max_R1 = 0.0
+        self.min_sv_JMP = math.inf
+
+    def update(self, t: float, state: State, ctrl: CentralController) -> None:
+        att = math.degrees(ctrl.att_err_rad)
+        ee = ctrl.ee_err_m * 1e3
+        self.max_att = max(self.max_att, att)
+        self.max_ee = max(self.max_ee, ee)
+        self.final_att, self.final_ee = att, ee
+        self.peak_rate = max(self.peak_rate, float(np.max(np.abs(state.dq))))
+        self.min_scale = min(self.min_scale, ctrl.rate_scale)
+        self.limited += ctrl.rate_scale < 1.0
+        self.rows += 1
+        s = ctrl.result.singularity
+        if s:
+            self.sing[s] += 1
+            self.first_sing.setdefault(s, t)
+        self.max_R1 = max(self.max_R1, float(np.linalg.norm(ctrl.result.R1)))
+        self.min_sv_JMP = min(self.min_sv_JMP, float(ctrl.result.sv_J_M_P[-1]))
+
+    def summary(self) -> dict[str, Any]:
+        kinds = [SINGULARITY_NAMES[k] for k in (1, 2) if self.sing[k]]
+        return {
+            "final_attitude_error_deg": self.final_att,
+            "max_attitude_error_deg": self.max_att,
+            "final_ee_error_mm": self.final_ee,
+            "max_ee_error_mm": self.max_ee,
+            "peak_joint_rate_rad_s": self.peak_rate,
+            "singularity": "+".join(kinds) if kinds else "none",
+            "singular_cycles": {SINGULARITY_NAMES[k]: v for k, v in self.sing.items()},
+            "first_singularity_s": {SINGULARITY_NAMES[k]: v for k, v in self.first_sing.items()},
+            "rate_limit_engaged_cycles": int(self.limited),
+            "min_rate_scale": self.min_scale,
+            "max_R1_norm": self.max_R1,
+            "min_sv_J_M_P": self.min_sv_JMP,
+            "rows": self.rows,
+        }
+
+
+def plan_scenario(
+    scenario: Scenario,
+    out_csv: str | Path | None,
+    *,
+    algorithm: str | None = None,
+    robot: SpaceRobot | None = None,
+) -> RunResult:
+    """Plan and simulate kinematically; write the run log to ``out_csv`` (None: no log)."""
+    if algorithm is not None and algorithm != scenario.planner.algorithm:
+        scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
+    robot = robot or scenario.build_robot()
+    ctrl = build_controller(scenario, robot)
+    state = robot.state()
+    rows = RowBuilder(robot)
+    stats = Stats()
+    writer = None
+    if out_csv is not None:
+        out_csv = Path(out_csv)
+        writer = open_run_log(
+            out_csv, robot, scenario, dynamic=False,
+            meta={"simulation": "kinematic", "kinematic_mode": scenario.simulation.kinematic,
+                  "dt_s": scenario.planner.dt_s},
+        )
+
+    def on_row(t: float, st: State, c: CentralController) -> None:
+        stats.update(t, st, c)
+        if writer is not None:
+            writer.write_row(rows.fill(t, st, c))
+
+    status, reason = "failed", "interrupted"
+    try:
+        status, reason = run_kinematic(
+            ctrl, state, scenario.planner.dt_s, scenario.task.total_s, on_row,
+            mode=scenario.simulation.kinematic,
+        )
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "interrupted by the user"
+        raise
+    finally:
+        summary = stats.summary()
+        summary.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
+        if writer is not None:
+            writer.close(status=status, reason=reason, summary=summary)
+    return RunResult(status, reason, summary, out_csv)

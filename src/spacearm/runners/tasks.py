@@ -1,0 +1,367 @@
+"""The paper's three real-time tasks (sec. 4.1, Figs. 3-5) as step functions over the bus.
+
+* :class:`DynamicsTask` - the forward-dynamics simulator (eq. 1): advances the plant by one
+  servo tick in dynamics sub-steps, holding the joint torque on the bus; publishes the state.
+* :class:`CentralTask` - the central controller (Fig. 4): on control-cycle ticks, plans with
+  the chosen planner on the measured state, integrates the planned joint path and computes
+  the computed-torque feed-forward with the free-floating inertia H* (eq. 1 as printed, with
+  the base unactuated).
+* :class:`JointTask` - the joint controller (Fig. 5): PD + feed-forward servo with torque limit
+  and actuator lag; publishes the torque and, on logging ticks, the complete log row.
+
+Each task owns its state and touches only its own bus block; the order on every tick is
+dynamics -> central -> joint (the first tick publishes the initial state without stepping).
+The offline simulation and the real-time executive run exactly this code, so a lock-step
+real-time run reproduces an offline run value for value.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+
+from spacearm.config.scenario import Scenario
+from spacearm.control.computed_torque import ComputedTorque
+from spacearm.control.servo import JointServo
+from spacearm.model.robot import SpaceRobot, State
+from spacearm.native import kernels
+from spacearm.plant.dynamics_native import make_dynamics, servo_tick
+from spacearm.telemetry.bus import PARAM_NAMES, PROC_NAMES, Bus, BusLayout
+from spacearm.telemetry.runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
+
+_sa_momentum_PL = getattr(kernels.lib, "sa_momentum_PL", None) if kernels.lib is not None else None
+
+#: The central controller's part of a log row: cmd(6), rate_scale, ee_ref(3), base_ref_q(4),
+#: R1(3), R2(3), sv_IM(3), sv_JM(3), sv_JMP(3), singularity, inverse_engaged, att_err_deg,
+#: ee_err_mm.
+CENTRAL_ROW = 33
+
+FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
+FAULT_TEXT = {
+    FAULT_NONFINITE: "non-finite state (NaN or inf)",
+    FAULT_RATE: "joint rate beyond the bound simulation.max_joint_rate_rad_s",
+    FAULT_PLANNER: "the planner failed",
+}
+TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
+
+
+def log_columns(n: int) -> list[str]:
+    return base_columns(n) + list(STANDARD_EXTRAS) + dynamic_columns(n)
+
+
+class Timing:
+    """The rates of a dynamic run, from the scenario (SI)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.servo_dt = 1.0 / scenario.servo.rate_hz
+        self.dyn_dt = scenario.simulation.dynamics_dt_s
+        self.control_dt = scenario.planner.dt_s
+        self.substeps = _ratio(self.servo_dt, self.dyn_dt, "servo period", "dynamics step")
+        self.cycle_ticks = _ratio(self.control_dt, self.servo_dt, "control cycle",
+                                  "servo period")
+        self.total_s = scenario.task.total_s
+        self.ticks = int(round(self.total_s / self.servo_dt))
+
+
+def _ratio(a: float, b: float, what_a: str, what_b: str) -> int:
+    k = a / b
+    r = int(round(k))
+    if r < 1 or abs(k - r) > 1e-9 * max(1.0, k):
+        from spacearm.errors import InputError
+
+        raise InputError(f"the {what_a} ({a:g} s) must be a whole multiple of the {what_b} "
+                         f"({b:g} s)")
+    return r
+
+
+def make_layout(n: int, ring_rows: int = 4096) -> BusLayout:
+    return BusLayout(n=n, row_width=len(log_columns(n)), ring_rows=ring_rows,
+                     central_row=CENTRAL_ROW)
+
+
+def default_params(scenario: Scenario) -> dict[str, float]:
+    p = scenario.planner
+    return {"sigma0": p.sigma0, "nu": p.nu, "k_ee": p.k_ee, "k_att": p.k_att,
+            "lambda_b": p.lambda_b, "lambda_x": p.lambda_x, "servo_kp_scale": 1.0,
+            "servo_kd_scale": 1.0}
+
+
+class DynamicsTask:
+    """Forward dynamics: owns the plant state ``(q_pin, v_pin, t)``."""
+
+    name = "dynamics"
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
+        self.timing = Timing(scenario)
+        self.n = robot.n
+        # the C++ step when spacearm.native._pinfast is built (rt and offline alike), else Python
+        self.dyn = make_dynamics(robot, dt=self.timing.dyn_dt)
+        sim = scenario.simulation
+        F = np.array([*sim.base_force_N, *sim.base_torque_Nm], dtype=float)
+        self.F_b = F if np.any(F != 0.0) else None
+        self.max_rate = sim.max_joint_rate_rad_s
+        self.max_rate2 = self.max_rate**2
+        self.state = State(robot.n)
+        self.tick = 0
+
+    def start(self, bus: Bus, state0: State) -> None:
+        self.dyn.set_state(state0, t=0.0)
+        self.tick = 0
+        self._publish(bus)
+
+    def step(self, bus: Bus) -> int:
+        """Advance one servo tick; returns a fault code (0 = none)."""
+        tau = bus.tau
+        for _ in range(self.timing.substeps):
+            self.dyn.advance(tau, self.F_b)
+        self.tick += 1
+        return self._publish(bus)
+
+    def _publish(self, bus: Bus) -> int:
+        eng = getattr(self.dyn, "_eng", None)
+        if eng is not None:  # C++: the conversion and checks that Engine.run_ticks applies
+            fault = eng.publish(self.dyn._q, self.dyn._v, bus.x, self.max_rate2, self.max_rate)
+            bus.dyn_t[0] = self.tick * self.timing.servo_dt
+            bus.dyn_tick[0] = self.tick
+            return fault
+        x = self.dyn.get_state(self.state).x
+        bus.x[:] = x
+        bus.dyn_t[0] = self.tick * self.timing.servo_dt
+        bus.dyn_tick[0] = self.tick
+        if not math.isfinite(float(x @ x)):
+            return FAULT_NONFINITE
+        dq = self.state.dq
+        if float(dq @ dq) > self.max_rate2 and float(np.max(np.abs(dq))) > self.max_rate:
+            return FAULT_RATE
+        return FAULT_NONE
+
+
+class CentralTask:
+    """Central controller: planning (references, feedback, planner, rate limit) and computed
+    torque, on every ``cycle_ticks``-th tick."""
+
+    name = "central"
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
+        from spacearm.runners.plan import build_controller
+
+        self.timing = Timing(scenario)
+        self.scenario = scenario
+        self.robot = robot
+        n = robot.n
+        self.ctrl = build_controller(scenario, robot)
+        sim = scenario.simulation
+        self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd), use_fast=True)
+        self.state = State(n)
+        self.q_ref = np.zeros(n)
+        self.dq_ref = np.zeros(n)
+        self.dq_prev = np.zeros(n)
+        self.ddq_ref = np.zeros(n)
+        self._tmp = np.zeros(n)
+        self.cycle = 0
+        self.params_seq = 0.0
+        self.params = default_params(scenario)
+        self.row = np.zeros(CENTRAL_ROW)
+        self.tau_ff = np.zeros(n)
+        #: the tick of the last successful plan: ``ctrl.ws`` then holds the momentum
+        #: quantities at that tick's state (offline, the joint task's row reuses them)
+        self.ws_tick = -1
+
+    def start(self, bus: Bus) -> None:
+        self.state.x[:] = bus.x
+        self.ctrl.reset(self.state)
+        self.q_ref[:] = self.state.q
+        self.cycle = 0
+        self.params_seq = float(bus.params_seq[0])
+
+    def _apply_params(self, bus: Bus) -> None:
+        from dataclasses import replace
+
+        from spacearm.control.central import ControlGains
+
+        new = bus.get_params()
+        p = self.ctrl.params
+        params = replace(p, sigma0=new["sigma0"], sigma0_J=new["sigma0"], nu=new["nu"],
+                         lambda_b=new["lambda_b"], lambda_x=new["lambda_x"])
+        self.ctrl.set_params(params, ControlGains(k_ee=new["k_ee"], k_att=new["k_att"]))
+        self.params = new
+
+    def step(self, bus: Bus, tick: int) -> int:
+        """On a control-cycle tick, plan and publish the joint command; returns a fault."""
+        if tick % self.timing.cycle_ticks:
+            return FAULT_NONE
+        if bus.params_seq[0] != self.params_seq:
+            self.params_seq = float(bus.params_seq[0])
+            self._apply_params(bus)
+        t = tick * self.timing.servo_dt
+        s = self.state
+        s.x[:] = bus.x
+        ctrl = self.ctrl
+        try:
+            dq = ctrl.step(t, s)
+        except (np.linalg.LinAlgError, FloatingPointError):
+            return FAULT_PLANNER
+        self.ws_tick = tick
+        tm = self.timing
+        if self.cycle > 0:  # q_ref += dq_ref dt; ddq_ref = (dq - dq_ref) / dt
+            dt = tm.control_dt
+            np.multiply(self.dq_ref, dt, out=self._tmp)
+            self.q_ref += self._tmp
+            np.subtract(dq, self.dq_ref, out=self.ddq_ref)
+            self.ddq_ref /= dt
+        self.dq_ref[:] = dq
+        ct = self.ct
+        if ct.fast:  # C++: into tau_ff, with its all-finite check
+            ok = ct._eng.computed_torque(s.x, self.q_ref, self.dq_ref, self.ddq_ref, ct.kp,
+                                         ct.kd, self.tau_ff)
+            tau_ff = self.tau_ff
+        else:
+            tau_ff = ct.torque(s, self.q_ref, self.dq_ref, self.ddq_ref)
+            ok = bool(np.all(np.isfinite(tau_ff)))
+        bus.q_ref[:] = self.q_ref
+        bus.dq_ref[:] = self.dq_ref
+        bus.tau_ff[:] = tau_ff
+        self._fill_row(ctrl)
+        bus.central_row[:] = self.row
+        bus.t_cycle[0] = t
+        self.cycle += 1
+        bus.cycle[0] = self.cycle
+        return FAULT_NONE if ok else FAULT_NONFINITE
+
+    def _fill_row(self, ctrl) -> None:
+        r, res = self.row, ctrl.result
+        # cmd_v (3), cmd_w (3), rate_scale, ee_ref (3), q_ref (4): the controller keeps them
+        # in this order (CentralController.head)
+        r[0:14] = ctrl.head
+        r[14:17] = res.R1
+        r[17:20] = res.R2
+        r[20:23] = res.sv_I_M
+        r[23:26] = res.sv_J_M
+        r[26:29] = res.sv_J_M_P
+        r[29] = res.singularity
+        r[30] = 1.0 if res.inverse_engaged else 0.0
+        r[31] = math.degrees(ctrl.att_err_rad)
+        r[32] = ctrl.ee_err_m * 1e3
+
+
+class JointTask:
+    """Joint controller (servo at the tick rate) and the log-row assembler."""
+
+    name = "joint"
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario, log_every_step: bool = False
+                 ) -> None:
+        self.timing = Timing(scenario)
+        sv = scenario.servo
+        self.kp0 = np.array(sv.kp, dtype=float)
+        self.kd0 = np.array(sv.kd, dtype=float)
+        self.servo = JointServo(robot.n, kp=self.kp0, kd=self.kd0,
+                                torque_limit=np.array(sv.torque_limit_Nm, dtype=float),
+                                lag_s=sv.lag_s, dt=self.timing.servo_dt)
+        self.n = robot.n
+        self.ws = robot.workspace()
+        self.M = robot.total_mass
+        self.state = State(robot.n)
+        self._q = self.state.q  # views of the measured state
+        self._dq = self.state.dq
+        self.q_cmd = np.zeros(robot.n)
+        self.row = np.zeros(len(log_columns(robot.n)))
+        self.log_every_step = log_every_step
+        self.params_seq = 0.0
+        #: offline only (set by the task set): the central task whose workspace, computed at
+        #: the same state on its planning ticks, the row then reuses
+        self.shared: CentralTask | None = None
+        n = robot.n
+        x = self.state.x
+        # row[1:14 + 2n] = [p, quat, base v, w, q, dq] of the State vector
+        self._row_take = np.r_[0:7, 7 + n : 13 + n, 7 : 7 + n, 13 + n : 13 + 2 * n]
+        self._v_b = x[7 + n : 10 + n]
+        self._w_b = x[10 + n : 13 + n]
+        self._m3 = np.zeros(3)
+        self._mom_args: dict[int, tuple] = {}
+
+    def start(self, bus: Bus) -> None:
+        self.servo.reset()
+        self.params_seq = float(bus.params_seq[0])
+
+    def step(self, bus: Bus, tick: int) -> int:
+        if bus.params_seq[0] != self.params_seq:
+            self.params_seq = float(bus.params_seq[0])
+            p = bus.get_params()
+            self.servo.kp = self.kp0 * p["servo_kp_scale"]
+            self.servo.kd = self.kd0 * p["servo_kd_scale"]
+        s = self.state
+        s.x[:] = bus.x
+        t = tick * self.timing.servo_dt
+        sv = self.servo
+        if servo_tick is not None:  # the C++ servo that the fused offline loop runs
+            servo_tick(sv.tau, self._q, self._dq, self.q_cmd, bus.q_ref, bus.dq_ref,
+                       bus.tau_ff, sv.kp, sv.kd, sv.torque_limit, sv.alpha, t,
+                       bus.t_cycle[0])
+            tau = sv.tau
+        else:
+            np.multiply(bus.dq_ref, t - bus.t_cycle[0], out=self.q_cmd)
+            self.q_cmd += bus.q_ref
+            tau = sv.step(self._q, self._dq, self.q_cmd, bus.dq_ref, bus.tau_ff)
+        bus.tau[:] = tau
+        bus.joint_tick[0] = tick
+        if self.log_every_step or tick % self.timing.cycle_ticks == 0:
+            bus.push_row(self.assemble_row(t, s, bus, tick))
+        return FAULT_NONE if math.isfinite(float(tau @ tau)) else FAULT_NONFINITE
+
+    def assemble_row(self, t: float, s: State, bus: Bus, tick: int | None = None
+                     ) -> np.ndarray:
+        """One log row (``log_columns(n)``) for the state at ``t`` (of ``tick``)."""
+        n, r = self.n, self.row
+        sh = self.shared
+        if sh is not None and tick is not None and sh.ws_tick == tick:
+            ws = sh.ctrl.ws  # computed at this very state by this tick's plan
+        else:
+            ws = self.ws
+            ws.compute(s)
+        r[0] = t
+        i = 14 + 2 * n
+        s.x.take(self._row_take, out=r[1:i])
+        r[i : i + 3] = ws.p_ee_world
+        # cmd, rate_scale, ee_ref, base_ref_q, R1, R2, sv, singularity, engaged, errors
+        r[i + 3 : i + 36] = bus.central_row[0:33]
+        i += 36
+        # the total momentum P = M v_b + A_vw w_b + J_Tw dq, L = I_S w_b + I_M dq
+        if _sa_momentum_PL is not None:  # in one kernel call, arguments bound once per workspace
+            args = self._mom_args.get(id(ws))
+            if args is None or args[0] is not ws.I_M:
+                args = self._bind_momentum(ws, r[i : i + 6])
+            _sa_momentum_PL(*args[1])
+        else:
+            w, dq, m = self._w_b, self._dq, self._m3
+            a = r[i : i + 3]
+            np.multiply(self.M, self._v_b, out=a)
+            a += np.matmul(ws.A_vw, w, out=m)
+            a += np.matmul(ws.J_Tw, dq, out=m)
+            b = r[i + 3 : i + 6]
+            np.matmul(ws.I_S, w, out=b)
+            b += np.matmul(ws.I_M, dq, out=m)
+        i += 6
+        r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
+        r[i + n : i + 2 * n] = bus.dq_ref
+        r[i + 2 * n : i + 3 * n] = bus.tau
+        return r
+
+    def _bind_momentum(self, ws, out: np.ndarray) -> tuple:
+        """The ``sa_momentum_PL`` arguments for ``ws`` (its arrays, the measured state's
+        views, the row's momentum columns ``out``), kept for the next rows."""
+        P = kernels.ptr
+        arrays = (ws.A_vw, ws.J_Tw, ws.I_S, ws.I_M, self._v_b, self._w_b, self._dq, out)
+        for a in arrays:
+            assert a.dtype == np.float64 and a.flags.c_contiguous
+        entry = (ws.I_M, (ctypes.c_int(self.n), ctypes.c_double(self.M),
+                          *(P(a) for a in arrays[:7]), P(out), P(out[3:])),
+                 ws, arrays)  # keep ws and the arrays alive with their pointers
+        self._mom_args[id(ws)] = entry
+        return entry
+
+
+__all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "log_columns",
+           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT"]

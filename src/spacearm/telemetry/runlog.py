@@ -1,0 +1,607 @@
+"""The run log every simulator writes: a CSV of one row per logged cycle plus a JSON sidecar.
+
+This is a public contract (``docs/log-format.md``, ``format_version`` below). ``run.csv`` holds
+a header of column names and one numeric row per control cycle (or dynamics step); ``run.json``
+beside it describes the run (robot, algorithm, scenario, column units, status) and ``run.urdf``
+is a copy of the robot's URDF. Floats are written with ``%.17g``, so a log read back equals
+the in-memory values bit for bit (NaN and +-inf included).
+
+The CSV is written to ``run.csv.part`` and renamed into place on :meth:`RunLogWriter.close`,
+which always finalises: a failed or interrupted run keeps its rows so far and says so in the
+sidecar's ``status`` and ``reason``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import re
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spacearm.errors import InputError
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "STATUSES",
+    "STANDARD_EXTRAS",
+    "OptionalDependencyError",
+    "RunLog",
+    "RunLogWriter",
+    "base_columns",
+    "column_units",
+    "dynamic_columns",
+    "export_parquet",
+    "read_parquet",
+    "read_run_log",
+]
+
+FORMAT = "spacearm-runlog"
+FORMAT_VERSION = 1
+STATUSES = ("completed", "failed", "interrupted")
+
+FloatArray = NDArray[np.float64]
+
+_XYZ = ("x", "y", "z")
+_WXYZ = ("w", "x", "y", "z")
+
+STANDARD_EXTRAS: list[str] = [
+    *(f"R1_{a}" for a in _XYZ),
+    *(f"R2_{a}" for a in _XYZ),
+    *(f"sv_IM_{i}" for i in (1, 2, 3)),
+    *(f"sv_JM_{i}" for i in (1, 2, 3)),
+    *(f"sv_JMP_{i}" for i in (1, 2, 3)),
+    "singularity",
+    "inverse_engaged",
+    "att_err_deg",
+    "ee_err_mm",
+    *(f"mom_P_{a}" for a in _XYZ),
+    *(f"mom_L_{a}" for a in _XYZ),
+]
+"""Extra columns every simulator writes after :func:`base_columns`, in this order."""
+
+# Units of the fixed-name columns ("1": dimensionless). Indexed joint columns are in _INDEXED.
+_UNITS: dict[str, str] = {"t": "s"}
+_UNITS.update({f"base_{a}": "m" for a in _XYZ})
+_UNITS.update({f"base_q{a}": "1" for a in _WXYZ})
+_UNITS.update({f"base_v{a}": "m/s" for a in _XYZ})
+_UNITS.update({f"base_w{a}": "rad/s" for a in _XYZ})
+_UNITS.update({f"ee_{a}": "m" for a in _XYZ})
+_UNITS.update({f"cmd_v{a}": "m/s" for a in _XYZ})
+_UNITS.update({f"cmd_w{a}": "rad/s" for a in _XYZ})
+_UNITS["rate_scale"] = "1"
+_UNITS.update({f"ee_ref_{a}": "m" for a in _XYZ})
+_UNITS.update({f"base_ref_q{a}": "1" for a in _WXYZ})
+_UNITS.update({f"R1_{a}": "kg m^2/s" for a in _XYZ})
+_UNITS.update({f"R2_{a}": "m/s" for a in _XYZ})
+_UNITS.update({f"sv_IM_{i}": "kg m^2" for i in (1, 2, 3)})
+_UNITS.update({f"sv_JM_{i}": "m" for i in (1, 2, 3)})
+_UNITS.update({f"sv_JMP_{i}": "m" for i in (1, 2, 3)})
+_UNITS.update({"singularity": "1", "inverse_engaged": "1", "att_err_deg": "deg",
+               "ee_err_mm": "mm"})
+_UNITS.update({f"mom_P_{a}": "kg m/s" for a in _XYZ})
+_UNITS.update({f"mom_L_{a}": "kg m^2/s" for a in _XYZ})
+
+_INDEXED = {"q": "rad", "dq": "rad/s", "q_ref": "rad", "dq_ref": "rad/s", "tau": "N m"}
+_INDEXED_RE = re.compile(r"^(q|dq|q_ref|dq_ref|tau)([1-9][0-9]*)$")
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
+
+# Sidecar keys the writer owns; ``meta`` may not override them.
+_RESERVED = frozenset({
+    "format", "format_version", "spacearm_version", "csv", "robot_urdf", "base_link", "ee_link",
+    "ee_offset", "joints", "n_joints", "algorithm", "scenario", "columns", "n_columns", "rows",
+    "status", "reason", "started_at", "finished_at", "summary",
+})
+
+
+def base_columns(n: int) -> list[str]:
+    """The mandatory columns, in order, for an arm of ``n`` joints (``31 + 2 n`` names)."""
+    if int(n) != n or n < 1:
+        raise ValueError(f"n (number of joints) must be a positive integer, got {n!r}")
+    n = int(n)
+    return [
+        "t",
+        *(f"base_{a}" for a in _XYZ),
+        *(f"base_q{a}" for a in _WXYZ),
+        *(f"base_v{a}" for a in _XYZ),
+        *(f"base_w{a}" for a in _XYZ),
+        *(f"q{i}" for i in range(1, n + 1)),
+        *(f"dq{i}" for i in range(1, n + 1)),
+        *(f"ee_{a}" for a in _XYZ),
+        *(f"cmd_v{a}" for a in _XYZ),
+        *(f"cmd_w{a}" for a in _XYZ),
+        "rate_scale",
+        *(f"ee_ref_{a}" for a in _XYZ),
+        *(f"base_ref_q{a}" for a in _WXYZ),
+    ]
+
+
+def dynamic_columns(n: int) -> list[str]:
+    """The columns the dynamic simulation adds after :data:`STANDARD_EXTRAS`:
+    ``q_ref1..n, dq_ref1..n, tau1..n``."""
+    if int(n) != n or n < 1:
+        raise ValueError(f"n (number of joints) must be a positive integer, got {n!r}")
+    n = int(n)
+    return [
+        *(f"q_ref{i}" for i in range(1, n + 1)),
+        *(f"dq_ref{i}" for i in range(1, n + 1)),
+        *(f"tau{i}" for i in range(1, n + 1)),
+    ]
+
+
+def column_units(names: Iterable[str]) -> dict[str, str]:
+    """``{name: unit}`` for ``names`` in order; ``"1"`` is dimensionless, ``""`` unknown."""
+    out: dict[str, str] = {}
+    for name in names:
+        unit = _UNITS.get(name)
+        if unit is None:
+            m = _INDEXED_RE.match(name)
+            unit = _INDEXED[m.group(1)] if m else ""
+        out[name] = unit
+    return out
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds")
+
+
+def _jsonable(obj: Any) -> Any:
+    """A strict-JSON copy of ``obj``: numpy to Python, non-finite floats to ``None``, paths and
+    unknown objects to ``str``."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, (list, tuple, set, frozenset)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return str(obj)
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+class RunLogWriter:
+    """Writes a run log: ``csv_path`` plus ``<stem>.json`` and ``<stem>.urdf`` beside it.
+
+    Columns are ``base_columns(n) + extra_columns``. Rows are buffered ``flush_every`` at a
+    time and appended to ``<csv_path>.part``; :meth:`close` renames it into place and writes
+    the URDF copy and the sidecar, whatever the status. As a context manager, an exception in
+    the block closes the log as ``"failed"`` (``"interrupted"`` for KeyboardInterrupt or
+    SystemExit) with the exception's message as reason, then propagates.
+    """
+
+    def __init__(
+        self,
+        csv_path: str | os.PathLike[str],
+        n: int,
+        extra_columns: Sequence[str] = (),
+        *,
+        robot_urdf_text: str,
+        base_link: str,
+        ee_link: str,
+        ee_offset: ArrayLike,
+        joints: Sequence[str],
+        algorithm: str,
+        scenario: Mapping[str, Any],
+        meta: Mapping[str, Any] | None = None,
+        flush_every: int = 100,
+        extra_units: Mapping[str, str] | None = None,
+    ) -> None:
+        self.columns: list[str] = base_columns(n) + [str(c) for c in extra_columns]
+        self._check_columns(self.columns)
+        self.n = int(n)
+        joints = [str(j) for j in joints]
+        if len(joints) != self.n:
+            raise ValueError(f"{len(joints)} joint names given for n = {self.n} joints")
+        offset = np.asarray(ee_offset, dtype=float).reshape(-1)
+        if offset.shape != (3,):
+            raise ValueError(f"ee_offset must have 3 components, got {offset.size}")
+        if int(flush_every) < 1:
+            raise ValueError(f"flush_every must be >= 1, got {flush_every!r}")
+        meta = dict(meta or {})
+        clash = sorted(_RESERVED.intersection(meta))
+        if clash:
+            raise ValueError(f"meta may not set the sidecar's own keys: {', '.join(clash)}")
+
+        self.csv_path = Path(csv_path)
+        self.json_path = self.csv_path.with_suffix(".json")
+        self.urdf_path = self.csv_path.with_suffix(".urdf")
+        if self.csv_path in (self.json_path, self.urdf_path):
+            raise ValueError(f"{self.csv_path}: the log needs a .csv name (e.g. run.csv)")
+        self.tmp_path = self.csv_path.with_name(self.csv_path.name + ".part")
+
+        units = column_units(self.columns)
+        for name, unit in (extra_units or {}).items():
+            if name in units:
+                units[name] = str(unit)
+        from spacearm import __version__
+
+        self._head: dict[str, Any] = {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "spacearm_version": __version__,
+            "csv": self.csv_path.name,
+            "robot_urdf": self.urdf_path.name,
+            "base_link": str(base_link),
+            "ee_link": str(ee_link),
+            "ee_offset": [float(v) for v in offset],
+            "joints": joints,
+            "n_joints": self.n,
+            "algorithm": str(algorithm),
+            "scenario": _jsonable(scenario),
+            "columns": units,
+            "n_columns": len(self.columns),
+        }
+        self._meta = _jsonable(meta)
+        self._urdf_text = str(robot_urdf_text)
+        self.started_at = _now()
+        self.status: str | None = None
+        self.rows = 0
+
+        ncol = len(self.columns)
+        self._buf = np.empty((int(flush_every), ncol), dtype=np.float64)
+        self._nbuf = 0
+        self._fmt = ",".join(["%.17g"] * ncol)
+        try:
+            self._fh = open(self.tmp_path, "w", encoding="ascii", newline="\n")
+            self._fh.write(",".join(self.columns) + "\n")
+            self._fh.flush()
+        except OSError as e:
+            raise InputError(f"{self.csv_path}: cannot write run log: {e.strerror or e}") from e
+
+    @staticmethod
+    def _check_columns(columns: list[str]) -> None:
+        seen: set[str] = set()
+        for c in columns:
+            if not _NAME_RE.match(c):
+                raise ValueError(f"bad column name {c!r} (letters, digits, '_', '.', '-')")
+            if c in seen:
+                raise ValueError(f"duplicate column name {c!r}")
+            seen.add(c)
+
+    @property
+    def closed(self) -> bool:
+        return self.status is not None
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise RuntimeError(f"{self.csv_path}: run log already closed ({self.status})")
+
+    def write_row(self, values: ArrayLike) -> None:
+        """Append one row (length = number of columns; NaN and inf are written as-is)."""
+        self._check_open()
+        row = np.asarray(values, dtype=np.float64)
+        if row.ndim != 1 or row.shape[0] != self._buf.shape[1]:
+            raise ValueError(
+                f"row has shape {row.shape}, the log has {self._buf.shape[1]} columns")
+        self._buf[self._nbuf] = row
+        self._nbuf += 1
+        if self._nbuf == self._buf.shape[0]:
+            self.flush()
+
+    def write_rows(self, rows: ArrayLike) -> None:
+        """Append the rows of a 2-D array (rows x number of columns)."""
+        self._check_open()
+        block = np.asarray(rows, dtype=np.float64)
+        if block.ndim != 2 or block.shape[1] != self._buf.shape[1]:
+            raise ValueError(
+                f"rows have shape {block.shape}, the log has {self._buf.shape[1]} columns")
+        cap = self._buf.shape[0]
+        i = 0
+        while i < block.shape[0]:
+            k = min(cap - self._nbuf, block.shape[0] - i)
+            self._buf[self._nbuf:self._nbuf + k] = block[i:i + k]
+            self._nbuf += k
+            i += k
+            if self._nbuf == cap:
+                self.flush()
+
+    def flush(self) -> None:
+        """Format the buffered rows and hand them to the OS (the ``.part`` file)."""
+        if self._nbuf == 0 or self._fh.closed:
+            return
+        fmt = self._fmt
+        text = "\n".join(map(fmt.__mod__, map(tuple, self._buf[:self._nbuf].tolist())))
+        self._fh.write(text + "\n")
+        self._fh.flush()
+        self.rows += self._nbuf
+        self._nbuf = 0
+
+    def close(self, status: str = "completed", reason: str = "",
+              summary: Mapping[str, Any] | None = None) -> None:
+        """Finalise the log: flush, rename the CSV into place, write the URDF copy and the
+        sidecar. A second call does nothing."""
+        if status not in STATUSES:
+            raise ValueError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
+        if self.closed:
+            return
+        self.status = status
+        errors: list[BaseException] = []
+        try:
+            self.flush()
+        except Exception as e:  # keep finalising: the rows written so far are still there
+            errors.append(e)
+        finally:
+            self._fh.close()
+        for step in (lambda: os.replace(self.tmp_path, self.csv_path),
+                     lambda: _write_text_atomic(self.urdf_path, self._urdf_text),
+                     lambda: self._write_sidecar(status, reason, summary)):
+            try:
+                step()
+            except Exception as e:
+                errors.append(e)
+        if errors:
+            raise errors[0]
+
+    def _write_sidecar(self, status: str, reason: str,
+                       summary: Mapping[str, Any] | None) -> None:
+        doc = dict(self._head)
+        doc.update(rows=self.rows, status=status, reason=str(reason),
+                   started_at=self.started_at, finished_at=_now(),
+                   summary=_jsonable(dict(summary or {})))
+        doc.update(self._meta)
+        _write_text_atomic(self.json_path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+
+    def __enter__(self) -> RunLogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if exc is None:
+            self.close("completed")
+            return
+        status = "failed" if isinstance(exc, Exception) else "interrupted"
+        reason = str(exc) or type(exc).__name__
+        try:
+            self.close(status, reason)
+        except Exception as e:  # do not hide the run's own exception
+            exc.add_note(f"closing run log {self.csv_path} also failed: {e}")
+
+
+class RunLog:
+    """A run log read back: ``columns``, ``data`` (rows x columns, float64) and ``meta``."""
+
+    def __init__(self, columns: list[str], data: FloatArray, meta: dict[str, Any],
+                 path: Path | None = None) -> None:
+        self.columns = columns
+        self.data = data
+        self.meta = meta
+        self.path = path
+        self._index = {c: i for i, c in enumerate(columns)}
+
+    def __len__(self) -> int:
+        return int(self.data.shape[0])
+
+    def __repr__(self) -> str:
+        return f"RunLog({self.path}, {len(self)} rows x {len(self.columns)} columns)"
+
+    @property
+    def n(self) -> int:
+        """Number of joints (from the sidecar, else counted from the ``q<i>`` columns)."""
+        if "n_joints" in self.meta:
+            return int(self.meta["n_joints"])
+        k = 0
+        while f"q{k + 1}" in self._index:
+            k += 1
+        return k
+
+    def col(self, name: str) -> FloatArray:
+        """One column (a view into ``data``)."""
+        try:
+            return self.data[:, self._index[name]]
+        except KeyError:
+            raise KeyError(f"no column {name!r} in run log {self.path}") from None
+
+    def cols(self, names: Sequence[str]) -> FloatArray:
+        """Several columns as a rows x len(names) array (a copy)."""
+        idx = []
+        for name in names:
+            if name not in self._index:
+                raise KeyError(f"no column {name!r} in run log {self.path}")
+            idx.append(self._index[name])
+        return self.data[:, idx]
+
+    def block(self, prefix: str, n: int | None = None) -> FloatArray:
+        """Columns ``prefix1..prefixn`` (default n: number of joints), e.g. ``block("tau")``."""
+        n = self.n if n is None else n
+        return self.cols([f"{prefix}{i}" for i in range(1, n + 1)])
+
+    @property
+    def t(self) -> FloatArray:
+        return self.col("t")
+
+    @property
+    def q(self) -> FloatArray:
+        return self.block("q")
+
+    @property
+    def dq(self) -> FloatArray:
+        return self.block("dq")
+
+    @property
+    def base_pos(self) -> FloatArray:
+        return self.cols([f"base_{a}" for a in _XYZ])
+
+    @property
+    def base_quat(self) -> FloatArray:
+        """Base attitude quaternions ``(w, x, y, z)``, rows x 4."""
+        return self.cols([f"base_q{a}" for a in _WXYZ])
+
+    @property
+    def base_vel(self) -> FloatArray:
+        return self.cols([f"base_v{a}" for a in _XYZ])
+
+    @property
+    def base_omega(self) -> FloatArray:
+        return self.cols([f"base_w{a}" for a in _XYZ])
+
+    @property
+    def ee(self) -> FloatArray:
+        return self.cols([f"ee_{a}" for a in _XYZ])
+
+    @property
+    def ee_ref(self) -> FloatArray:
+        return self.cols([f"ee_ref_{a}" for a in _XYZ])
+
+    @property
+    def base_ref_quat(self) -> FloatArray:
+        return self.cols([f"base_ref_q{a}" for a in _WXYZ])
+
+    @property
+    def cmd(self) -> FloatArray:
+        """Task command ``(vx, vy, vz, wx, wy, wz)``, rows x 6."""
+        return self.cols([f"cmd_v{a}" for a in _XYZ] + [f"cmd_w{a}" for a in _XYZ])
+
+    def units(self) -> dict[str, str]:
+        """``{column: unit}`` from the sidecar, else from :func:`column_units`."""
+        cols = self.meta.get("columns")
+        if isinstance(cols, dict):
+            return {c: str(cols.get(c, "")) for c in self.columns}
+        return column_units(self.columns)
+
+    def to_pandas(self) -> Any:
+        """A ``pandas.DataFrame`` of the rows (needs the optional package pandas)."""
+        try:
+            import pandas as pd
+        except ImportError as e:
+            raise OptionalDependencyError(
+                "RunLog.to_pandas needs the optional package 'pandas' (pip install pandas)"
+            ) from e
+        df = pd.DataFrame(self.data, columns=self.columns)
+        df.attrs["meta"] = self.meta
+        return df
+
+
+class OptionalDependencyError(RuntimeError):
+    """An optional package (pyarrow, pandas) is needed and not installed."""
+
+
+def _bad(path: Path, what: str) -> InputError:
+    return InputError(f"{path}: {' '.join(str(what).split())}")
+
+
+def read_run_log(csv_path: str | os.PathLike[str]) -> RunLog:
+    """Read ``csv_path`` and its sidecar (``meta`` is ``{}`` if there is no sidecar).
+
+    Raises :class:`~spacearm.errors.InputError` (one line naming the file) for a missing,
+    unreadable or malformed log, or a sidecar that does not match the CSV.
+    """
+    path = Path(csv_path)
+    try:
+        with open(path, encoding="ascii", newline="") as fh:
+            header = fh.readline()
+            columns = header.rstrip("\r\n").split(",")
+            if not header.strip() or any(not _NAME_RE.match(c) for c in columns):
+                raise _bad(path, "not a run log: the first line must be the comma-separated "
+                                 "column names")
+            if len(set(columns)) != len(columns):
+                raise _bad(path, "malformed run log: duplicate column names in the header")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
+                data = np.loadtxt(fh, delimiter=",", dtype=np.float64, ndmin=2, comments=None)
+    except FileNotFoundError:
+        raise _bad(path, "run log not found") from None
+    except UnicodeDecodeError:
+        raise _bad(path, "not a run log: the file is not ASCII text") from None
+    except OSError as e:
+        raise _bad(path, f"cannot read run log: {e.strerror or e}") from None
+    except ValueError as e:
+        if isinstance(e, InputError):
+            raise
+        raise _bad(path, f"malformed run log (data after the header): {e}") from None
+    if data.shape[0] == 0:
+        data = np.empty((0, len(columns)), dtype=np.float64)
+    elif data.shape[1] != len(columns):
+        raise _bad(path, f"malformed run log: rows have {data.shape[1]} values, "
+                         f"the header has {len(columns)} columns")
+
+    meta: dict[str, Any] = {}
+    json_path = path.with_suffix(".json")
+    if json_path.exists() and json_path != path:
+        try:
+            meta = json.loads(json_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise _bad(json_path, f"malformed run log sidecar: {e}") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise _bad(json_path, f"not a run log sidecar (no \"format\": \"{FORMAT}\")")
+        version = meta.get("format_version")
+        if not isinstance(version, int) or version > FORMAT_VERSION:
+            raise _bad(json_path, f"run log format_version {version!r} is not supported "
+                                  f"(this spacearm reads up to {FORMAT_VERSION})")
+        cols = meta.get("columns")
+        if isinstance(cols, dict) and list(cols) != columns:
+            raise _bad(path, f"the header does not match the columns listed in {json_path.name}")
+        rows = meta.get("rows")
+        if isinstance(rows, int) and rows != data.shape[0]:
+            raise _bad(path, f"truncated or altered run log: {data.shape[0]} rows, "
+                             f"{json_path.name} says {rows}")
+    return RunLog(columns, data, meta, path)
+
+
+def _pyarrow() -> tuple[Any, Any]:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError as e:
+        raise OptionalDependencyError(
+            "Parquet export needs the optional package 'pyarrow' (pip install pyarrow)") from e
+    return pa, pq
+
+
+_PARQUET_META_KEY = b"spacearm-runlog"
+
+
+def export_parquet(csv_path: str | os.PathLike[str],
+                   parquet_path: str | os.PathLike[str]) -> Path:
+    """Write the log at ``csv_path`` as Parquet (float64 columns, units as field metadata,
+    the sidecar as JSON under the schema key ``spacearm-runlog``). Needs pyarrow."""
+    pa, pq = _pyarrow()
+    log = read_run_log(csv_path)
+    units = log.units()
+    fields = [pa.field(c, pa.float64(), metadata={b"unit": units[c].encode()})
+              for c in log.columns]
+    schema = pa.schema(fields, metadata={_PARQUET_META_KEY: json.dumps(log.meta).encode()})
+    arrays = [pa.array(np.ascontiguousarray(log.data[:, i]), type=pa.float64())
+              for i in range(len(log.columns))]
+    out = Path(parquet_path)
+    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), out)
+    return out
+
+
+def read_parquet(parquet_path: str | os.PathLike[str]) -> RunLog:
+    """Read a log written by :func:`export_parquet` back into a :class:`RunLog`."""
+    _, pq = _pyarrow()
+    path = Path(parquet_path)
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise _bad(path, "run log not found") from None
+    except Exception as e:  # pyarrow raises ArrowInvalid & co. for a bad file
+        raise _bad(path, f"malformed Parquet run log: {e}") from None
+    raw = (table.schema.metadata or {}).get(_PARQUET_META_KEY)
+    meta = json.loads(raw) if raw else {}
+    columns = list(table.column_names)
+    data = np.empty((table.num_rows, len(columns)), dtype=np.float64)
+    for i, c in enumerate(columns):
+        data[:, i] = table.column(c).to_numpy()
+    return RunLog(columns, data, meta, path)

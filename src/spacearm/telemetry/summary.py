@@ -1,0 +1,147 @@
+"""The one summary of a run, computed from its log rows, for every runner.
+
+:class:`RunSummary` takes the rows as they are logged (one at a time or in blocks, in order)
+and keeps what the sidecar's ``summary`` and the CLI's result line report. Every number is a
+function of the logged columns (the schema's names), so the summary of a log re-read from disk
+equals the one the runner wrote. The key set depends on the kind of run (the run-log format of
+0.1.0 fixed them so; docs/log-format.md, "The summary"):
+
+===============================  ==========  =========  ==============================
+key                              kinematic   dynamic    meaning
+===============================  ==========  =========  ==============================
+final_attitude_error_deg         x           x          ``att_err_deg`` of the last row
+max_attitude_error_deg           x           x          its maximum over the rows
+final_ee_error_mm                x           x          ``ee_err_mm`` of the last row
+max_ee_error_mm                  x           x          its maximum over the rows
+peak_joint_rate_rad_s            x           x          max ``|dq_i|`` over the rows
+peak_joint_torque_Nm                         x          max ``|tau_i|`` over the rows
+singularity                      x           x          kinds met: ``none``, ``dynamic``,
+                                                        ``algorithmic``, joined with ``+``
+singular_cycles                  x                      rows per kind
+first_singularity_s              x                      ``t`` of the first row per kind
+rate_limit_engaged_cycles        x                      rows with ``rate_scale < 1``
+rate_limit_engaged_rows                      x          the same count (dynamic runs)
+min_rate_scale                   x                      min ``rate_scale``
+max_R1_norm                      x                      max ``|R1|``
+min_sv_J_M_P                     x                      min ``sv_JMP_3``
+rows                             x           x          rows logged
+peaks_from                                   x          ``"logged rows"``
+===============================  ==========  =========  ==============================
+
+The runners add ``status``, ``reason`` and ``algorithm``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from spacearm.telemetry.schema import layout
+
+__all__ = ["SINGULARITY_NAMES", "RunSummary"]
+
+#: The codes of the ``singularity`` column (notes E7).
+SINGULARITY_NAMES = {0: "none", 1: "dynamic", 2: "algorithmic"}
+KINDS = ("kinematic", "dynamic")
+
+
+class RunSummary:
+    """Running summary over the log rows of an ``n``-joint run of ``kind``."""
+
+    def __init__(self, n: int, kind: str) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        self.kind = kind
+        self.n = n
+        L = layout(n, dynamic=kind == "dynamic")
+        self._att = L["att_err_deg"].start
+        self._ee = L["ee_err_mm"].start
+        self._dq = L["dq"]
+        self._tau = L["tau"] if kind == "dynamic" else None
+        self._scale = L["rate_scale"].start
+        self._sing = L["singularity"].start
+        self._R1 = L["R1"]
+        self._svjmp = L["sv_JMP"].stop - 1
+        self._t = L["t"].start
+        self.max_att = self.max_ee = self.final_att = self.final_ee = 0.0
+        self.peak_rate = self.peak_tau = 0.0
+        self.min_scale = 1.0
+        self.limited = 0
+        self.rows = 0
+        self.sing_rows = {1: 0, 2: 0}
+        self.first_sing: dict[int, float] = {}
+        self.max_R1 = 0.0
+        self.min_sv_JMP = math.inf
+
+    def update(self, rows: np.ndarray) -> None:
+        """Add rows (one row, or ``k x width``), in log order."""
+        rows = np.asarray(rows)
+        if rows.ndim == 1:
+            rows = rows[None, :]
+        if len(rows) == 0:
+            return
+        att, ee = rows[:, self._att], rows[:, self._ee]
+        self.max_att = max(self.max_att, float(att.max()))
+        self.max_ee = max(self.max_ee, float(ee.max()))
+        self.final_att, self.final_ee = float(att[-1]), float(ee[-1])
+        self.peak_rate = max(self.peak_rate, float(np.abs(rows[:, self._dq]).max()))
+        if self._tau is not None:
+            self.peak_tau = max(self.peak_tau, float(np.abs(rows[:, self._tau]).max()))
+        scale = rows[:, self._scale]
+        self.min_scale = min(self.min_scale, float(scale.min()))
+        self.limited += int(np.sum(scale < 1.0))
+        sing = rows[:, self._sing]
+        firsts = []
+        for k in (1, 2):
+            hits = np.flatnonzero(sing == k)
+            if len(hits):
+                self.sing_rows[k] += len(hits)
+                firsts.append((int(hits[0]), k))
+        for i, k in sorted(firsts):  # in the order the kinds first appear
+            self.first_sing.setdefault(k, float(rows[i, self._t]))
+        if self.kind == "kinematic":
+            for r in rows[:, self._R1]:
+                self.max_R1 = max(self.max_R1, float(np.linalg.norm(r)))
+            self.min_sv_JMP = min(self.min_sv_JMP, float(rows[:, self._svjmp].min()))
+        self.rows += len(rows)
+
+    @property
+    def singularity(self) -> str:
+        kinds = [SINGULARITY_NAMES[k] for k in (1, 2) if self.sing_rows[k]]
+        return "+".join(kinds) if kinds else "none"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The summary of the rows so far (the keys of the module's table for this kind)."""
+        if self.kind == "dynamic":
+            return {
+                "final_attitude_error_deg": self.final_att,
+                "max_attitude_error_deg": self.max_att,
+                "final_ee_error_mm": self.final_ee,
+                "max_ee_error_mm": self.max_ee,
+                "peak_joint_rate_rad_s": self.peak_rate,
+                "peak_joint_torque_Nm": self.peak_tau,
+                "rate_limit_engaged_rows": self.limited,
+                "singularity": self.singularity,
+                "rows": self.rows,
+                # the peaks are over the logged rows; between control cycles only
+                # --log-every-step sees every dynamics step (the servo's can be higher there)
+                "peaks_from": "logged rows",
+            }
+        return {
+            "final_attitude_error_deg": self.final_att,
+            "max_attitude_error_deg": self.max_att,
+            "final_ee_error_mm": self.final_ee,
+            "max_ee_error_mm": self.max_ee,
+            "peak_joint_rate_rad_s": self.peak_rate,
+            "singularity": self.singularity,
+            "singular_cycles": {SINGULARITY_NAMES[k]: v for k, v in self.sing_rows.items()},
+            "first_singularity_s": {SINGULARITY_NAMES[k]: v
+                                    for k, v in self.first_sing.items()},
+            "rate_limit_engaged_cycles": int(self.limited),
+            "min_rate_scale": self.min_scale,
+            "max_R1_norm": self.max_R1,
+            "min_sv_J_M_P": self.min_sv_JMP,
+            "rows": self.rows,
+        }

@@ -1,0 +1,198 @@
+"""The real-time executive: lock-step equals offline, faults, signals, stats, bus layout."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from spacearm.runners.tasks import make_layout
+from spacearm.telemetry.bus import PARAM_NAMES, Bus, BusLayout
+from spacearm.telemetry.runlog import read_run_log
+
+ROOT = Path(__file__).resolve().parents[2]
+EX1 = ROOT / "scenarios" / "paper-example1.toml"
+SPACEARM = [sys.executable, "-m", "spacearm"]
+
+
+def shm_entries() -> set[str]:
+    """spacearm's shared-memory segments whose creating process is gone (left behind).
+
+    Names are ``spacearm-<pid>-<token>-<what>``; a segment of a live process (another run on
+    a shared machine, say) is not a leak."""
+    out = set()
+    for p in Path("/dev/shm").iterdir():
+        if "spacearm" not in p.name:
+            continue
+        parts = p.name.split("-")
+        if len(parts) > 1 and parts[1].isdigit() and Path(f"/proc/{parts[1]}").exists():
+            continue
+        out.add(p.name)
+    return out
+
+
+def short_scenario(tmp_path: Path, duration: float = 2.0) -> Path:
+    text = EX1.read_text().replace("duration_s = 10.0", f"duration_s = {duration}")
+    text = text.replace("ramp_s = 2.0", f"ramp_s = {duration / 4}")
+    p = tmp_path / "short.toml"
+    p.write_text(text)
+    assert f"duration_s = {duration}" in text
+    return p
+
+
+def test_lockstep_equals_offline_value_for_value(tmp_path):
+    scen = short_scenario(tmp_path)
+    off, lock = tmp_path / "off.csv", tmp_path / "lock.csv"
+    subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off)],
+                   check=True, capture_output=True, timeout=300)
+    r = subprocess.run([*SPACEARM, "rt", str(scen), "--lockstep", "--out", str(lock),
+                        "--stats", str(tmp_path / "s.json")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    a, b = read_run_log(off), read_run_log(lock)
+    assert a.columns == b.columns
+    assert a.data.shape == b.data.shape
+    assert np.array_equal(a.data, b.data)  # bit for bit
+    assert b.meta["status"] == "completed"
+
+
+def test_clocked_run_stats_schema_and_log(tmp_path):
+    scen = short_scenario(tmp_path, 1.0)
+    stats, out = tmp_path / "s.json", tmp_path / "rt.csv"
+    before = shm_entries()
+    r = subprocess.run([*SPACEARM, "rt", str(scen), "--stats", str(stats), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(stats.read_text())
+    for key in ("rate_hz", "cycles", "misses", "policy", "tasks"):
+        assert key in s
+    assert s["rate_hz"] == 100.0 and s["cycles"] == 101
+    assert set(s["tasks"]) == {"clock", "dynamics", "central", "joint"}
+    for name in ("dynamics", "central", "joint"):
+        t = s["tasks"][name]
+        for key in ("p50_us", "p99_us", "max_us", "lateness_p50_us", "lateness_p99_us",
+                    "lateness_max_us"):
+            assert np.isfinite(t[key]) and t[key] >= 0 or key.startswith("lateness")
+        assert t["p50_us"] <= t["p99_us"] <= t["max_us"]
+    assert "lateness_p99_us" in s["tasks"]["clock"]
+    assert s["policy"] in ("SCHED_FIFO", "SCHED_OTHER", "mixed")
+    lg = read_run_log(out)
+    assert len(lg.t) == 101 and lg.meta["status"] == "completed"
+    # the momentum check of the offline logs: zero total momentum on every row, relative to
+    # the momentum the arm's motion carries (MuJoCo's measure, at the fastest row)
+    import mujoco
+    from helpers.mjharness import arm_momentum_scale, mujoco_model_from_urdf, set_state
+
+    mj = mujoco_model_from_urdf((out.parent / lg.meta["robot_urdf"]).read_text())
+    data = mujoco.MjData(mj)
+    k = int(np.argmax(np.abs(lg.dq).max(axis=1)))
+    set_state(mj, data, {"base_pos_world": lg.base_pos[k], "base_quat_wxyz": lg.base_quat[k],
+                         "base_vel_world": lg.base_vel[k], "base_omega_world": lg.base_omega[k],
+                         "q": lg.q[k], "dq": lg.dq[k]})
+    scale = arm_momentum_scale(mj, data)
+    mom = np.column_stack([lg.col(f"mom_{a}_{x}") for a in "PL" for x in "xyz"])
+    assert np.abs(mom).max() <= 1e-9 * scale, (np.abs(mom).max(), scale)
+    # same data as the offline run: the hand-offs fix the order
+    off = tmp_path / "off.csv"
+    subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off)],
+                   check=True, capture_output=True, timeout=300)
+    assert np.array_equal(read_run_log(off).data, lg.data)
+    assert shm_entries() <= before
+
+
+def _start_and_wait_for_pids(tmp_path: Path, extra=()):
+    scen = short_scenario(tmp_path, 20.0)
+    pids = tmp_path / "pids.json"
+    out = tmp_path / "rt.csv"
+    env = {**os.environ, "SPACEARM_RT_PIDS": str(pids)}
+    proc = subprocess.Popen([*SPACEARM, "rt", str(scen), "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    t_end = time.time() + 120
+    while not pids.exists() and time.time() < t_end:
+        time.sleep(0.05)
+    assert pids.exists()
+    part = out.with_name(out.name + ".part")
+    while time.time() < t_end:  # let it run until rows reach the log file
+        if part.exists() and part.stat().st_size > 20_000:
+            break
+        time.sleep(0.05)
+    return proc, json.loads(pids.read_text()), out
+
+
+@pytest.mark.parametrize("victim", ["central", "dynamics"])
+def test_killed_task_stops_the_run_and_keeps_the_log(tmp_path, victim):
+    before = shm_entries()
+    proc, pids, out = _start_and_wait_for_pids(tmp_path)
+    t_kill = time.time()
+    os.kill(pids[victim], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode not in (0, None)
+    assert f"{victim} task" in stderr, stderr
+    for name, pid in pids.items():  # every other task is gone too
+        assert not Path(f"/proc/{pid}").exists() or _zombie(pid), name
+    assert time.time() - t_kill < 10
+    lg = read_run_log(out)
+    assert lg.meta["status"] == "failed" and victim in lg.meta["reason"]
+    assert len(lg.t) > 10
+    assert shm_entries() <= before
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+    except OSError:
+        return True
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_shuts_down_cleanly(tmp_path, sig):
+    before = shm_entries()
+    proc, pids, out = _start_and_wait_for_pids(tmp_path)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    lg = read_run_log(out)
+    assert lg.meta["status"] == "interrupted"
+    assert len(lg.t) > 10
+    assert shm_entries() <= before
+    for pid in pids.values():
+        assert not Path(f"/proc/{pid}").exists() or _zombie(pid)
+
+
+def test_bus_layout_round_trips():
+    layout = make_layout(7, ring_rows=16)
+    bus = Bus(layout)
+    bus.x[:] = np.arange(layout.state_size)
+    bus.tau[:] = -np.arange(7)
+    bus.set_params({k: i + 0.5 for i, k in enumerate(PARAM_NAMES)})
+    for i in range(20):
+        bus.push_row(np.full(layout.row_width, float(i)))
+    other = Bus(layout, bus.a.data, create=False)  # a second view of the same memory
+    np.testing.assert_array_equal(other.x, np.arange(layout.state_size))
+    np.testing.assert_array_equal(other.tau, -np.arange(7))
+    assert other.get_params() == {k: i + 0.5 for i, k in enumerate(PARAM_NAMES)}
+    rows, head, lost = other.rows_since(0)
+    assert head == 20 and lost == 4 and rows[:, 0].tolist() == list(range(4, 20))
+    rows, head, lost = other.rows_since(18)
+    assert rows[:, 0].tolist() == [18.0, 19.0] and lost == 0
+    # offsets are contiguous and the size is what the layout says
+    offs = layout.offsets
+    assert offs["total"][0] * 8 == layout.nbytes
+    bad = BusLayout(n=3, row_width=10, ring_rows=2, central_row=33)
+    with pytest.raises(RuntimeError):
+        Bus(bad, Bus(bad).a.copy().data if False else np.zeros(bad.offsets["total"][0]).data,
+            create=False)
+
+
+def test_bad_rate_is_refused(tmp_path):
+    r = subprocess.run([*SPACEARM, "rt", str(EX1), "--rate", "300", "--duration", "1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "whole multiple" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
