@@ -71,7 +71,9 @@ def generate(out: Path) -> None:
         for args in group:
             r = subprocess.run([sys.executable, "-m", "spacearm", *args], cwd=ROOT, env=env,
                                capture_output=True, text=True)
-            if r.returncode != 0:
+            # exit 1 is a run that failed with its reason and kept its log (e.g. RNS stopped at
+            # a joint limit, issue 10): its log and sidecar are hashed like any other
+            if r.returncode not in (0, 1):
                 raise RuntimeError(f"spacearm {' '.join(args)}: exit {r.returncode}\n"
                                    f"{r.stderr[-2000:]}")
 
