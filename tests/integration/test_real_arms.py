@@ -87,13 +87,15 @@ def test_package_uris_resolve_to_the_installed_files():
         resolve_package_uri("package://example-robot-data/robots/nothing.urdf")
 
 
-def test_two_arms_need_an_ee_link_one_line_exit_2():
-    r = subprocess.run([sys.executable, "-m", "spacearm", "robot", "info", "--urdf",
-                        ARMS["baxter"][0]], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and r.stdout == ""
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "2 arms of 7 joints branching at link 'torso'" in lines[0]
-    assert "--ee-link" in lines[0] and "Traceback" not in r.stderr
+def test_two_arms_load_the_first_with_a_note_naming_the_choice(capsys):
+    """Baxter as shipped: two 7-joint arms; without --ee-link the first arm in the file is
+    taken and a note says how to pick the other; the head and the other arm are locked."""
+    assert main(["robot", "info", "--urdf", ARMS["baxter"][0], "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["dof"] == 7 and info["joints"][0] == "right_s0"
+    assert any("2 arms of 7 joints branching at link 'torso'" in n and "--ee-link" in n
+               for n in info["notes"])
+    assert any("'left_s0' (revolute) is off the arm's chain" in n for n in info["notes"])
 
 
 def test_prismatic_joint_on_the_chain_is_refused_clearly():

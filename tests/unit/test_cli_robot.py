@@ -50,7 +50,6 @@ BAD = {
     "negative_mass": (None, "mass must be zero or positive"),
     "not_psd": (None, "not positive semi-definite"),
     "triangle": (None, "triangle inequality"),
-    "two_arms": (None, "choose the end-effector link"),
     "prismatic": (None, "is prismatic and lies on the arm's chain"),
     "planar": (None, "joint type 'planar' is not supported"),
     "xacro_macro": (None, "<xacro:macro> is not supported"),
@@ -178,3 +177,18 @@ def test_massless_world_root_is_dropped(tmp_path):
     import numpy as np
 
     np.testing.assert_allclose(a.J_G, b.J_G, atol=1e-12)
+
+
+def test_off_chain_joints_are_locked_not_refused(tmp_path):
+    """A side joint on the base (a second arm, a gripper) no longer stops the load: it is
+    locked at 0 with a note, and its link's mass stays in the robot (issue 10.1)."""
+    for kind, locked in (("branch", "side_joint"), ("two_arms", "b_joint1")):
+        p = tmp_path / f"{kind}.urdf"
+        p.write_text(_mutated(kind))
+        robot = SpaceRobot.from_urdf(p)
+        assert robot.n == 3, kind
+        assert any(f"joint '{locked}' (revolute) is off the arm's chain" in n
+                   for n in robot.notes), robot.notes
+        assert robot.total_mass == pytest.approx(sum(robot.link_masses.values()))
+        if kind == "two_arms":
+            assert any("took the first" in n for n in robot.notes)

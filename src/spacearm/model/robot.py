@@ -208,7 +208,8 @@ class SpaceRobot:
         if not report.joint_info:
             raise InputError(f"{source}: the robot has no moving joints")
         if ee_link is None:
-            ee_link = default_ee_link(report, source)
+            ee_link, ee_notes = default_ee_link(report, source)
+            report.notes.extend(ee_notes)
         if ee_link not in links:
             raise InputError(f"{source}: unknown end-effector link '{ee_link}' (links: {links})")
         text, chain, arm_notes = select_arm(report, source, base_link, ee_link, locked_joints)

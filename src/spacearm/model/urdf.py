@@ -375,11 +375,13 @@ def _children(report: UrdfReport) -> dict[str, list[str]]:
     return children
 
 
-def default_ee_link(report: UrdfReport, source: str) -> str:
-    """The end of the arm: from the root, follow the child whose subtree holds the longest
-    chain of arm joints (revolute, not part of a ``<mimic>`` gripper mechanism); past the
-    last arm joint, follow a single fixed child (a tool frame such as ``panda_hand_tcp``).
-    Two equally long chains (two arms) are an ``InputError`` asking for ``ee_link``."""
+def default_ee_link(report: UrdfReport, source: str) -> tuple[str, list[str]]:
+    """The end of the arm and the notes on how it was chosen: from the root, follow the child
+    whose subtree holds the longest chain of arm joints (revolute, not part of a ``<mimic>``
+    gripper mechanism); past the last arm joint, follow a single fixed child (a tool frame
+    such as ``panda_hand_tcp``). Of two equally long chains (Baxter's two arms) the first in
+    the file is taken, with a note naming the others (choose with ``ee_link``)."""
+    notes: list[str] = []
     children = _children(report)
     arm = {j for j, (t, _, _) in report.joint_info.items()
            if t == "revolute" and j not in report.mimic}
@@ -399,18 +401,21 @@ def default_ee_link(report: UrdfReport, source: str) -> str:
         if best > 0:
             tops = [c for c in kids if score[c] == best]
             if len(tops) > 1:
-                raise InputError(
-                    f"{source}: the robot has {len(tops)} arms of {best} joints branching at "
-                    f"link '{lk}' (towards {', '.join(repr(t) for t in tops)}): choose the "
-                    "end-effector link (robot.ee_link / --ee-link)"
-                )
+                notes.append(
+                    f"the robot has {len(tops)} arms of {best} joints branching at link '{lk}' "
+                    f"(towards {', '.join(repr(t) for t in tops)}): took the first, "
+                    f"'{tops[0]}'; choose another with robot.ee_link / --ee-link")
             lk = tops[0]
             continue
         fixed = [c for c in kids if report.parent_of[c][1] == "fixed"]
         if len(fixed) == 1:
             lk = fixed[0]
             continue
-        return lk
+        if len(fixed) > 1 and not any(children[c] for c in fixed):
+            notes.append(f"ee_link: '{lk}' (the end of the arm; its fixed frames "
+                         f"{', '.join(repr(c) for c in fixed)} are choices for robot.ee_link "
+                         "/ --ee-link)")
+        return lk, notes
 
 
 def _lock_origin(j: ET.Element, jtype: str, value: float) -> None:
