@@ -402,3 +402,19 @@ def test_null_space_limit_avoidance_centres_the_joints_without_touching_the_task
     res = out[1.0][0]
     assert res.status == "completed"
     assert res.summary["final_ee_error_mm"] < 1e-4 and res.summary["max_attitude_error_deg"] < 1e-6
+
+
+def test_a_scenario_names_a_package_urdf(tmp_path):
+    """robot.urdf = "package://..." resolves through the installed package; the resolved file
+    is what the loaded scenario (and so the run log) records; an unknown package is a
+    scenario error naming the key."""
+    p = tmp_path / "x.toml"
+    p.write_text(f'[robot]\nurdf = "{ARMS["xarm7"][0]}"\nq0_deg = [0, -30, 0, 60, 0, 90, 0]\n'
+                 '[task]\nee_displacement_mm = [10, 0, 0]\nreactionless = true\n'
+                 '[planner]\nalgorithm = "ctp"\n')
+    sc = load_scenario(p)
+    assert sc.robot.urdf == resolve_package_uri(ARMS["xarm7"][0])
+    assert sc.to_dict()["robot"]["urdf"].endswith("xarm_description/urdf/xarm7.urdf")
+    p.write_text(p.read_text().replace("example-robot-data", "no-such-package"))
+    with pytest.raises(InputError, match=r"robot\.urdf: .*package 'no-such-package' not found"):
+        load_scenario(p)
