@@ -392,7 +392,7 @@ def test_documented_planner_defaults_are_the_codes():
 
     from spacearm.planners.base import PlannerParams
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenario.md").read_text()
     defaults = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
     for key in ("ctp_lambda_max", "ctp_epsilon", "sigma0", "nu", "damping", "lambda_max",
                 "epsilon", "rank_tol"):
