@@ -54,7 +54,11 @@ _ALGS = ("try:\n from spacearm.planners.registry import PLANNERS\n"
 def commands(out: Path) -> list[list[str]]:
     """The command lines (after ``python -m spacearm``) whose outputs are hashed, in groups
     that may run in parallel: the demo, the dynamic simulations, the lock-step rt run."""
-    demo = [["reproduce", "--out", str(out / "results")]]
+    # what `make demo` runs: the reproduction, then the Panda on its satellite (issue 10)
+    demo = [["reproduce", "--out", str(out / "results")]] + [
+        ["simulate", f"scenarios/{sc}.toml", "--dynamic",
+         "--out", str(out / "results" / sc / "dynamic.csv")]
+        for sc in ("panda-on-satellite", "panda-on-satellite-reactionless")]
     sims = [["simulate", f"scenarios/{ex}.toml", "--dynamic", "--algorithm", alg,
              "--out", str(out / "simulate" / f"{ex}-{alg}.csv")]
             for ex in EXAMPLES for alg in algorithms()]
