@@ -307,7 +307,7 @@ def parse_scenario(
     robot_spec, robot = _parse_robot(t_rob, base_dir)
     n = robot.n
     simulation = _parse_simulation(t_sim, task, n)
-    servo = _parse_servo(t_servo, n, robot)
+    servo = _parse_servo(t_servo, n, robot, robot_spec.q0_rad)
     p = Path(source)
     return Scenario(
         path=p,
@@ -531,7 +531,7 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
     )
 
 
-def _parse_servo(t: _Table, n: int, robot: SpaceRobot) -> ServoSpec:
+def _parse_servo(t: _Table, n: int, robot: SpaceRobot, q0: tuple[float, ...]) -> ServoSpec:
     from spacearm.control.gains import DEFAULT_DAMPING_RATIO, design_servo_gains
 
     if t.get("torque_limit_Nm") is None:
@@ -544,7 +544,8 @@ def _parse_servo(t: _Table, n: int, robot: SpaceRobot) -> ServoSpec:
     bw = None if bw is None else t.number("bandwidth_rad_s", 0.0, "rad/s", minimum=0.0,
                                           strict=True)
     zeta = t.number("damping_ratio", DEFAULT_DAMPING_RATIO, minimum=0.0, strict=True)
-    design = design_servo_gains(robot, 1.0 / rate, lag, bandwidth_rad_s=bw, damping_ratio=zeta)
+    design = design_servo_gains(robot, 1.0 / rate, lag, bandwidth_rad_s=bw, damping_ratio=zeta,
+                                q0=q0)
     given = [k for k in ("kp", "kd") if t.get(k) is not None]
     kp = t.per_joint("kp", n, "N m/rad") if "kp" in given else design.kp
     kd = t.per_joint("kd", n, "N m s/rad") if "kd" in given else design.kd

@@ -74,26 +74,28 @@ def default_bandwidth(dt: float, lag_s: float) -> float:
     return 0.25 * fastest_mode(dt, lag_s)
 
 
-def workspace_samples(robot: SpaceRobot, samples: int = DEFAULT_SAMPLES, seed: int = 0
-                      ) -> np.ndarray:
-    """q0 and ``samples`` joint-angle vectors drawn uniformly inside the limits (rad; +-pi
-    where a joint is unlimited), one per row."""
+def workspace_samples(robot: SpaceRobot, samples: int = DEFAULT_SAMPLES, seed: int = 0,
+                      q0: np.ndarray | tuple[float, ...] | None = None) -> np.ndarray:
+    """q0 (default the robot's) and ``samples`` joint-angle vectors drawn uniformly inside
+    the limits (rad; +-pi where a joint is unlimited), one per row."""
     lo = np.maximum(np.array(robot.lower_limits), -math.pi)
     hi = np.minimum(np.array(robot.upper_limits), math.pi)
     hi = np.maximum(hi, lo)
     rng = np.random.default_rng(seed)
     qs = lo + (hi - lo) * rng.random((samples, robot.n))
-    return np.vstack([np.array(robot.q0), qs])
+    return np.vstack([np.array(robot.q0 if q0 is None else q0, dtype=float), qs])
 
 
 def design_servo_gains(robot: SpaceRobot, dt: float, lag_s: float, *,
                        bandwidth_rad_s: float | None = None,
                        damping_ratio: float = DEFAULT_DAMPING_RATIO,
-                       samples: int = DEFAULT_SAMPLES) -> ServoDesign:
+                       samples: int = DEFAULT_SAMPLES,
+                       q0: np.ndarray | tuple[float, ...] | None = None) -> ServoDesign:
     """The default servo gains of ``robot`` for servo period ``dt`` (s) and lag ``lag_s`` (s)
-    (module docstring). ``bandwidth_rad_s`` replaces ``omega_design``."""
+    (module docstring), with the start pose ``q0`` (rad; default the robot's) among the
+    samples. ``bandwidth_rad_s`` replaces ``omega_design``."""
     w0 = default_bandwidth(dt, lag_s) if bandwidth_rad_s is None else float(bandwidth_rad_s)
-    Hs = [robot.joint_space_inertia(q) for q in workspace_samples(robot, samples)]
+    Hs = [robot.joint_space_inertia(q) for q in workspace_samples(robot, samples, q0=q0)]
     d = np.min([1.0 / np.diag(np.linalg.inv(H)) for H in Hs], axis=0)
     s = 1.0 / np.sqrt(d)
     # lambda_max of (D, H): 1 / lambda_min(D^-1/2 H D^-1/2)
