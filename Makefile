@@ -8,7 +8,7 @@ STAMP   := $(VENV)/.installed
 TSTAMP  := $(VENV)/.installed-test
 PINFAST := $(VENV)/.pinfast
 
-.PHONY: demo test install lint bench clean
+.PHONY: demo test test-native-off install lint bench clean
 
 $(VPY):
 	$(PY) -m venv $(VENV)
@@ -35,6 +35,11 @@ demo: $(STAMP) $(PINFAST)
 
 test: $(TSTAMP) $(PINFAST)
 	$(VPY) -m pytest
+
+# the reference (numpy / Python) paths: run with SPACEARM_NATIVE=off (.ci/run does)
+test-native-off: $(TSTAMP)
+	$(VPY) -m pytest tests/parity tests/integration/test_rt.py tests/integration/test_dynamic_sim.py \
+	    tests/unit/test_kinematic_modes.py
 
 lint: $(TSTAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.native import require
 
 from spacearm.config.scenario import load_scenario
 from spacearm.control import central
@@ -115,8 +116,8 @@ def test_controller_fast_paths_equal_reference(case, impl, rate_limit):
         assert math.isclose(a[10], b[10], rel_tol=4e-16, abs_tol=1e-300)
 
 
-@pytest.mark.skipif(central._refs_fn is None, reason="kernels not built")
 def test_c_path_used_and_falls_back():
+    require(central._refs_fn is not None, "the C central cycle (sa_central_refs)")
     scen = load_scenario(SCEN / "paper-example2.toml")
     robot = scen.build_robot()
     ctrl = build_controller(scen, robot)
@@ -161,8 +162,8 @@ def test_dynamic_run_equal_across_impls(case, monkeypatch):
         np.testing.assert_allclose(d[:, i_ee], ref[:, i_ee], rtol=1e-15, atol=0)
 
 
-@pytest.mark.skipif(tasks._sa_momentum_PL is None, reason="kernels not built")
 def test_row_momentum_kernel_equals_numpy(monkeypatch):
+    require(tasks._sa_momentum_PL is not None, "the row momentum kernel (sa_momentum_PL)")
     scen = load_scenario(SCEN / "paper-example1.toml")
     n = scen.build_robot().n
     cols = tasks.log_columns(n)

@@ -17,8 +17,7 @@ from spacearm.telemetry.runlog import read_run_log
 ROOT = Path(__file__).resolve().parents[2]
 EX1 = ROOT / "scenarios" / "paper-example1.toml"
 
-pytestmark = pytest.mark.skipif(not dynamics_native.AVAILABLE,
-                                reason="spacearm.native._pinfast not built")
+NATIVE_REQUIRED = (dynamics_native.AVAILABLE, "spacearm.native._pinfast")
 
 
 def _both(scen, tmp_path: Path, **kw):

@@ -33,7 +33,7 @@ from spacearm.planners.base import Planner, PlannerParams
 from spacearm.planners.tprns import TPRNS
 from spacearm.planners.tprns_native import AVAILABLE
 
-pytestmark = pytest.mark.skipif(not AVAILABLE, reason="spacearm.native._kernels not built")
+NATIVE_REQUIRED = (AVAILABLE, "spacearm.native._kernels (sa_tprns_svf)")
 
 TOL = 1e-10
 FIELDS = ("dq", "R1", "R2", "sv_I_M", "sv_J_M", "sv_J_M_P")

@@ -16,10 +16,7 @@ from spacearm.plant import dynamics_native
 from spacearm.plant.dynamics import FreeFloatingDynamics
 from spacearm.plant.dynamics_native import FastFreeFloatingDynamics
 
-pytestmark = pytest.mark.skipif(
-    not dynamics_native.AVAILABLE,
-    reason="spacearm.native._pinfast not built (python build_pinfast.py)"
-)
+NATIVE_REQUIRED = (dynamics_native.AVAILABLE, "spacearm.native._pinfast")
 
 STEP_REL = 1e-12  # per step, relative
 RUN_REL = 1e-10  # after 1000 steps, relative to the state's size

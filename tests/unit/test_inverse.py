@@ -5,12 +5,19 @@ import ctypes
 
 import numpy as np
 import pytest
+from helpers.native import require
 
 from spacearm.maths import inverse as inv
 from spacearm.native import svd as native_svd
 
-needs_kernel = pytest.mark.skipif(not native_svd.AVAILABLE,
-                                  reason="spacearm.native._kernels not built")
+
+@pytest.fixture
+def kernel():
+    """The C kernel's tests: they fail with SPACEARM_NATIVE=on and no build (helpers.native)."""
+    require(native_svd.AVAILABLE, "spacearm.native._kernels (sa_svd)")
+
+
+needs_kernel = pytest.mark.usefixtures("kernel")
 
 SIZES = [(m, n) for m in (1, 2, 3, 6) for n in range(max(m, 3), 13)] + [(8, 8), (8, 32), (3, 32)]
 
@@ -18,7 +25,7 @@ SIZES = [(m, n) for m in (1, 2, 3, 6) for n in range(max(m, 3), 13)] + [(8, 8), 
 @pytest.fixture(params=["fast", "numpy"])
 def backend(request, monkeypatch):
     if request.param == "fast" and not native_svd.AVAILABLE:
-        pytest.skip("spacearm.native._kernels not built")
+        require(False, "spacearm.native._kernels (sa_svd)")
     if request.param == "numpy":
         monkeypatch.setattr(native_svd, "AVAILABLE", False)
     return request.param

@@ -91,7 +91,7 @@ def test_all_expected_scenarios_are_shipped():
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_shipped_scenario_loads_and_builds(path: Path):
     text = path.read_text(encoding="utf-8")
-    assert text.startswith("#") and "EXPERIMENTS.md" in text.split("[robot]")[0]
+    assert text.startswith("#") and "docs/paper-notes.md" in text.split("[robot]")[0]
     sc = load_scenario(path)
     assert sc.name == path.stem
     robot = sc.build_robot()

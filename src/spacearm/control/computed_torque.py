@@ -34,6 +34,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_factor, cho_solve
 
+from spacearm.model.pinmap import state_to_pin, to_pin_index
+
 if TYPE_CHECKING:
     from spacearm.model.robot import SpaceRobot, State
 
@@ -73,7 +75,7 @@ class ComputedTorque:
         self._a = self._acc[6:]
         self._e = np.zeros(n)
         self._v = np.zeros(6 + n)
-        self._to_pin = np.array([0, 1, 2, 4, 5, 6, 3, *range(7, 7 + n)])
+        self._to_pin = to_pin_index(n)
         self._eng = None
         if use_fast:
             from spacearm.plant import dynamics_native
@@ -88,8 +90,6 @@ class ComputedTorque:
     # -- conversions ---------------------------------------------------------------------------
     def _pin(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio (q, v) of ``state`` (v in an internal buffer)."""
-        from spacearm.plant.dynamics import state_to_pin
-
         return state_to_pin(state, self._to_pin, self._v), self._v
 
     # -- the law -------------------------------------------------------------------------------
@@ -145,6 +145,18 @@ class ComputedTorque:
             return self._out.copy()
         q, v = self._pin(state)
         return self.torque_pin(q, v, q_ref, dq_ref, ddq_ref)
+
+    def torque_into(self, state: State, q_ref: np.ndarray, dq_ref: np.ndarray,
+                    ddq_ref: np.ndarray, out: np.ndarray) -> bool:
+        """:meth:`torque` written into ``out`` (n, C-contiguous float64, N m); True when every
+        entry is finite. The C++ route writes in place (what the central task runs)."""
+        eng = self._eng
+        if eng is not None:
+            return bool(eng.computed_torque(state.x, q_ref, dq_ref, ddq_ref, self.kp, self.kd,
+                                            out))
+        tau = self.torque(state, q_ref, dq_ref, ddq_ref)
+        out[:] = tau
+        return bool(np.all(np.isfinite(tau)))
 
     # -- reference route -----------------------------------------------------------------------
     def inertia_bias(self, state: State) -> tuple[np.ndarray, np.ndarray]:

@@ -21,6 +21,7 @@ import pinocchio as pin
 from spacearm.errors import InputError
 from spacearm.maths.attitude import quat_to_matrix
 from spacearm.model.momentum import Workspace
+from spacearm.model.pinmap import to_pin_index
 from spacearm.model.urdf import UrdfReport, read_urdf_file, tidy_urdf
 
 BUILTIN_ROBOTS = {"zhou2017": "zhou2017_7dof.urdf"}
@@ -341,9 +342,7 @@ class SpaceRobot:
 
     def pin_q(self, state: State) -> np.ndarray:
         """Pinocchio's configuration ``[p, qx, qy, qz, qw, q]`` for ``state``."""
-        x = state.x
-        n = self.n
-        return np.concatenate([x[0:3], x[4:7], x[3:4], x[7 : 7 + n]])
+        return state.x[to_pin_index(self.n)]
 
     def pin_v(self, state: State) -> np.ndarray:
         """Pinocchio's velocity ``[R^T v_b, R^T w_b, dq]`` (base-frame twist of the origin)."""

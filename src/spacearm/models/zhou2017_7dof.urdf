@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <!--
   7-DOF free-floating space robot after Zhou et al. (IJAC 2017), RECONSTRUCTED parameters.
-  The paper's Table 1 is missing; see docs/robot.md and
-  shared/reference/robot-reconstruction.md. SI units.
+  The paper's Table 1 is missing; see docs/robot.md and docs/paper-notes.md (notes R1-R8).
+  SI units.
 
   Conventions
   - The root link base_link is the free-floating base; its frame is at the base CoM.

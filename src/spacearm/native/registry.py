@@ -99,7 +99,8 @@ REGISTRY: tuple[NativePair, ...] = (
         ("Engine.computed_torque",),
         "spacearm.control.computed_torque:ComputedTorque",
         "spacearm.control.computed_torque:ComputedTorque.torque",
-        ("crosscheck/test_dynamics.py::test_computed_torque_fast_equals_python",)),
+        ("parity/test_computed_torque.py::test_computed_torque_fast_equals_python",
+         "parity/test_computed_torque.py::test_non_finite_reported")),
     NativePair(
         "joint task's per-tick servo command and servo (PD + lag + limit)", "pinfast",
         ("servo_tick",),

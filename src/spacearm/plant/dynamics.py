@@ -42,30 +42,13 @@ import pinocchio as pin
 from scipy.linalg.blas import daxpy as _daxpy
 from scipy.linalg.blas import dscal as _dscal
 
+from spacearm.model.pinmap import from_pin_index, state_to_pin, to_pin_index
 from spacearm.model.robot import State
 
 if TYPE_CHECKING:
     from spacearm.model.robot import SpaceRobot
 
-__all__ = ["FreeFloatingDynamics", "state_to_pin"]
-
-
-def state_to_pin(state: State, to_pin: np.ndarray, v_out: np.ndarray | None = None
-                 ) -> np.ndarray:
-    """Pinocchio's ``q = [p, qx, qy, qz, qw, q]`` of ``state`` (new array; the quaternion
-    normalised when it is off by more than 1e-15) and, into ``v_out`` (6 + n) when given, its
-    ``v = [R^T v_world, R^T w_world, dq]``. ``to_pin`` is the index map of the pose part."""
-    x = state.x
-    n = state.n
-    q = x[to_pin]
-    Q = pin.Quaternion(q[3:7])
-    if abs(Q.norm() - 1.0) > 1e-15:
-        Q.normalize()
-        q[3:7] = Q.coeffs()
-    if v_out is not None:
-        np.dot(x[7 + n : 13 + n].reshape(2, 3), Q.matrix(), out=v_out[:6].reshape(2, 3))
-        v_out[6:] = x[13 + n :]
-    return q
+__all__ = ["FreeFloatingDynamics"]
 
 
 class FreeFloatingDynamics:
@@ -83,6 +66,9 @@ class FreeFloatingDynamics:
     or :meth:`step` on a :class:`State` in place (converts both ways each call).
     Not thread-safe (one Pinocchio ``Data``); use one instance per thread.
     """
+
+    #: the C++ twin (:mod:`.dynamics_native`) sets this True
+    fast = False
 
     def __init__(self, robot: SpaceRobot, dt: float = 1e-3) -> None:
         if not dt > 0.0:
@@ -115,8 +101,8 @@ class FreeFloatingDynamics:
         self._D = np.zeros((3, nv))
         self._D0, self._D1, self._D2 = self._D[0], self._D[1], self._D[2]
         # State.x pose part [p, w, x, y, z, q] <-> Pinocchio q [p, x, y, z, w, q]
-        self._to_pin = np.array([0, 1, 2, 4, 5, 6, 3, *range(7, 7 + n)])
-        self._from_pin = np.array([0, 1, 2, 6, 3, 4, 5, *range(7, 7 + n)])
+        self._to_pin = to_pin_index(n)
+        self._from_pin = from_pin_index(n)
 
     # -- state ---------------------------------------------------------------------------------
     @property

@@ -91,6 +91,18 @@ class FastFreeFloatingDynamics(FreeFloatingDynamics):
         self.t += self.dt
 
 
+    # -- the offline tasks' C++ entry points (see spacearm.runners.tasks / .dynamic) --------
+    def publish(self, x: np.ndarray, max_rate2: float, max_rate: float) -> int:
+        """The State vector of the plant into ``x`` and the dynamics task's fault code (0 none,
+        1 non-finite, 2 joint rate beyond ``max_rate``), in one C++ call."""
+        return self._eng.publish(self._q, self._v, x, max_rate2, max_rate)
+
+    def run_ticks(self, *args):
+        """``Engine.run_ticks`` on this plant's state (the fused offline ticks between two
+        control cycles; arguments after ``q, v`` as documented in native/pinfast.cpp)."""
+        return self._eng.run_ticks(self._q, self._v, *args)
+
+
 def make_dynamics(robot: SpaceRobot, dt: float = 1e-3) -> FreeFloatingDynamics:
     """The fastest available dynamics for ``robot``: C++ when built, else Python."""
     if AVAILABLE:

@@ -110,7 +110,7 @@ class TaskSet:
     @property
     def can_fuse(self) -> bool:
         """:meth:`run_to_cycle` applies: C++ dynamics, and log rows only on cycle ticks."""
-        return getattr(self.dynamics.dyn, "fast", False) and not self.joint.log_every_step
+        return self.dynamics.dyn.fast and not self.joint.log_every_step
 
     def start(self, state0) -> int:
         self._args = None
@@ -152,10 +152,10 @@ class TaskSet:
             return k + 1, task, f
         dyn = d.dyn
         if self._args is None:  # the arrays are updated in place: bind them once
-            self._args = (dyn._q, dyn._v, sv.tau, j.q_cmd, bus.q_ref, bus.dq_ref, bus.tau_ff,
+            self._args = (sv.tau, j.q_cmd, bus.q_ref, bus.dq_ref, bus.tau_ff,
                           sv.kp, sv.kd, sv.torque_limit, sv.alpha, dyn.dt, tm.substeps,
                           tm.servo_dt)
-            self._run_ticks = dyn._eng.run_ticks
+            self._run_ticks = dyn.run_ticks
         ndyn, nservo = self._run_ticks(*self._args, float(bus.t_cycle[0]), k + 1, end - k,
                                        end % c != 0, d.max_rate2, d.max_rate, d.F_b)
         t, dt = dyn.t, dyn.dt

@@ -120,9 +120,8 @@ class DynamicsTask:
         return self._publish(bus)
 
     def _publish(self, bus: Bus) -> int:
-        eng = getattr(self.dyn, "_eng", None)
-        if eng is not None:  # C++: the conversion and checks that Engine.run_ticks applies
-            fault = eng.publish(self.dyn._q, self.dyn._v, bus.x, self.max_rate2, self.max_rate)
+        if self.dyn.fast:  # C++: the conversion and checks that Engine.run_ticks applies
+            fault = self.dyn.publish(bus.x, self.max_rate2, self.max_rate)
             bus.dyn_t[0] = self.tick * self.timing.servo_dt
             bus.dyn_tick[0] = self.tick
             return fault
@@ -212,17 +211,10 @@ class CentralTask:
             np.subtract(dq, self.dq_ref, out=self.ddq_ref)
             self.ddq_ref /= dt
         self.dq_ref[:] = dq
-        ct = self.ct
-        if ct.fast:  # C++: into tau_ff, with its all-finite check
-            ok = ct._eng.computed_torque(s.x, self.q_ref, self.dq_ref, self.ddq_ref, ct.kp,
-                                         ct.kd, self.tau_ff)
-            tau_ff = self.tau_ff
-        else:
-            tau_ff = ct.torque(s, self.q_ref, self.dq_ref, self.ddq_ref)
-            ok = bool(np.all(np.isfinite(tau_ff)))
+        ok = self.ct.torque_into(s, self.q_ref, self.dq_ref, self.ddq_ref, self.tau_ff)
         bus.q_ref[:] = self.q_ref
         bus.dq_ref[:] = self.dq_ref
-        bus.tau_ff[:] = tau_ff
+        bus.tau_ff[:] = self.tau_ff
         self._fill_row(ctrl)
         bus.central_row[:] = self.row
         bus.t_cycle[0] = t

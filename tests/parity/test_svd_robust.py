@@ -9,10 +9,9 @@ import pytest
 from spacearm.maths.inverse import InverseSpec, RobustInverse
 from spacearm.native import svd as native_svd
 
-needs_kernel = pytest.mark.skipif(not native_svd.AVAILABLE, reason="compiled kernels not built")
+NATIVE_REQUIRED = (native_svd.AVAILABLE, "spacearm.native._kernels (sa_svd)")
 
 
-@needs_kernel
 @pytest.mark.parametrize("m,n", [(3, 3), (3, 7), (6, 7), (6, 12)])
 def test_rank_deficient_with_zero_columns(m, n):
     rng = np.random.default_rng(m * 100 + n)
