@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -262,16 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.set_defaults(func=_cmd_reproduce)
 
-    _extend_parser(sub)
     return p
-
-
-_EXTENSIONS: list[Callable[[argparse._SubParsersAction], None]] = []
-
-
-def _extend_parser(sub: argparse._SubParsersAction) -> None:
-    for ext in _EXTENSIONS:
-        ext(sub)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

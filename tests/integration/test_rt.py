@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spacearm.runners.tasks import make_layout
 from spacearm.telemetry.bus import PARAM_NAMES, Bus, BusLayout
 from spacearm.telemetry.runlog import read_run_log
 
@@ -167,7 +166,7 @@ def test_signal_shuts_down_cleanly(tmp_path, sig):
 
 
 def test_bus_layout_round_trips():
-    layout = make_layout(7, ring_rows=16)
+    layout = BusLayout.for_joints(7, ring_rows=16)
     bus = Bus(layout)
     bus.x[:] = np.arange(layout.state_size)
     bus.tau[:] = -np.arange(7)

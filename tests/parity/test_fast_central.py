@@ -26,6 +26,7 @@ from spacearm.native import kernels
 from spacearm.runners import tasks
 from spacearm.runners.dynamic import simulate_dynamic
 from spacearm.runners.plan import build_controller
+from spacearm.telemetry import schema
 
 ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -89,7 +90,7 @@ def _kinematic_run(scen, impl: str, steps: int = 300, rate_limit: float | None =
         t = k * dt
         dq = ctrl.step(t, state).copy()
         out.append((dq, ctrl.v_b.copy(), ctrl.w_b.copy(), ctrl.head.copy(), ctrl.cmd_v.copy(),
-                    ctrl.cmd_w.copy(), ctrl.ee_ref.copy(), ctrl.q_ref.copy(), ctrl.rate_scale,
+                    ctrl.cmd_w.copy(), ctrl.ee_ref.copy(), ctrl.base_ref_q.copy(), ctrl.rate_scale,
                     ctrl.att_err_rad, ctrl.ee_err_m, ctrl.rate_limit_engaged_cycles))
         state.q[:] += dq * dt
         state.dq[:] = dq
@@ -151,7 +152,7 @@ def test_dynamic_run_equal_across_impls(case, monkeypatch):
         res = simulate_dynamic(scen, None)
         assert res.status == "completed"
         logs[impl] = np.array(rows)
-    cols = tasks.log_columns(scen.build_robot().n)
+    cols = schema.columns(scen.build_robot().n)
     i_ee = cols.index("ee_err_mm")
     ref = logs["arrays"]
     for impl in IMPLS:
@@ -166,7 +167,7 @@ def test_row_momentum_kernel_equals_numpy(monkeypatch):
     require(tasks._sa_momentum_PL is not None, "the row momentum kernel (sa_momentum_PL)")
     scen = load_scenario(SCEN / "paper-example1.toml")
     n = scen.build_robot().n
-    cols = tasks.log_columns(n)
+    cols = schema.columns(n)
     i0 = cols.index("mom_P_x")
     out = {}
     for kern in (True, False):

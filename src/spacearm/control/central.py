@@ -28,9 +28,20 @@ from spacearm.maths.trajectory import HoldAttitude, LinearPath, SlerpAttitudePat
 from spacearm.model.robot import SpaceRobot, State
 from spacearm.native import kernels
 from spacearm.planners import PlannerParams, make_planner
+from spacearm.telemetry import schema
 
-#: entries of :attr:`CentralController.head`
-HEAD = 14
+#: the slots of :attr:`CentralController.head` (cmd_v .. base_ref_q of a log row's central
+#: block, in the telemetry schema's order)
+_HEAD = schema.layout(1, dynamic=False)
+_C0 = _HEAD.central.start
+
+
+def _head(name: str) -> slice:
+    s = _HEAD[name]
+    return slice(s.start - _C0, s.stop - _C0)
+
+
+HEAD = _HEAD.head.stop
 _FAST_ATT = (SlerpAttitudePath, HoldAttitude)
 _ZERO3 = np.zeros(3)  # never written
 _refs_fn = getattr(kernels.lib, "sa_central_refs", None) if kernels.lib is not None else None
@@ -75,7 +86,7 @@ class ControlGains:
 class CentralController:
     """References + feedback + planner + joint-rate limit. ``step`` returns the cycle's joint
     rates; the cycle's values are then in :attr:`head` (cmd_v, cmd_w, rate_scale, ee_ref,
-    q_ref), :attr:`dq`, :attr:`v_b`, :attr:`w_b` (world), :attr:`result` (the planner's
+    base_ref_q), :attr:`dq`, :attr:`v_b`, :attr:`w_b` (world), :attr:`result` (the planner's
     :class:`~spacearm.planners.PlanResult`), :attr:`ee_err_m`, :attr:`att_err_rad`; all are
     reused by the next cycle."""
 
@@ -113,18 +124,19 @@ class CentralController:
         self.v_b = np.zeros(3)
         self.w_b = np.zeros(3)
         #: the cycle's command and references in the order of a log row: cmd_v (3), cmd_w
-        #: (3), rate_scale, ee_ref (3), q_ref (4); the named arrays below are views of it
+        #: (3), rate_scale, ee_ref (3), base_ref_q (4, the base attitude reference, a
+        #: quaternion); the named arrays below are views of it
         self.head = np.zeros(HEAD)
-        self.cmd_v = self.head[0:3]
-        self.cmd_w = self.head[3:6]
+        self.cmd_v = self.head[_head("cmd_v")]
+        self.cmd_w = self.head[_head("cmd_w")]
         self.rate_scale = 1.0
-        self.ee_ref = self.head[7:10]
-        self.q_ref = self.head[10:14]
-        self.q_ref[0] = 1.0
-        self.head[6] = 1.0
+        self.ee_ref = self.head[_head("ee_ref")]
+        self.base_ref_q = self.head[_head("base_ref_q")]
+        self.base_ref_q[0] = 1.0
+        self.head[_head("rate_scale")] = 1.0
         #: how steps 1-4 around the planner are evaluated: "c" (the kernels
         #: ``sa_central_refs`` / ``sa_central_post``, when built), "floats" (Python floats) or
-        #: "arrays" (numpy, the reference); the same arithmetic (tests/test_fast_central.py)
+        #: "arrays" (numpy, the reference); the same arithmetic (tests/parity/test_fast_central.py)
         self.impl = IMPL or ("c" if _refs_fn is not None else "floats")
         self._c_objs: tuple = ()  # what the arguments were bound to
         self._c_refs: tuple = ()
@@ -166,9 +178,9 @@ class CentralController:
         ws = self.ws
         ee_path, att = self.ee_path, self.att_path
         self.ee_ref[:] = ee_path.position(t)
-        self.q_ref[:] = att.attitude(t)
+        self.base_ref_q[:] = att.attitude(t)
         e_pos = self.ee_ref - ws.p_ee_world
-        e_att, ang = attitude_error(self.q_ref, state.base_quat_wxyz)
+        e_att, ang = attitude_error(self.base_ref_q, state.base_quat_wxyz)
         self.ee_err_m = math.sqrt(float(e_pos @ e_pos))
         self.att_err_rad = float(ang)
         g = self.gains
@@ -176,11 +188,8 @@ class CentralController:
         self.cmd_w[:] = att.omega(t)
         if g.k_ee:
             self.cmd_v += g.k_ee * e_pos
-        if g.k_att and not self.task.reactionless:
+        if g.k_att and not self.task.reactionless:  # reactionless: w_b = 0 (eqs. 20, 30)
             self.cmd_w += g.k_att * e_att
-        elif g.k_att and self.task.reactionless:
-            # reactionless: the base task is w_b = 0 by construction (eqs. 20, 30)
-            pass
 
     def _references_f(self, t: float, state: State) -> None:
         """:meth:`_references` with the values in Python floats (same arithmetic, per
@@ -295,7 +304,7 @@ class CentralController:
                 if record:
                     self.rate_limit_engaged_cycles += 1
         self.rate_scale = scale
-        self.head[6] = scale
+        self.head[_head("rate_scale")] = scale
         v, w = ws.base_velocity_zero(dq)
         self.v_b[:] = v
         self.w_b[:] = w

@@ -162,11 +162,23 @@ class Workspace:
         """Total linear momentum (kg m/s) and angular momentum about the system CoM
         (kg m^2/s), world axes, at ``state`` (pose and velocities). Calls :meth:`compute`."""
         self.compute(state)
-        dq = state.dq
-        w = state.base_omega_world
-        P = self._M * state.base_vel_world + self.A_vw @ w + self.J_Tw @ dq
-        L = self.I_S @ w + self.I_M @ dq
+        P, L = np.zeros(3), np.zeros(3)
+        self.momentum_into(state.base_vel_world, state.base_omega_world, state.dq, P, L,
+                           np.zeros(3))
         return P, L
+
+    def momentum_into(self, v_b: np.ndarray, w_b: np.ndarray, dq: np.ndarray, P: np.ndarray,
+                      L: np.ndarray, tmp: np.ndarray) -> None:
+        """The total momentum at the pose of the last :meth:`compute` and the velocities
+        ``v_b`` (m/s), ``w_b`` (rad/s, world) and ``dq`` (rad/s): ``P = M v_b + A_vw w_b +
+        J_Tw dq`` (kg m/s) and ``L = I_S w_b + I_M dq`` (kg m^2/s, about the system CoM), world
+        axes, written into ``P`` and ``L``; ``tmp`` (3) is scratch. The one numpy formula of
+        the total momentum; its C twin is ``sa_momentum_PL`` (native/registry.py)."""
+        np.multiply(self._M, v_b, out=P)
+        P += np.matmul(self.A_vw, w_b, out=tmp)
+        P += np.matmul(self.J_Tw, dq, out=tmp)
+        np.matmul(self.I_S, w_b, out=L)
+        L += np.matmul(self.I_M, dq, out=tmp)
 
     def ee_velocity(self, state: State) -> np.ndarray:
         """End-effector point velocity (world, m/s) at ``state``; eq. 5 plus the base's

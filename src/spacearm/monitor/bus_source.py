@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from spacearm.runners.tasks import log_columns
+from spacearm.telemetry import schema
 from spacearm.telemetry.bus import (
     FAULT,
     FINISHED,
@@ -44,7 +44,7 @@ class BusSource:
         self.bus = bus
         self.stats = stats
         self._scenario = scenario
-        self.columns = log_columns(bus.layout.n)
+        self.columns = schema.columns(bus.layout.n)
         self._head = 0
         self.lost_rows = 0
         self._servo_dt = servo_dt

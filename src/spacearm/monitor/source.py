@@ -14,11 +14,13 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from spacearm.telemetry.runlog import STANDARD_EXTRAS, base_columns
+from spacearm.config.scenario import PlannerSpec
+from spacearm.maths.attitude import quat_from_euler_zyx
+from spacearm.planners.base import PlannerParams
+from spacearm.telemetry import schema
+from spacearm.telemetry.bus import PARAM_SPECS
 
 __all__ = ["FAKE_PARAMS", "FakeSource", "MonitorSource"]
-
-RUN_STATES = ("running", "finished", "failed")
 
 
 @runtime_checkable
@@ -46,30 +48,25 @@ class MonitorSource(Protocol):
     def scenario(self) -> dict: ...
 
 
+def _fake_params() -> dict[str, tuple[Any, Any, Any, str, str]]:
+    """The bus's tunables (ranges and descriptions: :data:`~spacearm.telemetry.bus.PARAM_SPECS`,
+    values: the planner's and the scenario's defaults) and two parameters only the fake has
+    (an int and a bool, to exercise the monitor's types)."""
+    pp = PlannerParams()
+    values = {"sigma0": pp.sigma0, "nu": pp.nu, "k_ee": PlannerSpec.k_ee,
+              "k_att": PlannerSpec.k_att, "lambda_b": pp.lambda_b, "lambda_x": pp.lambda_x,
+              "servo_kp_scale": 1.0, "servo_kd_scale": 1.0}
+    out: dict[str, tuple[Any, Any, Any, str, str]] = {
+        k: (values[k], lo, hi, ty, desc) for k, (lo, hi, ty, desc) in PARAM_SPECS.items()}
+    out["log_every"] = (1, 1, 1000, "int", "log one row every N control cycles")
+    out["inverse_enabled"] = (True, False, True, "bool", "allow the inverse (swapped) planner")
+    return out
+
+
 # name: (value, min, max, type, description)
-FAKE_PARAMS: dict[str, tuple[float, float, float, str, str]] = {
-    "sigma0": (5e-7, 1e-12, 1e-1, "float", "singularity threshold on the smallest singular value"),
-    "nu": (15.0, 0.1, 1000.0, "float", "damping growth rate near the singularity"),
-    "k_ee": (0.0, 0.0, 50.0, "float", "end-effector position feedback gain (1/s)"),
-    "k_att": (0.0, 0.0, 50.0, "float", "base attitude feedback gain (1/s)"),
-    "lambda_b": (1.0, 1e-6, 1e6, "float", "base-attitude task weight"),
-    "lambda_x": (1.0, 1e-6, 1e6, "float", "end-effector task weight"),
-    "servo_kp_scale": (1.0, 0.01, 10.0, "float", "scale on the joint servos' stiffness"),
-    "servo_kd_scale": (1.0, 0.01, 10.0, "float", "scale on the joint servos' damping"),
-    "log_every": (1, 1, 1000, "int", "log one row every N control cycles"),
-    "inverse_enabled": (True, False, True, "bool", "allow the inverse (swapped) planner"),
-}
+FAKE_PARAMS: dict[str, tuple[Any, Any, Any, str, str]] = _fake_params()
 
 _TASKS = ("planner", "dynamics", "servo")
-
-
-def _quat_zyx(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Scalar-first quaternion of ZYX Euler angles (yaw about z, then pitch, then roll)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 class FakeSource:
@@ -85,7 +82,7 @@ class FakeSource:
 
     def __init__(self, rate_hz: float = 100.0, duration: float | None = None,
                  max_backlog: int = 10_000) -> None:
-        self.columns: list[str] = [*base_columns(self.n_joints), *STANDARD_EXTRAS,
+        self.columns: list[str] = [*schema.columns(self.n_joints, dynamic=False),
                                    "echo_k_ee", "echo_k_att"]
         self._idx = {c: i for i, c in enumerate(self.columns)}
         self.rate_hz = float(rate_hz)
@@ -178,7 +175,7 @@ class FakeSource:
         roll, pitch, yaw = (math.radians(5) * math.sin(0.5 * t),
                             math.radians(3) * math.sin(0.8 * t + 1),
                             math.radians(10) * math.sin(0.2 * t))
-        q = _quat_zyx(roll, pitch, yaw)
+        q = tuple(quat_from_euler_zyx(roll, pitch, yaw).tolist())
         for a, v in zip("wxyz", q, strict=True):
             row[c[f"base_q{a}"]] = v
             row[c[f"base_ref_q{a}"]] = (1.0 if a == "w" else 0.0)

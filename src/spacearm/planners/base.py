@@ -27,11 +27,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spacearm.maths.inverse import InverseSpec
+from spacearm.telemetry.summary import SINGULARITY_NAMES
 
 SINGULARITY_NONE = 0
 SINGULARITY_DYNAMIC = 1
 SINGULARITY_ALGORITHMIC = 2
-SINGULARITY_NAMES = {0: "none", 1: "dynamic", 2: "algorithmic"}
 
 
 @dataclass

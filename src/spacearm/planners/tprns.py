@@ -10,7 +10,7 @@ task leaks into the primary (notes E16-E17).
 :meth:`TPRNS.solve` is the equation in numpy (the reference path). With ``inverse="svf"`` and
 the compiled kernels available, :meth:`TPRNS.step` instead computes the same step, residuals
 and diagnostics in one C call (``sa_tprns_svf``, see :mod:`.tprns_native`); the two paths agree
-to rounding (tests/test_fast_tprns.py). ``use_kernels=False`` forces the numpy path.
+to rounding (tests/parity/test_fast_tprns.py). ``use_kernels=False`` forces the numpy path.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The kernel computes what ``TPRNS.solve`` + ``Planner.diagnose`` compute with
 ``inverse="svf"`` (eq. 41; residuals R1, R2; singular values of I_M, J_M, J_M P with the exact
-projector; singularity flag; "engaged"), equal to rounding (tests/test_fast_tprns.py).
+projector; singularity flag; "engaged"), equal to rounding (tests/parity/test_fast_tprns.py).
 
 The ctypes arguments are built once: pointers to the workspace's I_S, I_M, J_S, J_M (bound on
 first use of a workspace and re-bound when another one, or other arrays, are passed), to

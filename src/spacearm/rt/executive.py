@@ -38,7 +38,7 @@ import numpy as np
 from spacearm.config.scenario import Scenario, load_scenario
 from spacearm.errors import InputError
 from spacearm.rt import sched
-from spacearm.runners.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
+from spacearm.runners.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params
 from spacearm.telemetry.bus import (
     FAULT,
     FAULT_TASK,
@@ -71,7 +71,7 @@ class RtConfig:
 class Segments:
     """The shared-memory segments of one run (bus + per-process timing), unlinked on close."""
 
-    def __init__(self, layout: BusLayout, periods: int) -> None:
+    def __init__(self, layout: BusLayout) -> None:
         tag = f"spacearm-{os.getpid()}-{secrets.token_hex(4)}"
         self.bus_name = tag + "-bus"
         self.stats_name = tag + "-stats"
@@ -360,13 +360,13 @@ def run_rt(
     periods = -(-n_ticks // per_period)
     robot = scen.build_robot()
     n = robot.n
-    layout = make_layout(n, ring_rows=8192)
+    layout = BusLayout.for_joints(n, ring_rows=8192)
     if out_csv is not None:
         out_csv = Path(out_csv)
         if out_csv.suffix != ".csv":
             raise InputError(f"{out_csv}: --out must name a .csv file")
         out_csv.parent.mkdir(parents=True, exist_ok=True)
-    seg = Segments(layout, periods)
+    seg = Segments(layout)
     ctx = mp.get_context("spawn")
     sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "joint", "done", "ready")}
     results = ctx.Queue()

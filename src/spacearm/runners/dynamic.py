@@ -4,15 +4,12 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from spacearm.config.scenario import Scenario
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
+from spacearm.runners.plan import RunResult, open_run_log
 from spacearm.runners.tasks import (
     FAULT_TEXT,
     CentralTask,
@@ -20,69 +17,9 @@ from spacearm.runners.tasks import (
     JointTask,
     Timing,
     default_params,
-    log_columns,
-    make_layout,
 )
-from spacearm.telemetry.bus import Bus
-
-
-@dataclass
-class DynamicRun:
-    status: str
-    reason: str
-    summary: dict[str, Any]
-    rows: int
-
-
-class DynamicSummary:
-    """Final/max task errors, peak rates and torques from the rows of a dynamic run."""
-
-    def __init__(self, n: int) -> None:
-        cols = log_columns(n)
-        self.i_att = cols.index("att_err_deg")
-        self.i_ee = cols.index("ee_err_mm")
-        self.i_dq = cols.index("dq1")
-        self.i_tau = cols.index("tau1")
-        self.i_scale = cols.index("rate_scale")
-        self.i_sing = cols.index("singularity")
-        self.n = n
-        self.max_att = self.max_ee = self.peak = self.peak_tau = 0.0
-        self.final_att = self.final_ee = 0.0
-        self.limited = 0
-        self.sing: set[int] = set()
-        self.rows = 0
-
-    def update(self, rows: np.ndarray) -> None:
-        if len(rows) == 0:
-            return
-        n = self.n
-        self.max_att = max(self.max_att, float(rows[:, self.i_att].max()))
-        self.max_ee = max(self.max_ee, float(rows[:, self.i_ee].max()))
-        self.final_att = float(rows[-1, self.i_att])
-        self.final_ee = float(rows[-1, self.i_ee])
-        self.peak = max(self.peak, float(np.abs(rows[:, self.i_dq : self.i_dq + n]).max()))
-        self.peak_tau = max(self.peak_tau,
-                            float(np.abs(rows[:, self.i_tau : self.i_tau + n]).max()))
-        self.limited += int(np.sum(rows[:, self.i_scale] < 1.0))
-        self.sing.update(int(v) for v in np.unique(rows[:, self.i_sing]) if v)
-        self.rows += len(rows)
-
-    def summary(self) -> dict[str, Any]:
-        names = {1: "dynamic", 2: "algorithmic"}
-        return {
-            "final_attitude_error_deg": self.final_att,
-            "max_attitude_error_deg": self.max_att,
-            "final_ee_error_mm": self.final_ee,
-            "max_ee_error_mm": self.max_ee,
-            "peak_joint_rate_rad_s": self.peak,
-            "peak_joint_torque_Nm": self.peak_tau,
-            "rate_limit_engaged_rows": self.limited,
-            "singularity": "+".join(names[k] for k in sorted(self.sing)) or "none",
-            "rows": self.rows,
-            # the peaks are over the logged rows; between control cycles only --log-every-step
-            # sees every dynamics step (the servo's peaks can be higher there)
-            "peaks_from": "logged rows",
-        }
+from spacearm.telemetry.bus import Bus, BusLayout
+from spacearm.telemetry.summary import RunSummary
 
 
 class TaskSet:
@@ -185,7 +122,7 @@ def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> No
 
 def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                      log_every_step: bool = False, robot: SpaceRobot | None = None,
-                     algorithm: str | None = None, fused: bool = True) -> DynamicRun:
+                     algorithm: str | None = None, fused: bool = True) -> RunResult:
     """Run the closed loop (planner + computed torque + servo + forward dynamics) offline.
 
     ``fused`` (default): with the C++ dynamics and rows on control cycles only, the ticks
@@ -199,19 +136,18 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     timing = Timing(scenario)
     check_log_every_step(timing, log_every_step, str(scenario.path))
     n = robot.n
-    bus = Bus(make_layout(n, ring_rows=512))  # drained by halves: the summary every 256 rows
+    # drained by halves: the summary every 256 rows
+    bus = Bus(BusLayout.for_joints(n, ring_rows=512))
     tasks = TaskSet(robot, scenario, bus, log_every_step)
     writer = None
     if out_csv is not None:
-        from spacearm.runners.plan import open_run_log
-
         writer = open_run_log(
             out_csv, robot, scenario, dynamic=True,
             meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
                   "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
                   "log_every_step": log_every_step},
         )
-    summ = DynamicSummary(n)
+    summ = RunSummary(n, "dynamic")
     head = 0
     status, reason = "completed", ""
 
@@ -247,9 +183,9 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         status, reason = "interrupted", "interrupted by the user"
         raise
     finally:
-        s = summ.summary()
+        s = summ.to_dict()
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
         if writer is not None:
             drain()
             writer.close(status=status, reason=reason, summary=s)
-    return DynamicRun(status, reason, s, summ.rows)
+    return RunResult(status, reason, s, None if out_csv is None else Path(out_csv), summ.rows)

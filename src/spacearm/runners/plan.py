@@ -12,9 +12,10 @@ import numpy as np
 from spacearm.config.scenario import Scenario
 from spacearm.control.central import CentralController, ControlGains, TaskConfig
 from spacearm.model.robot import SpaceRobot, State
-from spacearm.planners import SINGULARITY_NAMES
 from spacearm.runners.kinematic import run_kinematic
-from spacearm.telemetry.runlog import STANDARD_EXTRAS, RunLogWriter, base_columns, dynamic_columns
+from spacearm.telemetry import schema
+from spacearm.telemetry.runlog import RunLogWriter
+from spacearm.telemetry.summary import RunSummary
 
 
 @dataclass
@@ -23,8 +24,12 @@ class RunResult:
 
     status: str
     reason: str
+    #: :meth:`RunSummary.to_dict <spacearm.telemetry.summary.RunSummary.to_dict>` plus
+    #: ``status``, ``reason``, ``algorithm`` (the sidecar's ``summary``)
     summary: dict[str, Any]
     csv_path: Path | None
+    #: rows logged (or summarised, without a log)
+    rows: int = 0
 
 
 def open_run_log(out_csv: str | Path, robot: SpaceRobot, scenario: Scenario, *,
@@ -33,7 +38,8 @@ def open_run_log(out_csv: str | Path, robot: SpaceRobot, scenario: Scenario, *,
     dynamic simulations) and a sidecar naming the robot, its joints and the scenario."""
     out_csv = Path(out_csv)
     out_csv.parent.mkdir(parents=True, exist_ok=True)
-    extras = list(STANDARD_EXTRAS) + (dynamic_columns(robot.n) if dynamic else [])
+    row = schema.layout(robot.n, dynamic=dynamic)
+    extras = list(row.names[row.mandatory:])
     return RunLogWriter(
         out_csv, robot.n, extras, robot_urdf_text=robot.urdf_text, base_link=robot.base_link,
         ee_link=robot.ee_link, ee_offset=robot.ee_offset, joints=robot.joint_names,
@@ -64,97 +70,43 @@ def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController
 
 
 class RowBuilder:
-    """Fills one log row (``base_columns(n) + STANDARD_EXTRAS``) from a state and controller."""
+    """Fills one kinematic log row (``schema.columns(n, dynamic=False)``) from a state and the
+    controller after its cycle."""
 
     def __init__(self, robot: SpaceRobot, extra: int = 0) -> None:
         self.n = robot.n
-        self.columns = base_columns(robot.n) + list(STANDARD_EXTRAS)
+        self.layout = schema.layout(robot.n, dynamic=False)
+        self.columns = list(self.layout.names)
         self.width = len(self.columns) + extra
         self.row = np.zeros(self.width)
-        self._M = robot.total_mass
+        self._m3 = np.zeros(3)
 
     def fill(self, t: float, state: State, ctrl: CentralController) -> np.ndarray:
-        n, r, ws, res = self.n, self.row, ctrl.ws, ctrl.result
-        r[0] = t
-        r[1:14] = state.x[0:7].tolist() + state.x[7 + n : 13 + n].tolist()
-        i = 14
-        r[i : i + n] = state.q
-        r[i + n : i + 2 * n] = state.dq
-        i += 2 * n
+        r, ws, res, L = self.row, ctrl.ws, ctrl.result, self.layout
+        n = self.n
+        r[L["t"]] = t
+        r[1:14] = state.x[0:7].tolist() + state.x[7 + n : 13 + n].tolist()  # pose, twist
+        r[L["q"]] = state.q
+        r[L["dq"]] = state.dq
         ws.compute(state)
-        r[i : i + 3] = ws.p_ee_world
-        r[i + 3 : i + 6] = ctrl.cmd_v
-        r[i + 6 : i + 9] = ctrl.cmd_w
-        r[i + 9] = ctrl.rate_scale
-        r[i + 10 : i + 13] = ctrl.ee_ref
-        r[i + 13 : i + 17] = ctrl.q_ref
-        i += 17
-        r[i : i + 3] = res.R1
-        r[i + 3 : i + 6] = res.R2
-        r[i + 6 : i + 9] = res.sv_I_M
-        r[i + 9 : i + 12] = res.sv_J_M
-        r[i + 12 : i + 15] = res.sv_J_M_P
-        r[i + 15] = res.singularity
-        r[i + 16] = 1.0 if res.inverse_engaged else 0.0
-        r[i + 17] = math.degrees(ctrl.att_err_rad)
-        r[i + 18] = ctrl.ee_err_m * 1e3
-        w = state.base_omega_world
-        r[i + 19 : i + 22] = self._M * state.base_vel_world + ws.A_vw @ w + ws.J_Tw @ state.dq
-        r[i + 22 : i + 25] = ws.I_S @ w + ws.I_M @ state.dq
+        r[L["ee"]] = ws.p_ee_world
+        r[L["cmd_v"]] = ctrl.cmd_v
+        r[L["cmd_w"]] = ctrl.cmd_w
+        r[L["rate_scale"]] = ctrl.rate_scale
+        r[L["ee_ref"]] = ctrl.ee_ref
+        r[L["base_ref_q"]] = ctrl.base_ref_q
+        r[L["R1"]] = res.R1
+        r[L["R2"]] = res.R2
+        r[L["sv_IM"]] = res.sv_I_M
+        r[L["sv_JM"]] = res.sv_J_M
+        r[L["sv_JMP"]] = res.sv_J_M_P
+        r[L["singularity"]] = res.singularity
+        r[L["inverse_engaged"]] = 1.0 if res.inverse_engaged else 0.0
+        r[L["att_err_deg"]] = math.degrees(ctrl.att_err_rad)
+        r[L["ee_err_mm"]] = ctrl.ee_err_m * 1e3
+        ws.momentum_into(state.base_vel_world, state.base_omega_world, state.dq,
+                         r[L["mom_P"]], r[L["mom_L"]], self._m3)
         return r
-
-
-class Stats:
-    """Running summary of a run (errors, peaks, singularities, rate-limit engagement)."""
-
-    def __init__(self) -> None:
-        self.max_att = 0.0
-        self.max_ee = 0.0
-        self.final_att = 0.0
-        self.final_ee = 0.0
-        self.peak_rate = 0.0
-        self.min_scale = 1.0
-        self.limited = 0
-        self.rows = 0
-        self.sing = {1: 0, 2: 0}
-        self.first_sing: dict[int, float] = {}
-        self.max_R1 = 0.0
-        self.min_sv_JMP = math.inf
-
-    def update(self, t: float, state: State, ctrl: CentralController) -> None:
-        att = math.degrees(ctrl.att_err_rad)
-        ee = ctrl.ee_err_m * 1e3
-        self.max_att = max(self.max_att, att)
-        self.max_ee = max(self.max_ee, ee)
-        self.final_att, self.final_ee = att, ee
-        self.peak_rate = max(self.peak_rate, float(np.max(np.abs(state.dq))))
-        self.min_scale = min(self.min_scale, ctrl.rate_scale)
-        self.limited += ctrl.rate_scale < 1.0
-        self.rows += 1
-        s = ctrl.result.singularity
-        if s:
-            self.sing[s] += 1
-            self.first_sing.setdefault(s, t)
-        self.max_R1 = max(self.max_R1, float(np.linalg.norm(ctrl.result.R1)))
-        self.min_sv_JMP = min(self.min_sv_JMP, float(ctrl.result.sv_J_M_P[-1]))
-
-    def summary(self) -> dict[str, Any]:
-        kinds = [SINGULARITY_NAMES[k] for k in (1, 2) if self.sing[k]]
-        return {
-            "final_attitude_error_deg": self.final_att,
-            "max_attitude_error_deg": self.max_att,
-            "final_ee_error_mm": self.final_ee,
-            "max_ee_error_mm": self.max_ee,
-            "peak_joint_rate_rad_s": self.peak_rate,
-            "singularity": "+".join(kinds) if kinds else "none",
-            "singular_cycles": {SINGULARITY_NAMES[k]: v for k, v in self.sing.items()},
-            "first_singularity_s": {SINGULARITY_NAMES[k]: v for k, v in self.first_sing.items()},
-            "rate_limit_engaged_cycles": int(self.limited),
-            "min_rate_scale": self.min_scale,
-            "max_R1_norm": self.max_R1,
-            "min_sv_J_M_P": self.min_sv_JMP,
-            "rows": self.rows,
-        }
 
 
 def plan_scenario(
@@ -171,7 +123,7 @@ def plan_scenario(
     ctrl = build_controller(scenario, robot)
     state = robot.state()
     rows = RowBuilder(robot)
-    stats = Stats()
+    stats = RunSummary(robot.n, "kinematic")
     writer = None
     if out_csv is not None:
         out_csv = Path(out_csv)
@@ -182,9 +134,10 @@ def plan_scenario(
         )
 
     def on_row(t: float, st: State, c: CentralController) -> None:
-        stats.update(t, st, c)
+        row = rows.fill(t, st, c)
+        stats.update(row)
         if writer is not None:
-            writer.write_row(rows.fill(t, st, c))
+            writer.write_row(row)
 
     status, reason = "failed", "interrupted"
     try:
@@ -196,8 +149,8 @@ def plan_scenario(
         status, reason = "interrupted", "interrupted by the user"
         raise
     finally:
-        summary = stats.summary()
+        summary = stats.to_dict()
         summary.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
         if writer is not None:
             writer.close(status=status, reason=reason, summary=summary)
-    return RunResult(status, reason, summary, out_csv)
+    return RunResult(status, reason, summary, out_csv, stats.rows)

@@ -28,15 +28,18 @@ from spacearm.control.servo import JointServo
 from spacearm.model.robot import SpaceRobot, State
 from spacearm.native import kernels
 from spacearm.plant.dynamics_native import make_dynamics, servo_tick
-from spacearm.telemetry.bus import PARAM_NAMES, PROC_NAMES, Bus, BusLayout
-from spacearm.telemetry.runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
+from spacearm.telemetry import schema
+from spacearm.telemetry.bus import PARAM_NAMES, PROC_NAMES, Bus
 
 _sa_momentum_PL = getattr(kernels.lib, "sa_momentum_PL", None) if kernels.lib is not None else None
 
-#: The central controller's part of a log row: cmd(6), rate_scale, ee_ref(3), base_ref_q(4),
-#: R1(3), R2(3), sv_IM(3), sv_JM(3), sv_JMP(3), singularity, inverse_engaged, att_err_deg,
-#: ee_err_mm.
-CENTRAL_ROW = 33
+_ROW1 = schema.layout(1)
+#: the central block of a log row (the same slots for any n: it follows the state and ee)
+_C = _ROW1.central
+_HEAD = _ROW1.head
+#: slices of the central block's fields, relative to the block
+_CR = {f.name: slice(_ROW1[f.name].start - _C.start, _ROW1[f.name].stop - _C.start)
+       for f in schema.FIELDS if f.group == "central"}
 
 FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
 FAULT_TEXT = {
@@ -45,10 +48,6 @@ FAULT_TEXT = {
     FAULT_PLANNER: "the planner failed",
 }
 TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
-
-
-def log_columns(n: int) -> list[str]:
-    return base_columns(n) + list(STANDARD_EXTRAS) + dynamic_columns(n)
 
 
 class Timing:
@@ -74,11 +73,6 @@ def _ratio(a: float, b: float, what_a: str, what_b: str) -> int:
         raise InputError(f"the {what_a} ({a:g} s) must be a whole multiple of the {what_b} "
                          f"({b:g} s)")
     return r
-
-
-def make_layout(n: int, ring_rows: int = 4096) -> BusLayout:
-    return BusLayout(n=n, row_width=len(log_columns(n)), ring_rows=ring_rows,
-                     central_row=CENTRAL_ROW)
 
 
 def default_params(scenario: Scenario) -> dict[str, float]:
@@ -162,7 +156,7 @@ class CentralTask:
         self.cycle = 0
         self.params_seq = 0.0
         self.params = default_params(scenario)
-        self.row = np.zeros(CENTRAL_ROW)
+        self.row = np.zeros(_C.stop - _C.start)
         self.tau_ff = np.zeros(n)
         #: the tick of the last successful plan: ``ctrl.ws`` then holds the momentum
         #: quantities at that tick's state (offline, the joint task's row reuses them)
@@ -223,19 +217,18 @@ class CentralTask:
         return FAULT_NONE if ok else FAULT_NONFINITE
 
     def _fill_row(self, ctrl) -> None:
+        """The central block of a log row (the schema's ``central`` group)."""
         r, res = self.row, ctrl.result
-        # cmd_v (3), cmd_w (3), rate_scale, ee_ref (3), q_ref (4): the controller keeps them
-        # in this order (CentralController.head)
-        r[0:14] = ctrl.head
-        r[14:17] = res.R1
-        r[17:20] = res.R2
-        r[20:23] = res.sv_I_M
-        r[23:26] = res.sv_J_M
-        r[26:29] = res.sv_J_M_P
-        r[29] = res.singularity
-        r[30] = 1.0 if res.inverse_engaged else 0.0
-        r[31] = math.degrees(ctrl.att_err_rad)
-        r[32] = ctrl.ee_err_m * 1e3
+        r[_HEAD] = ctrl.head  # cmd_v, cmd_w, rate_scale, ee_ref, base_ref_q
+        r[_CR["R1"]] = res.R1
+        r[_CR["R2"]] = res.R2
+        r[_CR["sv_IM"]] = res.sv_I_M
+        r[_CR["sv_JM"]] = res.sv_J_M
+        r[_CR["sv_JMP"]] = res.sv_J_M_P
+        r[_CR["singularity"]] = res.singularity
+        r[_CR["inverse_engaged"]] = 1.0 if res.inverse_engaged else 0.0
+        r[_CR["att_err_deg"]] = math.degrees(ctrl.att_err_rad)
+        r[_CR["ee_err_mm"]] = ctrl.ee_err_m * 1e3
 
 
 class JointTask:
@@ -259,7 +252,8 @@ class JointTask:
         self._q = self.state.q  # views of the measured state
         self._dq = self.state.dq
         self.q_cmd = np.zeros(robot.n)
-        self.row = np.zeros(len(log_columns(robot.n)))
+        self.layout = schema.layout(robot.n)
+        self.row = np.zeros(self.layout.width)
         self.log_every_step = log_every_step
         self.params_seq = 0.0
         #: offline only (set by the task set): the central task whose workspace, computed at
@@ -305,40 +299,30 @@ class JointTask:
 
     def assemble_row(self, t: float, s: State, bus: Bus, tick: int | None = None
                      ) -> np.ndarray:
-        """One log row (``log_columns(n)``) for the state at ``t`` (of ``tick``)."""
-        n, r = self.n, self.row
+        """One log row (``schema.columns(n)``) for the state at ``t`` (of ``tick``)."""
+        r = self.row
         sh = self.shared
         if sh is not None and tick is not None and sh.ws_tick == tick:
             ws = sh.ctrl.ws  # computed at this very state by this tick's plan
         else:
             ws = self.ws
             ws.compute(s)
-        r[0] = t
-        i = 14 + 2 * n
-        s.x.take(self._row_take, out=r[1:i])
-        r[i : i + 3] = ws.p_ee_world
-        # cmd, rate_scale, ee_ref, base_ref_q, R1, R2, sv, singularity, engaged, errors
-        r[i + 3 : i + 36] = bus.central_row[0:33]
-        i += 36
-        # the total momentum P = M v_b + A_vw w_b + J_Tw dq, L = I_S w_b + I_M dq
+        L = self.layout
+        r[L["t"]] = t
+        s.x.take(self._row_take, out=r[1 : L["dq"].stop])  # base pose, twist, q, dq
+        r[L["ee"]] = ws.p_ee_world
+        r[L.central] = bus.central_row  # what the central task computed on the cycle
+        P, Lm = r[L["mom_P"]], r[L["mom_L"]]
         if _sa_momentum_PL is not None:  # in one kernel call, arguments bound once per workspace
             args = self._mom_args.get(id(ws))
             if args is None or args[0] is not ws.I_M:
-                args = self._bind_momentum(ws, r[i : i + 6])
+                args = self._bind_momentum(ws, r[L.group("momentum")])
             _sa_momentum_PL(*args[1])
         else:
-            w, dq, m = self._w_b, self._dq, self._m3
-            a = r[i : i + 3]
-            np.multiply(self.M, self._v_b, out=a)
-            a += np.matmul(ws.A_vw, w, out=m)
-            a += np.matmul(ws.J_Tw, dq, out=m)
-            b = r[i + 3 : i + 6]
-            np.matmul(ws.I_S, w, out=b)
-            b += np.matmul(ws.I_M, dq, out=m)
-        i += 6
-        r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
-        r[i + n : i + 2 * n] = bus.dq_ref
-        r[i + 2 * n : i + 3 * n] = bus.tau
+            ws.momentum_into(self._v_b, self._w_b, self._dq, P, Lm, self._m3)
+        r[L["q_ref"]] = self.q_cmd  # the planned joint path at t (what the servo tracks)
+        r[L["dq_ref"]] = bus.dq_ref
+        r[L["tau"]] = bus.tau
         return r
 
     def _bind_momentum(self, ws, out: np.ndarray) -> tuple:
@@ -355,5 +339,5 @@ class JointTask:
         return entry
 
 
-__all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "log_columns",
-           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT"]
+__all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "Timing", "TASK_NAMES",
+           "FAULT_TEXT"]

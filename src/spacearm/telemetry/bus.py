@@ -10,7 +10,7 @@ block              size        content
 =================  ==========  =====================================================
 header             16          magic, version, n, W, R, P, 0...
 dyn                2 + S       tick, t (s), state x (S = 13 + 2n; see model.State)
-central            4 + 3n + C  cycle, t_cycle (s), status, 0, q_ref, dq_ref, tau_ff, row part
+central            4 + 3n + C  cycle, t_cycle (s), 0, 0, q_ref, dq_ref, tau_ff, row part
 joint              2 + n       tick, 0, tau (N m, held over the next dynamics steps)
 params             2 + P       seq, 0, P parameter values (see PARAM_NAMES)
 control            8           stop flag, fault code, faulted task, rows written, ...
@@ -18,8 +18,11 @@ ring               R x W       log rows (see runlog.py columns), written by the 
 ring_head          2           total rows pushed, 0
 =================  ==========  =====================================================
 
-``C`` = the central controller's part of a log row (ee, cmd, rate_scale, references and the
-standard extras). Writers own their blocks; readers copy out. A version mismatch is refused.
+``C`` = the central controller's part of a log row (the ``central`` group of the telemetry
+schema: commands, rate_scale, references, planner diagnostics, task errors) and ``W`` the
+dynamic log's width, both from :mod:`spacearm.telemetry.schema`
+(:meth:`BusLayout.for_joints`). Writers own their blocks; readers copy out. A version
+mismatch is refused.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from spacearm.telemetry import schema
 
 MAGIC = 0x5350_4152_4D42  # "SPARMB"
 VERSION = 1
@@ -64,6 +69,15 @@ class BusLayout:
     row_width: int
     ring_rows: int
     central_row: int  # C
+
+    @classmethod
+    def for_joints(cls, n: int, ring_rows: int = 4096) -> BusLayout:
+        """The layout for ``n`` joints, sized by the telemetry schema: ``W`` = the dynamic
+        log's width, ``C`` = the width of its central block."""
+        row = schema.layout(n)
+        c = row.central
+        return cls(n=n, row_width=row.width, ring_rows=ring_rows,
+                   central_row=c.stop - c.start)
 
     @property
     def state_size(self) -> int:
@@ -124,7 +138,7 @@ class Bus:
         d = blk("dyn")
         self.dyn_tick, self.dyn_t, self.x = d[0:1], d[1:2], d[2 : 2 + S]
         c = blk("central")
-        self.cycle, self.t_cycle, self.central_status = c[0:1], c[1:2], c[2:3]
+        self.cycle, self.t_cycle = c[0:1], c[1:2]  # c[2:4] reserved (0)
         self.q_ref = c[4 : 4 + n]
         self.dq_ref = c[4 + n : 4 + 2 * n]
         self.tau_ff = c[4 + 2 * n : 4 + 3 * n]

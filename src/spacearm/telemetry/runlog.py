@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spacearm.errors import InputError
+from spacearm.telemetry import schema
 
 __all__ = [
     "FORMAT",
@@ -51,48 +52,11 @@ STATUSES = ("completed", "failed", "interrupted")
 
 FloatArray = NDArray[np.float64]
 
-_XYZ = ("x", "y", "z")
-_WXYZ = ("w", "x", "y", "z")
+STANDARD_EXTRAS: list[str] = schema.columns(1, dynamic=False)[
+    schema.layout(1, dynamic=False).mandatory:]
+"""Extra columns every simulator writes after :func:`base_columns`, in this order (from the
+telemetry schema, :mod:`spacearm.telemetry.schema`)."""
 
-STANDARD_EXTRAS: list[str] = [
-    *(f"R1_{a}" for a in _XYZ),
-    *(f"R2_{a}" for a in _XYZ),
-    *(f"sv_IM_{i}" for i in (1, 2, 3)),
-    *(f"sv_JM_{i}" for i in (1, 2, 3)),
-    *(f"sv_JMP_{i}" for i in (1, 2, 3)),
-    "singularity",
-    "inverse_engaged",
-    "att_err_deg",
-    "ee_err_mm",
-    *(f"mom_P_{a}" for a in _XYZ),
-    *(f"mom_L_{a}" for a in _XYZ),
-]
-"""Extra columns every simulator writes after :func:`base_columns`, in this order."""
-
-# Units of the fixed-name columns ("1": dimensionless). Indexed joint columns are in _INDEXED.
-_UNITS: dict[str, str] = {"t": "s"}
-_UNITS.update({f"base_{a}": "m" for a in _XYZ})
-_UNITS.update({f"base_q{a}": "1" for a in _WXYZ})
-_UNITS.update({f"base_v{a}": "m/s" for a in _XYZ})
-_UNITS.update({f"base_w{a}": "rad/s" for a in _XYZ})
-_UNITS.update({f"ee_{a}": "m" for a in _XYZ})
-_UNITS.update({f"cmd_v{a}": "m/s" for a in _XYZ})
-_UNITS.update({f"cmd_w{a}": "rad/s" for a in _XYZ})
-_UNITS["rate_scale"] = "1"
-_UNITS.update({f"ee_ref_{a}": "m" for a in _XYZ})
-_UNITS.update({f"base_ref_q{a}": "1" for a in _WXYZ})
-_UNITS.update({f"R1_{a}": "kg m^2/s" for a in _XYZ})
-_UNITS.update({f"R2_{a}": "m/s" for a in _XYZ})
-_UNITS.update({f"sv_IM_{i}": "kg m^2" for i in (1, 2, 3)})
-_UNITS.update({f"sv_JM_{i}": "m" for i in (1, 2, 3)})
-_UNITS.update({f"sv_JMP_{i}": "m" for i in (1, 2, 3)})
-_UNITS.update({"singularity": "1", "inverse_engaged": "1", "att_err_deg": "deg",
-               "ee_err_mm": "mm"})
-_UNITS.update({f"mom_P_{a}": "kg m/s" for a in _XYZ})
-_UNITS.update({f"mom_L_{a}": "kg m^2/s" for a in _XYZ})
-
-_INDEXED = {"q": "rad", "dq": "rad/s", "q_ref": "rad", "dq_ref": "rad/s", "tau": "N m"}
-_INDEXED_RE = re.compile(r"^(q|dq|q_ref|dq_ref|tau)([1-9][0-9]*)$")
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
 
 # Sidecar keys the writer owns; ``meta`` may not override them.
@@ -105,49 +69,19 @@ _RESERVED = frozenset({
 
 def base_columns(n: int) -> list[str]:
     """The mandatory columns, in order, for an arm of ``n`` joints (``31 + 2 n`` names)."""
-    if int(n) != n or n < 1:
-        raise ValueError(f"n (number of joints) must be a positive integer, got {n!r}")
-    n = int(n)
-    return [
-        "t",
-        *(f"base_{a}" for a in _XYZ),
-        *(f"base_q{a}" for a in _WXYZ),
-        *(f"base_v{a}" for a in _XYZ),
-        *(f"base_w{a}" for a in _XYZ),
-        *(f"q{i}" for i in range(1, n + 1)),
-        *(f"dq{i}" for i in range(1, n + 1)),
-        *(f"ee_{a}" for a in _XYZ),
-        *(f"cmd_v{a}" for a in _XYZ),
-        *(f"cmd_w{a}" for a in _XYZ),
-        "rate_scale",
-        *(f"ee_ref_{a}" for a in _XYZ),
-        *(f"base_ref_q{a}" for a in _WXYZ),
-    ]
+    return schema.columns(n, dynamic=False)[: schema.layout(n, dynamic=False).mandatory]
 
 
 def dynamic_columns(n: int) -> list[str]:
     """The columns the dynamic simulation adds after :data:`STANDARD_EXTRAS`:
     ``q_ref1..n, dq_ref1..n, tau1..n``."""
-    if int(n) != n or n < 1:
-        raise ValueError(f"n (number of joints) must be a positive integer, got {n!r}")
-    n = int(n)
-    return [
-        *(f"q_ref{i}" for i in range(1, n + 1)),
-        *(f"dq_ref{i}" for i in range(1, n + 1)),
-        *(f"tau{i}" for i in range(1, n + 1)),
-    ]
+    cols = schema.columns(n)
+    return cols[len(schema.columns(n, dynamic=False)):]
 
 
 def column_units(names: Iterable[str]) -> dict[str, str]:
     """``{name: unit}`` for ``names`` in order; ``"1"`` is dimensionless, ``""`` unknown."""
-    out: dict[str, str] = {}
-    for name in names:
-        unit = _UNITS.get(name)
-        if unit is None:
-            m = _INDEXED_RE.match(name)
-            unit = _INDEXED[m.group(1)] if m else ""
-        out[name] = unit
-    return out
+    return {name: schema.unit_of(name) for name in names}
 
 
 def _now() -> str:
@@ -440,37 +374,37 @@ class RunLog:
 
     @property
     def base_pos(self) -> FloatArray:
-        return self.cols([f"base_{a}" for a in _XYZ])
+        return self.cols(schema.names_of("base"))
 
     @property
     def base_quat(self) -> FloatArray:
         """Base attitude quaternions ``(w, x, y, z)``, rows x 4."""
-        return self.cols([f"base_q{a}" for a in _WXYZ])
+        return self.cols(schema.names_of("base_q"))
 
     @property
     def base_vel(self) -> FloatArray:
-        return self.cols([f"base_v{a}" for a in _XYZ])
+        return self.cols(schema.names_of("base_v"))
 
     @property
     def base_omega(self) -> FloatArray:
-        return self.cols([f"base_w{a}" for a in _XYZ])
+        return self.cols(schema.names_of("base_w"))
 
     @property
     def ee(self) -> FloatArray:
-        return self.cols([f"ee_{a}" for a in _XYZ])
+        return self.cols(schema.names_of("ee"))
 
     @property
     def ee_ref(self) -> FloatArray:
-        return self.cols([f"ee_ref_{a}" for a in _XYZ])
+        return self.cols(schema.names_of("ee_ref"))
 
     @property
     def base_ref_quat(self) -> FloatArray:
-        return self.cols([f"base_ref_q{a}" for a in _WXYZ])
+        return self.cols(schema.names_of("base_ref_q"))
 
     @property
     def cmd(self) -> FloatArray:
         """Task command ``(vx, vy, vz, wx, wy, wz)``, rows x 6."""
-        return self.cols([f"cmd_v{a}" for a in _XYZ] + [f"cmd_w{a}" for a in _XYZ])
+        return self.cols(schema.names_of("cmd_v") + schema.names_of("cmd_w"))
 
     def units(self) -> dict[str, str]:
         """``{column: unit}`` from the sidecar, else from :func:`column_units`."""

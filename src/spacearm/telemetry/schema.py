@@ -38,6 +38,7 @@ __all__ = [
     "columns",
     "layout",
     "markdown_table",
+    "names_of",
     "units",
 ]
 
@@ -154,6 +155,11 @@ HEAD_END = "base_ref_q"
 _BY_NAME = {f.name: f for f in FIELDS}
 assert len(_BY_NAME) == len(FIELDS)
 assert [f.group for f in FIELDS] == sorted((f.group for f in FIELDS), key=GROUPS.index)
+
+
+def names_of(field: str, n: int = 1) -> list[str]:
+    """The column names of one field (``names_of("base_q") == ["base_qw", ...]``)."""
+    return _BY_NAME[field].names(n)
 
 
 def fields(*, dynamic: bool = True) -> tuple[Field, ...]:
