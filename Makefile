@@ -14,7 +14,8 @@ $(VPY):
 	$(PY) -m venv $(VENV)
 	$(PIP) install -q --upgrade "pip>=23"
 
-$(STAMP): $(VPY) pyproject.toml setup.py $(CONSTR) src/spacearm/native/kernels.c src/spacearm/native/svd.c
+$(STAMP): $(VPY) pyproject.toml setup.py $(CONSTR) src/spacearm/native/kernels.c src/spacearm/native/svd.c \
+          src/spacearm/native/svf.h
 	$(PIP) install -q -c $(CONSTR) -e .
 	touch $@
 

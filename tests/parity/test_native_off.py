@@ -3,8 +3,8 @@ central cycle, TP-RNS, Python dynamics, servo, publish, row momentum) against th
 with the native twins: the logs agree to rounding, column by column.
 
 The two runs are separate processes (the switch is read once at import). The tolerance is
-relative to each column's range; chaotic growth of rounding differences is bounded by the
-short duration.
+relative to each column's range (plus a floor of 1e-9, SI); the short duration bounds the
+growth of rounding differences.
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ ROOT = Path(__file__).resolve().parents[2]
 NATIVE_REQUIRED = (loader.kernels() is not None and loader.pinfast() is not None,
                    "spacearm.native._kernels and spacearm.native._pinfast")
 REL = 1e-7
+#: plus an absolute floor (SI units) for the columns that are zero up to rounding in both
+#: runs: the total momentum (the robot starts at rest) and the residuals R1, R2 where a task
+#: is met exactly
+ABS = 1e-9
 
 
 def _short(tmp_path: Path, name: str) -> Path:
@@ -48,9 +52,11 @@ def _compare(a: Path, b: Path) -> None:
     assert la.meta["status"] == lb.meta["status"] == "completed"
     span = np.maximum(np.ptp(la.data, axis=0), np.abs(la.data).max(axis=0))
     err = np.abs(la.data - lb.data).max(axis=0)
-    worst = int(np.argmax(err / np.maximum(span, 1e-300)))
-    assert np.all(err <= REL * np.maximum(span, 1e-12)), (la.columns[worst], err[worst],
-                                                          span[worst])
+    tol = REL * span + ABS
+    mom = np.array([c.startswith("mom_") for c in la.columns])
+    assert np.abs(la.data[:, mom]).max() <= ABS  # it is zero, not merely equal
+    worst = int(np.argmax(err / tol))
+    assert np.all(err <= tol), (la.columns[worst], err[worst], tol[worst])
 
 
 @pytest.mark.parametrize("alg", ["tprns", "ctp"])

@@ -72,7 +72,9 @@ def test_native_twin_is_loaded(entry):
 
 
 def _python_sources() -> str:
-    return "\n".join(p.read_text() for p in SRC.rglob("*.py"))
+    """The package's Python code, less the registry itself (it names every symbol)."""
+    registry = SRC / "native" / "registry.py"
+    return "\n".join(p.read_text() for p in SRC.rglob("*.py") if p != registry)
 
 
 def test_every_called_kernel_symbol_is_registered():
@@ -90,3 +92,16 @@ def test_every_cpp_method_is_registered():
     known = {s.rpartition(".")[2] for e in REGISTRY if e.module == "pinfast" for s in e.symbols}
     assert methods, "no method table found in pinfast.cpp"
     assert methods - known == set(), "C++ functions without a registry entry"
+
+
+def test_engage_tolerance_is_one_value():
+    """The C kernels' SA_ENGAGE_TOL (native/svf.h) is the reference's ENGAGE_TOL."""
+    import ctypes
+
+    from spacearm.maths.inverse import ENGAGE_TOL
+
+    lib = loader.kernels()
+    require(lib is not None, "spacearm.native._kernels")
+    fn = lib.sa_engage_tol
+    fn.restype = ctypes.c_double
+    assert fn() == ENGAGE_TOL

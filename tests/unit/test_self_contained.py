@@ -25,8 +25,9 @@ def files() -> list[Path]:
 def test_no_file_names_a_shared_path():
     this = Path(__file__).resolve()
     bad = []
-    pat = re.compile(r"shared/|ERRATA\.md|EXPERIMENTS\.md|robot-reconstruction\.md"
-                     r"|realtime-and-monitor\.md|/work/")
+    # spelled in pieces so that this file does not match itself
+    pat = re.compile("shar" r"ed/|ERRATA\.md|EXPERIMENTS\.md|robot-reconstruction\.md"
+                     r"|realtime-and-monitor\.md|/wo" "rk/")
     for p in files():
         if p.resolve() == this:
             continue

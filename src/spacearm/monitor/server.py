@@ -14,7 +14,6 @@ import asyncio
 import contextlib
 import hmac
 import importlib.resources
-import json
 import logging
 import math
 import os
@@ -25,12 +24,20 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from aiohttp import WSMsgType, web
 
+from spacearm.monitor.fanout import Client
+from spacearm.monitor.security import (
+    CSP,
+    LOCAL_HOSTS,
+    Limits,
+    TokenBucket,
+    strict_json,
+    validate_changes,
+)
 from spacearm.monitor.source import MonitorSource
 from spacearm.telemetry.mcap import McapRecorder, dumps, dumps_clean, rows_to_lists
 
@@ -38,108 +45,8 @@ __all__ = ["Limits", "MonitorServer", "run_monitor", "validate_changes"]
 
 log = logging.getLogger("spacearm.monitor")
 
-LOCAL_HOSTS = ("127.0.0.1", "localhost")
-CSP = "default-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'"
 _STATIC_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
                  ".txt": "text/plain", ".svg": "image/svg+xml"}
-
-
-@dataclass
-class Limits:
-    """The server's caps and rates (defaults are the documented ones)."""
-
-    max_clients: int = 8            # concurrent WebSocket clients
-    max_body: int = 16 * 1024       # bytes of a request body
-    max_ws_message: int = 4 * 1024  # bytes of a client WebSocket message
-    post_rate: float = 20.0         # POSTs per second per client (token bucket refill)
-    post_burst: float = 20.0        # token bucket size
-    poll_hz: float = 30.0           # source.read_new() and telemetry fan-out
-    max_rows_per_s: float = 100.0   # telemetry rows per second sent to each client
-    history_s: float = 60.0         # telemetry kept for clients that connect later
-    status_hz: float = 2.0          # status messages per second
-    record_status_s: float = 1.0    # status written to the recording every N s
-    client_queue: int = 64          # messages queued per client before dropping the oldest
-
-
-class _TokenBucket:
-    def __init__(self, rate: float, burst: float) -> None:
-        self.rate, self.burst = rate, burst
-        self._state: dict[str, tuple[float, float]] = {}
-
-    def take(self, key: str) -> bool:
-        now = time.monotonic()
-        tokens, last = self._state.get(key, (self.burst, now))
-        tokens = min(self.burst, tokens + (now - last) * self.rate)
-        ok = tokens >= 1.0
-        self._state[key] = (tokens - 1.0 if ok else tokens, now)
-        if len(self._state) > 1024:  # forget idle clients
-            self._state = {k: v for k, v in self._state.items() if now - v[1] < 60}
-        return ok
-
-
-def _fmt(v: Any) -> str:
-    return json.dumps(v) if isinstance(v, (str, bool)) or v is None else repr(v)
-
-
-def validate_changes(table: dict[str, dict], changes: Any) -> tuple[dict[str, Any], dict[str, str]]:
-    """Check ``changes`` against the parameter ``table``: ``(accepted, errors)``.
-
-    A change is accepted only if the name is known, the value has the declared type (a JSON
-    number that is not a boolean for ``float``; an integer for ``int``; ``true``/``false`` for
-    ``bool``), is finite and lies within ``[min, max]``. Nothing is clamped. The caller applies
-    ``accepted`` only when ``errors`` is empty (all-or-nothing).
-    """
-    if not isinstance(changes, dict):
-        return {}, {"": "the body must be a JSON object {NAME: value, ...}"}
-    ok: dict[str, Any] = {}
-    errors: dict[str, str] = {}
-    for name, value in changes.items():
-        spec = table.get(name)
-        if spec is None:
-            errors[name] = f"unknown parameter {name!r}"
-            continue
-        ty = spec.get("type", "float")
-        lo, hi = spec.get("min"), spec.get("max")
-        if ty == "bool":
-            if not isinstance(value, bool):
-                errors[name] = f"{name}: expects true or false, got {_fmt(value)}"
-            else:
-                ok[name] = value
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            kind = "an integer" if ty == "int" else "a number"
-            errors[name] = f"{name}: expects {kind}, got {_fmt(value)}"
-            continue
-        if ty == "int" and not isinstance(value, int):
-            errors[name] = f"{name}: expects an integer, got {_fmt(value)}"
-            continue
-        try:
-            x = float(value)
-        except OverflowError:
-            x = math.inf
-        if not math.isfinite(x):
-            shown = _fmt(value) if isinstance(value, float) else "a huge integer"
-            errors[name] = f"{name}: must be finite, got {shown}"
-            continue
-        if lo is not None and x < lo:
-            errors[name] = f"{name}: {_fmt(value)} is below the minimum {_fmt(lo)}"
-        elif hi is not None and x > hi:
-            errors[name] = f"{name}: {_fmt(value)} is above the maximum {_fmt(hi)}"
-        else:
-            ok[name] = int(value) if ty == "int" else x
-    return ok, errors
-
-
-def _strict_json(body: bytes) -> Any:
-    """Parse JSON; duplicate keys are an error; NaN/Infinity literals parse (rejected later)."""
-    def pairs(items: list[tuple[str, Any]]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for k, v in items:
-            if k in out:
-                raise ValueError(f"duplicate key {k!r}")
-            out[k] = v
-        return out
-    return json.loads(body.decode("utf-8"), object_pairs_hook=pairs)
 
 
 def _load_static() -> dict[str, tuple[bytes, str]]:
@@ -160,23 +67,6 @@ def _load_static() -> dict[str, tuple[bytes, str]]:
                 out[f"{prefix}{child.name}"] = (child.read_bytes(), "text/plain")
     walk(root, "")
     return out
-
-
-@dataclass(eq=False)
-class _Client:
-    ws: web.WebSocketResponse
-    queue: asyncio.Queue = field(default_factory=lambda: asyncio.Queue(64))
-    sent_columns: bool = False
-    dropped: int = 0
-
-    def offer(self, msg: str) -> None:
-        try:
-            self.queue.put_nowait(msg)
-        except asyncio.QueueFull:   # a slow client: drop its oldest message
-            with contextlib.suppress(asyncio.QueueEmpty):
-                self.queue.get_nowait()
-            self.dropped += 1
-            self.queue.put_nowait(msg)
 
 
 class MonitorServer:
@@ -217,8 +107,8 @@ class MonitorServer:
         self.columns = list(source.columns)
         self._t_index = self.columns.index("t") if "t" in self.columns else None
         self._static = _load_static()
-        self._clients: set[_Client] = set()
-        self._bucket = _TokenBucket(self.limits.post_rate, self.limits.post_burst)
+        self._clients: set[Client] = set()
+        self._bucket = TokenBucket(self.limits.post_rate, self.limits.post_burst)
         self._history: deque[list] = deque(
             maxlen=max(1, int(self.limits.history_s * self.limits.max_rows_per_s)))
         self._last_sent_t = -math.inf
@@ -486,7 +376,7 @@ class MonitorServer:
         except web.HTTPRequestEntityTooLarge:
             return _error(413, f"body larger than {self.limits.max_body} bytes", json_body=True)
         try:
-            changes = _strict_json(body)
+            changes = strict_json(body)
         except (ValueError, UnicodeDecodeError) as e:
             return _error(400, f"body is not valid JSON: {e}", json_body=True)
         if not isinstance(changes, dict):
@@ -534,7 +424,7 @@ class MonitorServer:
         ws = web.WebSocketResponse(max_msg_size=self.limits.max_ws_message, heartbeat=20.0)
         ws.headers["Content-Security-Policy"] = CSP
         await ws.prepare(request)
-        client = _Client(ws, asyncio.Queue(self.limits.client_queue))
+        client = Client(ws, asyncio.Queue(self.limits.client_queue))
         self._clients.add(client)
         sender = asyncio.create_task(self._sender(client))
         try:
@@ -556,7 +446,7 @@ class MonitorServer:
                 await sender
         return ws
 
-    async def _sender(self, client: _Client) -> None:
+    async def _sender(self, client: Client) -> None:
         while True:
             msg = await client.queue.get()
             try:
@@ -564,7 +454,7 @@ class MonitorServer:
             except (ConnectionError, RuntimeError):
                 return
 
-    def _telemetry_msg(self, client: _Client, rows: list) -> str:
+    def _telemetry_msg(self, client: Client, rows: list) -> str:
         if not client.sent_columns:
             client.sent_columns = True
             return dumps_clean({"type": "telemetry", "columns": self.columns, "rows": rows})

@@ -297,23 +297,21 @@ double sa_central_post(int n, const double *dq_plan, const double *lim, double *
  * Returns 0, -1 if an SVD failed (non-finite input: outputs NaN), -2 for a bad n. */
 #include <math.h>
 
+#include "svf.h"
+
 int sa_svd(int m, int n, const double *A, double *U, double *S, double *Vt);
 void sa_filtered_pinv(int m, int n, const double *U, const double *S, const double *Vt,
                       const double *gain, double *X);
 
 #define SA_TP_MAX_N 32
-#define SA_TP_ENGAGE_TOL 1e-3 /* inverse.ENGAGE_TOL */
 
 /* SVF gains 1/f(s_k) of the 3 singular values (as sa_robust_inverse); returns "engaged". */
 static int sa_tp_svf_gains(const double *S, double s0, double nu, double *g) {
-    int engaged = 0;
-    for (int k = 0; k < 3; ++k) {
-        const double s = S[k], q = s * s + nu * s + 2.0;
-        g[k] = 1.0 / (s + 2.0 * s0 / q);
-        if (2.0 * s0 > SA_TP_ENGAGE_TOL * s * q) engaged = 1;
-    }
-    return engaged;
+    return sa_svf_gains(3, S, s0, nu, g);
 }
+
+/* The engage tolerance the kernels use (checked against spacearm.maths.inverse.ENGAGE_TOL). */
+double sa_engage_tol(void) { return SA_ENGAGE_TOL; }
 
 /* y (3) = A (3 x n) x (n) */
 static void sa_tp_mul3n(int n, const double *A, const double *x, double *y) {

@@ -47,7 +47,7 @@ REGISTRY: tuple[NativePair, ...] = (
          "parity/test_svd_robust.py::test_rank_deficient_with_zero_columns")),
     NativePair(
         "robust inverses pinv / SVF / DLS / variable DLS (eqs. 33-34)", "kernels",
-        ("sa_robust_inverse", "sa_filtered_pinv", "sa_pinv_svf"),
+        ("sa_robust_inverse", "sa_filtered_pinv", "sa_pinv_svf", "sa_engage_tol"),
         "spacearm.native.svd:InverseWorkspace", "spacearm.maths.inverse:_np_inverse",
         ("unit/test_inverse.py::test_fast_equals_numpy",
          "unit/test_inverse.py::test_fast_equals_numpy_svf_rank_deficient",

@@ -16,6 +16,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "svf.h"
+
 #if defined(__GNUC__) || defined(__clang__)
 #define SA_EXPORT __attribute__((visibility("default")))
 #else
@@ -27,8 +29,6 @@
 #define SA_MAX_SWEEPS 60
 /* Rotation threshold: rows p, q count as orthogonal when |w_p.w_q| <= tol ||w_p|| ||w_q||. */
 #define SA_ORTH_TOL (2.0 * DBL_EPSILON)
-/* "Engaged": the modified gain differs from 1/s by more than this relative amount. */
-#define SA_ENGAGE_TOL 1e-3
 
 enum { SA_PINV = 0, SA_SVF = 1, SA_DLS = 2, SA_DLS_VARIABLE = 3 };
 
@@ -284,12 +284,7 @@ SA_EXPORT int sa_robust_inverse(sa_job *job)
         break;
     }
     case SA_SVF: { /* eqs. 33-34, notes E13: gain 1/f(s_i), f(0) = s0 */
-        const double s0 = p[0], nu = p[1];
-        for (int k = 0; k < m; ++k) {
-            const double s = S[k], q = s * s + nu * s + 2.0;
-            g[k] = 1.0 / (s + 2.0 * s0 / q);
-            if (2.0 * s0 > SA_ENGAGE_TOL * s * q) engaged = 1; /* f(s)/s - 1 > tol */
-        }
+        if (sa_svf_gains(m, S, p[0], p[1], g)) engaged = 1;
         break;
     }
     case SA_DLS: /* gain s / (s^2 + l^2) */

@@ -37,7 +37,9 @@ import numpy as np
 
 from spacearm.config.scenario import Scenario, load_scenario
 from spacearm.errors import InputError
+from spacearm.monitor.bus_source import start_monitor_process
 from spacearm.rt import sched
+from spacearm.runners.plan import open_run_log
 from spacearm.runners.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params
 from spacearm.telemetry.bus import (
     FAULT,
@@ -328,19 +330,27 @@ class Interrupted(Exception):
     pass
 
 
-def run_rt(
-    cfg: RtConfig,
-    out_csv: str | Path | None = None,
-    stats_path: str | Path | None = None,
-    *,
-    monitor: dict | None = None,
-    progress=None,
-) -> dict[str, Any]:
-    """Run the real-time simulation; returns the statistics (also written to ``stats_path``).
+@dataclass
+class _Plan:
+    """What a run will do, validated before anything is started."""
 
-    Raises :class:`spacearm.errors.InputError` for bad settings. The returned dict has
-    ``status`` ("completed", "failed", "interrupted") and ``reason``.
-    """
+    scen: Scenario
+    timing: Timing
+    robot: Any
+    layout: BusLayout
+    per_period: int
+    duration: float
+    n_ticks: int
+    periods: int
+    out_csv: Path | None
+
+    @property
+    def servo_hz(self) -> float:
+        return 1.0 / self.timing.servo_dt
+
+
+def _plan(cfg: RtConfig, out_csv: str | Path | None) -> _Plan:
+    """Load and check the scenario and the settings (InputError for bad ones)."""
     scen: Scenario = load_scenario(cfg.scenario_path, overrides=cfg.extra.get("overrides"))
     timing = Timing(scen)
     servo_hz = 1.0 / timing.servo_dt
@@ -357,32 +367,169 @@ def run_rt(
     if not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration: must be a positive number of seconds, got {duration}")
     n_ticks = int(round(duration / timing.servo_dt)) + 1
-    periods = -(-n_ticks // per_period)
     robot = scen.build_robot()
-    n = robot.n
-    layout = BusLayout.for_joints(n, ring_rows=8192)
     if out_csv is not None:
         out_csv = Path(out_csv)
         if out_csv.suffix != ".csv":
             raise InputError(f"{out_csv}: --out must name a .csv file")
         out_csv.parent.mkdir(parents=True, exist_ok=True)
-    seg = Segments(layout)
-    ctx = mp.get_context("spawn")
-    sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "joint", "done", "ready")}
-    results = ctx.Queue()
+    return _Plan(scen, timing, robot, BusLayout.for_joints(robot.n, ring_rows=8192),
+                 per_period, duration, n_ticks, -(-n_ticks // per_period), out_csv)
+
+
+def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | None) -> dict:
+    """The settings every child process gets (picklable)."""
     ncpu = os.cpu_count() or 1
-    rt_cpu = (ncpu - 1) if ncpu > 1 else None
-    child_cfg = {
-        "layout": layout.__dict__, "bus_name": seg.bus_name, "stats_name": seg.stats_name,
-        "scenario_path": str(scen.path), "overrides": cfg.extra.get("overrides"),
-        "n_ticks": n_ticks, "ticks_per_period": per_period, "periods": periods,
+    return {
+        "layout": plan.layout.__dict__, "bus_name": seg.bus_name, "stats_name": seg.stats_name,
+        "scenario_path": str(plan.scen.path), "overrides": cfg.extra.get("overrides"),
+        "n_ticks": plan.n_ticks, "ticks_per_period": plan.per_period, "periods": plan.periods,
         "period_ns": int(round(1e9 / cfg.rate_hz)), "lockstep": cfg.lockstep,
         "warmup": 0 if cfg.lockstep else cfg.warmup, "realtime": cfg.realtime,
         # at most a tenth of the period: a longer spin would preempt the tasks' own work
         "spin_ns": int(min(cfg.spin_us * 1000, 0.1e9 / cfg.rate_hz)),
-        "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": timing.servo_dt,
-        "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70}, "cpu": rt_cpu,
+        "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": plan.timing.servo_dt,
+        "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70},
+        "cpu": (ncpu - 1) if ncpu > 1 else None,
     }
+
+
+def _start_tasks(ctx, child_cfg: dict, sems: dict, results, procs: dict,
+                 stop_signal: list[int]) -> None:
+    """Start the three task processes into ``procs`` and wait until all are built and
+    attached (before the first deadline)."""
+    for kind in TASK_NAMES:
+        p = ctx.Process(target=_task_main, args=(child_cfg, kind, sems, results),
+                        name=f"spacearm-{kind}", daemon=True)
+        p.start()
+        procs[kind] = p
+    ready = 0
+    t_wait = time.monotonic() + 120.0
+    while ready < 3:
+        if sems["ready"].acquire(timeout=0.1):
+            ready += 1
+        dead = [k for k, p in procs.items() if not p.is_alive()]
+        if dead:
+            raise RuntimeError(f"the {dead[0]} task process died during start-up "
+                               f"(exit code {procs[dead[0]].exitcode})")
+        if stop_signal:
+            raise Interrupted(f"stopped by {signal.Signals(stop_signal[0]).name}")
+        if time.monotonic() > t_wait:
+            raise RuntimeError("the task processes did not start within 120 s")
+
+
+class _Drain:
+    """The parent's reader of the bus's log rows: into the log writer (if any), counted."""
+
+    def __init__(self, bus: Bus, writer, progress) -> None:
+        self.bus, self.writer, self.progress = bus, writer, progress
+        self.head = 0
+        self.rows = 0
+
+    def __call__(self, report: bool = True) -> None:
+        rows, self.head, _ = self.bus.rows_since(self.head)
+        if len(rows):
+            if self.writer is not None:
+                self.writer.write_rows(rows)
+            self.rows += len(rows)
+            if report and self.progress is not None:
+                self.progress(rows[-1][0])
+
+
+def _supervise(bus: Bus, procs: dict, drain: _Drain, period_s: float,
+               stop_signal: list[int]) -> tuple[str, str]:
+    """Drain the rows until the run finishes, faults, is stopped or loses a process;
+    returns (status, reason)."""
+    while True:
+        time.sleep(min(0.02, period_s))
+        drain()
+        if bus.control[FINISHED]:
+            return "completed", ""
+        if bus.control[STOP] and bus.control[FAULT]:
+            task = TASK_NAMES[int(bus.control[FAULT_TASK]) - 1]
+            return "failed", (f"t={bus.dyn_t[0]:.3f} s: {task} task: "
+                              f"{FAULT_TEXT.get(int(bus.control[FAULT]), 'fault')}")
+        if stop_signal:
+            return "interrupted", f"stopped by {signal.Signals(stop_signal[0]).name}"
+        dead = [k for k, p in procs.items() if not p.is_alive() and p.exitcode != 0]
+        dead += [k for k, p in procs.items()
+                 if k != "clock" and not p.is_alive() and p.exitcode == 0
+                 and not bus.control[FINISHED]]
+        if dead:
+            code = procs[dead[0]].exitcode
+            return "failed", (f"t={bus.dyn_t[0]:.3f} s: the {dead[0]} task process died "
+                              f"(exit code {code})")
+
+
+def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
+    """Raise the stop flag, wake every process, join them (terminate the late ones)."""
+    bus.control[STOP] = 1
+    for s in sems.values():  # wake everybody so they see the stop flag
+        for _ in range(4):
+            s.release()
+    t_end = time.monotonic() + max(2.0 / rate_hz, 0.2)
+    for p in procs.values():
+        p.join(max(0.0, t_end - time.monotonic()))
+    for p in procs.values():
+        if p.is_alive():
+            p.terminate()
+            p.join(1.0)
+
+
+def _collect_stats(results) -> dict[str, Any]:
+    stats: dict[str, Any] = {}
+    while True:
+        try:
+            kind, out = results.get(timeout=0.2)
+        except Exception:
+            break
+        stats[kind] = out
+    return stats
+
+
+def _result(cfg: RtConfig, plan: _Plan, bus: Bus, child_cfg: dict, stats: dict, rows: int,
+            status: str, reason: str, qos_held: bool) -> dict[str, Any]:
+    """The run's statistics (the ``--stats`` file; the sidecar's ``summary.rt`` less
+    ``tasks``)."""
+    misses = int(bus.control[MISSES])
+    cycles = int(bus.control[PERIODS]) if not cfg.lockstep else \
+        -(-int(bus.control[TICKS]) // plan.per_period)
+    policies = {k: v.get("policy", "?") for k, v in stats.items()}
+    warnings = sorted({w for v in stats.values() for w in v.get("warnings", [])})
+    policy = "SCHED_FIFO" if policies and all(v == "SCHED_FIFO" for v in policies.values()) \
+        else ("mixed" if "SCHED_FIFO" in policies.values() else "SCHED_OTHER")
+    return {
+        "rate_hz": cfg.rate_hz, "cycles": cycles, "misses": misses, "policy": policy,
+        "lockstep": cfg.lockstep, "servo_rate_hz": plan.servo_hz,
+        "ticks_per_period": plan.per_period,
+        "ticks": int(bus.control[TICKS]), "warmup_cycles": child_cfg["warmup"],
+        "duration_s": plan.duration, "rows": rows, "status": status, "reason": reason,
+        "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
+            0 if qos_held else None),
+        "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
+    }
+
+
+def run_rt(
+    cfg: RtConfig,
+    out_csv: str | Path | None = None,
+    stats_path: str | Path | None = None,
+    *,
+    monitor: dict | None = None,
+    progress=None,
+) -> dict[str, Any]:
+    """Run the real-time simulation; returns the statistics (also written to ``stats_path``).
+
+    Raises :class:`spacearm.errors.InputError` for bad settings. The returned dict has
+    ``status`` ("completed", "failed", "interrupted") and ``reason``.
+    """
+    plan = _plan(cfg, out_csv)
+    scen, timing, robot = plan.scen, plan.timing, plan.robot
+    seg = Segments(plan.layout)
+    ctx = mp.get_context("spawn")
+    sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "joint", "done", "ready")}
+    results = ctx.Queue()
+    child_cfg = _child_config(cfg, plan, seg, monitor)
     seg.bus.set_params(default_params(scen))
     bus = seg.bus
     writer = None
@@ -396,42 +543,18 @@ def run_rt(
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     # no deep idle states while the run lasts (waking from them costs hundreds of us here)
     qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
-    head = 0
-    rows_written = 0
-    stats: dict[str, Any] = {}
+    drain = _Drain(bus, None, progress)
     mon = None
     try:
-        if out_csv is not None:
-            from spacearm.runners.plan import open_run_log
-
-            writer = open_run_log(
-                out_csv, robot, scen, dynamic=True,
+        if plan.out_csv is not None:
+            writer = drain.writer = open_run_log(
+                plan.out_csv, robot, scen, dynamic=True,
                 meta={"simulation": "rt-lockstep" if cfg.lockstep else "rt",
                       "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
                       "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt},
             )
-        for kind in TASK_NAMES:
-            p = ctx.Process(target=_task_main, args=(child_cfg, kind, sems, results),
-                            name=f"spacearm-{kind}", daemon=True)
-            p.start()
-            procs[kind] = p
-        # all three built and attached before the first deadline
-        ready = 0
-        t_wait = time.monotonic() + 120.0
-        while ready < 3:
-            if sems["ready"].acquire(timeout=0.1):
-                ready += 1
-            dead = [k for k, p in procs.items() if not p.is_alive()]
-            if dead:
-                raise RuntimeError(f"the {dead[0]} task process died during start-up "
-                                   f"(exit code {procs[dead[0]].exitcode})")
-            if stop_signal:
-                raise Interrupted(f"stopped by {signal.Signals(stop_signal[0]).name}")
-            if time.monotonic() > t_wait:
-                raise RuntimeError("the task processes did not start within 120 s")
+        _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
         if monitor is not None:
-            from spacearm.monitor.bus_source import start_monitor_process
-
             mon = start_monitor_process(ctx, child_cfg, scen, monitor)
         if cfg.lockstep:
             sems["dyn"].release()
@@ -443,84 +566,17 @@ def run_rt(
         pidfile = os.environ.get("SPACEARM_RT_PIDS")
         if pidfile:  # an operations/testing hook: where the processes are, once running
             Path(pidfile).write_text(json.dumps({k: p.pid for k, p in procs.items()}))
-        period_s = 1.0 / cfg.rate_hz
-        dead_since = None
-        while True:
-            time.sleep(min(0.02, period_s))
-            rows, head, lost = bus.rows_since(head)
-            if len(rows):
-                if writer is not None:
-                    writer.write_rows(rows)
-                rows_written += len(rows)
-                if progress is not None:
-                    progress(rows[-1][0])
-            if bus.control[FINISHED]:
-                break
-            if bus.control[STOP] and bus.control[FAULT]:
-                task = TASK_NAMES[int(bus.control[FAULT_TASK]) - 1]
-                status = "failed"
-                reason = (f"t={bus.dyn_t[0]:.3f} s: {task} task: "
-                          f"{FAULT_TEXT.get(int(bus.control[FAULT]), 'fault')}")
-                break
-            if stop_signal:
-                status = "interrupted"
-                reason = f"stopped by {signal.Signals(stop_signal[0]).name}"
-                break
-            dead = [k for k, p in procs.items() if not p.is_alive() and p.exitcode != 0]
-            dead += [k for k, p in procs.items()
-                     if k != "clock" and not p.is_alive() and p.exitcode == 0
-                     and not bus.control[FINISHED]]
-            if dead:
-                if dead_since is None:
-                    dead_since = time.monotonic()
-                status = "failed"
-                code = procs[dead[0]].exitcode
-                reason = (f"t={bus.dyn_t[0]:.3f} s: the {dead[0]} task process died "
-                          f"(exit code {code})")
-                break
+        status, reason = _supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal)
     except Interrupted as exc:
         status, reason = "interrupted", str(exc)
     except RuntimeError as exc:
         status, reason = "failed", str(exc)
     finally:
-        bus.control[STOP] = 1
-        for s in sems.values():  # wake everybody so they see the stop flag
-            for _ in range(4):
-                s.release()
-        t_end = time.monotonic() + max(2.0 / cfg.rate_hz, 0.2)
-        for p in procs.values():
-            p.join(max(0.0, t_end - time.monotonic()))
-        for p in procs.values():
-            if p.is_alive():
-                p.terminate()
-                p.join(1.0)
-        rows, head, _ = bus.rows_since(head)
-        if len(rows):
-            if writer is not None:
-                writer.write_rows(rows)
-            rows_written += len(rows)
-        while True:
-            try:
-                kind, out = results.get(timeout=0.2)
-            except Exception:
-                break
-            stats[kind] = out
-        misses = int(bus.control[MISSES])
-        cycles = int(bus.control[PERIODS]) if not cfg.lockstep else \
-            -(-int(bus.control[TICKS]) // per_period)
-        policies = {k: v.get("policy", "?") for k, v in stats.items()}
-        warnings = sorted({w for v in stats.values() for w in v.get("warnings", [])})
-        policy = "SCHED_FIFO" if policies and all(v == "SCHED_FIFO" for v in policies.values()) \
-            else ("mixed" if "SCHED_FIFO" in policies.values() else "SCHED_OTHER")
-        result = {
-            "rate_hz": cfg.rate_hz, "cycles": cycles, "misses": misses, "policy": policy,
-            "lockstep": cfg.lockstep, "servo_rate_hz": servo_hz, "ticks_per_period": per_period,
-            "ticks": int(bus.control[TICKS]), "warmup_cycles": child_cfg["warmup"],
-            "duration_s": duration, "rows": rows_written, "status": status, "reason": reason,
-            "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
-                0 if qos_fd is not None else None),
-            "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
-        }
+        _stop_all(bus, sems, procs, cfg.rate_hz)
+        drain(report=False)
+        stats = _collect_stats(results)
+        result = _result(cfg, plan, bus, child_cfg, stats, drain.rows, status, reason,
+                         qos_fd is not None)
         if writer is not None:
             writer.close(status=status, reason=reason, summary={"rt": {
                 k: v for k, v in result.items() if k != "tasks"}})
@@ -529,6 +585,7 @@ def run_rt(
         if mon is not None:
             _finish_monitor(mon, monitor, result, stop_signal)
         del bus
+        drain.bus = None  # type: ignore[assignment]
         seg.bus = None  # type: ignore[assignment]
         seg.stats = None  # type: ignore[assignment]
         seg.close()
