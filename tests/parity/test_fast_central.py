@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.native import require
 
 from spacearm.config.scenario import load_scenario
 from spacearm.control import central
@@ -25,6 +26,7 @@ from spacearm.native import kernels
 from spacearm.runners import tasks
 from spacearm.runners.dynamic import simulate_dynamic
 from spacearm.runners.plan import build_controller
+from spacearm.telemetry import schema
 
 ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -88,7 +90,7 @@ def _kinematic_run(scen, impl: str, steps: int = 300, rate_limit: float | None =
         t = k * dt
         dq = ctrl.step(t, state).copy()
         out.append((dq, ctrl.v_b.copy(), ctrl.w_b.copy(), ctrl.head.copy(), ctrl.cmd_v.copy(),
-                    ctrl.cmd_w.copy(), ctrl.ee_ref.copy(), ctrl.q_ref.copy(), ctrl.rate_scale,
+                    ctrl.cmd_w.copy(), ctrl.ee_ref.copy(), ctrl.base_ref_q.copy(), ctrl.rate_scale,
                     ctrl.att_err_rad, ctrl.ee_err_m, ctrl.rate_limit_engaged_cycles))
         state.q[:] += dq * dt
         state.dq[:] = dq
@@ -115,8 +117,8 @@ def test_controller_fast_paths_equal_reference(case, impl, rate_limit):
         assert math.isclose(a[10], b[10], rel_tol=4e-16, abs_tol=1e-300)
 
 
-@pytest.mark.skipif(central._refs_fn is None, reason="kernels not built")
 def test_c_path_used_and_falls_back():
+    require(central._refs_fn is not None, "the C central cycle (sa_central_refs)")
     scen = load_scenario(SCEN / "paper-example2.toml")
     robot = scen.build_robot()
     ctrl = build_controller(scen, robot)
@@ -150,7 +152,7 @@ def test_dynamic_run_equal_across_impls(case, monkeypatch):
         res = simulate_dynamic(scen, None)
         assert res.status == "completed"
         logs[impl] = np.array(rows)
-    cols = tasks.log_columns(scen.build_robot().n)
+    cols = schema.columns(scen.build_robot().n)
     i_ee = cols.index("ee_err_mm")
     ref = logs["arrays"]
     for impl in IMPLS:
@@ -161,11 +163,11 @@ def test_dynamic_run_equal_across_impls(case, monkeypatch):
         np.testing.assert_allclose(d[:, i_ee], ref[:, i_ee], rtol=1e-15, atol=0)
 
 
-@pytest.mark.skipif(tasks._sa_momentum_PL is None, reason="kernels not built")
 def test_row_momentum_kernel_equals_numpy(monkeypatch):
+    require(tasks._sa_momentum_PL is not None, "the row momentum kernel (sa_momentum_PL)")
     scen = load_scenario(SCEN / "paper-example1.toml")
     n = scen.build_robot().n
-    cols = tasks.log_columns(n)
+    cols = schema.columns(n)
     i0 = cols.index("mom_P_x")
     out = {}
     for kern in (True, False):

@@ -47,7 +47,7 @@ REGISTRY: tuple[NativePair, ...] = (
          "parity/test_svd_robust.py::test_rank_deficient_with_zero_columns")),
     NativePair(
         "robust inverses pinv / SVF / DLS / variable DLS (eqs. 33-34)", "kernels",
-        ("sa_robust_inverse", "sa_filtered_pinv", "sa_pinv_svf"),
+        ("sa_robust_inverse", "sa_filtered_pinv", "sa_pinv_svf", "sa_engage_tol"),
         "spacearm.native.svd:InverseWorkspace", "spacearm.maths.inverse:_np_inverse",
         ("unit/test_inverse.py::test_fast_equals_numpy",
          "unit/test_inverse.py::test_fast_equals_numpy_svf_rank_deficient",
@@ -99,7 +99,8 @@ REGISTRY: tuple[NativePair, ...] = (
         ("Engine.computed_torque",),
         "spacearm.control.computed_torque:ComputedTorque",
         "spacearm.control.computed_torque:ComputedTorque.torque",
-        ("crosscheck/test_dynamics.py::test_computed_torque_fast_equals_python",)),
+        ("parity/test_computed_torque.py::test_computed_torque_fast_equals_python",
+         "parity/test_computed_torque.py::test_non_finite_reported")),
     NativePair(
         "joint task's per-tick servo command and servo (PD + lag + limit)", "pinfast",
         ("servo_tick",),

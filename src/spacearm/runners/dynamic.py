@@ -4,7 +4,6 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +12,7 @@ import numpy as np
 from spacearm.config.scenario import Scenario
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
+from spacearm.runners.plan import RunResult, open_run_log
 from spacearm.runners.tasks import (
     FAULT_RATE,
     CentralTask,
@@ -21,19 +21,9 @@ from spacearm.runners.tasks import (
     Timing,
     default_params,
     fault_detail,
-    log_columns,
-    make_layout,
 )
-from spacearm.telemetry.bus import Bus
-
-
-@dataclass
-class DynamicRun:
-    status: str
-    reason: str
-    summary: dict[str, Any]
-    rows: int
-
+from spacearm.telemetry.bus import Bus, BusLayout
+from spacearm.telemetry.summary import RunSummary
 
 #: a joint whose servo torque turns back (the sign of its row-to-row change flips) in more than
 #: this fraction of the rows, by more than :data:`CHATTER_STEP` of its limit, chatters: a
@@ -44,29 +34,18 @@ CHATTER_FRACTION = 0.3
 CHATTER_STEP = 1e-4
 
 
-class DynamicSummary:
-    """Final/max task errors, peak rates and torques from the rows of a dynamic run; servo
-    saturation (rows with a torque at its limit) and chatter (:data:`CHATTER_FRACTION`)."""
+class ServoWatch:
+    """Servo saturation (rows with a torque at its limit) and chatter
+    (:data:`CHATTER_FRACTION`) over the ``tau`` columns of a dynamic run's rows."""
 
-    def __init__(self, n: int, torque_limit: np.ndarray | None = None,
-                 joint_names: tuple[str, ...] | None = None) -> None:
-        cols = log_columns(n)
-        self.i_att = cols.index("att_err_deg")
-        self.i_ee = cols.index("ee_err_mm")
-        self.i_dq = cols.index("dq1")
-        self.i_tau = cols.index("tau1")
-        self.i_scale = cols.index("rate_scale")
-        self.i_sing = cols.index("singularity")
+    def __init__(self, n: int, i_tau: slice, torque_limit: np.ndarray,
+                 joint_names: tuple[str, ...]) -> None:
         self.n = n
-        self.max_att = self.max_ee = self.peak = self.peak_tau = 0.0
-        self.final_att = self.final_ee = 0.0
-        self.limited = 0
-        self.sing: set[int] = set()
+        self.i_tau = i_tau
+        self.tau_limit = np.asarray(torque_limit, dtype=float)
+        self.chatter_step = CHATTER_STEP * np.minimum(self.tau_limit, 1e4)
+        self.names = joint_names
         self.rows = 0
-        lim = np.full(n, np.inf) if torque_limit is None else np.asarray(torque_limit, float)
-        self.tau_limit = lim
-        self.chatter_step = CHATTER_STEP * np.minimum(lim, 1e4)
-        self.names = joint_names or tuple(f"joint{k + 1}" for k in range(n))
         self.saturated = 0
         self.turns = np.zeros(n, dtype=np.int64)
         self.turn_amp = np.zeros(n)
@@ -75,9 +54,9 @@ class DynamicSummary:
     def update(self, rows: np.ndarray) -> None:
         if len(rows) == 0:
             return
-        n = self.n
-        tau = rows[:, self.i_tau : self.i_tau + n]
-        self.saturated += int(np.sum(np.any(np.abs(tau) >= self.tau_limit * (1 - 1e-9), axis=1)))
+        tau = rows[:, self.i_tau]
+        self.saturated += int(np.sum(np.any(np.abs(tau) >= self.tau_limit * (1 - 1e-9),
+                                            axis=1)))
         seq = np.vstack([self._tail, tau])
         if len(seq) >= 3:
             d = np.diff(seq, axis=0)
@@ -85,15 +64,6 @@ class DynamicSummary:
             self.turns += turn.sum(axis=0)
             self.turn_amp = np.maximum(self.turn_amp, np.max(np.abs(d[1:]) * turn, axis=0))
         self._tail = seq[-2:]
-        self.max_att = max(self.max_att, float(rows[:, self.i_att].max()))
-        self.max_ee = max(self.max_ee, float(rows[:, self.i_ee].max()))
-        self.final_att = float(rows[-1, self.i_att])
-        self.final_ee = float(rows[-1, self.i_ee])
-        self.peak = max(self.peak, float(np.abs(rows[:, self.i_dq : self.i_dq + n]).max()))
-        self.peak_tau = max(self.peak_tau,
-                            float(np.abs(rows[:, self.i_tau : self.i_tau + n]).max()))
-        self.limited += int(np.sum(rows[:, self.i_scale] < 1.0))
-        self.sing.update(int(v) for v in np.unique(rows[:, self.i_sing]) if v)
         self.rows += len(rows)
 
     def chatter(self) -> list[str]:
@@ -115,24 +85,8 @@ class DynamicSummary:
                 f"{self.turn_amp[k]:.3g} N m): the servo gains are too high for the arm "
                 "(remove servo.kp/kd for the robot's own, docs/scenario.md)")
 
-    def summary(self) -> dict[str, Any]:
-        names = {1: "dynamic", 2: "algorithmic"}
-        return {
-            "final_attitude_error_deg": self.final_att,
-            "max_attitude_error_deg": self.max_att,
-            "final_ee_error_mm": self.final_ee,
-            "max_ee_error_mm": self.max_ee,
-            "peak_joint_rate_rad_s": self.peak,
-            "peak_joint_torque_Nm": self.peak_tau,
-            "rate_limit_engaged_rows": self.limited,
-            "servo_saturated_rows": self.saturated,
-            "servo_chatter_joints": self.chatter(),
-            "singularity": "+".join(names[k] for k in sorted(self.sing)) or "none",
-            "rows": self.rows,
-            # the peaks are over the logged rows; between control cycles only --log-every-step
-            # sees every dynamics step (the servo's peaks can be higher there)
-            "peaks_from": "logged rows",
-        }
+    def to_dict(self) -> dict[str, Any]:
+        return {"servo_saturated_rows": self.saturated, "servo_chatter_joints": self.chatter()}
 
 
 class TaskSet:
@@ -160,7 +114,7 @@ class TaskSet:
     @property
     def can_fuse(self) -> bool:
         """:meth:`run_to_cycle` applies: C++ dynamics, and log rows only on cycle ticks."""
-        return getattr(self.dynamics.dyn, "fast", False) and not self.joint.log_every_step
+        return self.dynamics.dyn.fast and not self.joint.log_every_step
 
     def start(self, state0) -> int:
         self._args = None
@@ -202,10 +156,10 @@ class TaskSet:
             return k + 1, task, f
         dyn = d.dyn
         if self._args is None:  # the arrays are updated in place: bind them once
-            self._args = (dyn._q, dyn._v, sv.tau, j.q_cmd, bus.q_ref, bus.dq_ref, bus.tau_ff,
+            self._args = (sv.tau, j.q_cmd, bus.q_ref, bus.dq_ref, bus.tau_ff,
                           sv.kp, sv.kd, sv.torque_limit, sv.alpha, dyn.dt, tm.substeps,
                           tm.servo_dt)
-            self._run_ticks = dyn._eng.run_ticks
+            self._run_ticks = dyn.run_ticks
         ndyn, nservo = self._run_ticks(*self._args, float(bus.t_cycle[0]), k + 1, end - k,
                                        end % c != 0, d.max_rate2, d.max_rate, d.F_b)
         t, dt = dyn.t, dyn.dt
@@ -235,7 +189,7 @@ def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> No
 
 def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                      log_every_step: bool = False, robot: SpaceRobot | None = None,
-                     algorithm: str | None = None, fused: bool = True) -> DynamicRun:
+                     algorithm: str | None = None, fused: bool = True) -> RunResult:
     """Run the closed loop (planner + computed torque + servo + forward dynamics) offline.
 
     ``fused`` (default): with the C++ dynamics and rows on control cycles only, the ticks
@@ -249,24 +203,25 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     timing = Timing(scenario)
     check_log_every_step(timing, log_every_step, str(scenario.path))
     n = robot.n
-    bus = Bus(make_layout(n, ring_rows=512))  # drained by halves: the summary every 256 rows
+    # drained by halves: the summary every 256 rows
+    bus = Bus(BusLayout.for_joints(n, ring_rows=512))
     tasks = TaskSet(robot, scenario, bus, log_every_step)
     writer = None
     if out_csv is not None:
-        from spacearm.runners.plan import open_run_log
-
         writer = open_run_log(
             out_csv, robot, scenario, dynamic=True,
             meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
                   "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
                   "log_every_step": log_every_step},
         )
-    lim = np.array(scenario.servo.torque_limit_Nm, dtype=float)
-    lim[lim <= 0.0] = np.inf
-    summ = DynamicSummary(n, lim, robot.joint_names)
+    summ = RunSummary(n, "dynamic")
     from spacearm.control.gains import servo_instability
+    from spacearm.telemetry.schema import layout
 
     sv = scenario.servo
+    lim = np.array(sv.torque_limit_Nm, dtype=float)
+    lim[lim <= 0.0] = np.inf
+    watch = ServoWatch(n, layout(n, dynamic=True)["tau"], lim, robot.joint_names)
     unstable = servo_instability(robot, np.array(sv.kp), np.array(sv.kd), timing.servo_dt,
                                  sv.lag_s)
     head = 0
@@ -282,6 +237,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
             return
         rows, head, _ = bus.rows_since(head)
         summ.update(rows)
+        watch.update(rows)
         if writer is not None and len(rows):
             writer.write_rows(rows)
 
@@ -303,18 +259,19 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                       f"{fault_detail(fault, bus, robot, scenario)}")
             if fault == FAULT_RATE:  # the faulting state is not a logged row: its rate counts
                 dq = np.asarray(bus.x)[13 + n : 13 + 2 * n]
-                summ.peak = max(summ.peak, float(np.max(np.abs(dq))))
-        elif unstable or summ.chatter():  # never a false success: a chattering servo fails
+                summ.peak_rate = max(summ.peak_rate, float(np.max(np.abs(dq))))
+        elif unstable or watch.chatter():  # never a false success: a chattering servo fails
             status = "failed"
-            reason = "servo chatter: " + unstable if unstable else summ.chatter_reason()
+            reason = "servo chatter: " + unstable if unstable else watch.chatter_reason()
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user"
         raise
     finally:
-        s = summ.summary()
+        s = summ.to_dict()
+        s.update(watch.to_dict())
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm,
                  joint_limit_cycles=int(tasks.central.ctrl.limit_held_cycles))
         if writer is not None:
             drain()
             writer.close(status=status, reason=reason, summary=s)
-    return DynamicRun(status, reason, s, summ.rows)
+    return RunResult(status, reason, s, None if out_csv is None else Path(out_csv), summ.rows)

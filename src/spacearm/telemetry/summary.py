@@ -28,7 +28,9 @@ rows                             x           x          rows logged
 peaks_from                                   x          ``"logged rows"``
 ===============================  ==========  =========  ==============================
 
-The runners add ``status``, ``reason`` and ``algorithm``.
+The runners add ``status``, ``reason`` and ``algorithm``, and ``joint_limit_cycles``,
+``servo_saturated_rows``, ``servo_chatter_joints`` (docs/log-format.md: they need the
+scenario's limits and the controller, not only the logged columns).
 """
 
 from __future__ import annotations
