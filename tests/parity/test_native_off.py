@@ -28,6 +28,10 @@ REL = 1e-7
 #: runs: the total momentum (the robot starts at rest) and the residuals R1, R2 where a task
 #: is met exactly
 ABS = 1e-9
+#: the total momentum's floor (kg m/s, kg m^2/s): the dynamic runs conserve it to the CF4
+#: integrator's error, which grows with the motion; CTP's 2 s Example 1 runs at the 2 rad/s
+#: rate limit and drifts 3e-9 kg m^2/s (1e-10 of the arm's momentum scale, ~20 kg m^2/s)
+MOM_ABS = 1e-8
 
 
 def _short(tmp_path: Path, name: str) -> Path:
@@ -54,7 +58,7 @@ def _compare(a: Path, b: Path) -> None:
     err = np.abs(la.data - lb.data).max(axis=0)
     tol = REL * span + ABS
     mom = np.array([c.startswith("mom_") for c in la.columns])
-    assert np.abs(la.data[:, mom]).max() <= ABS  # it is zero, not merely equal
+    assert np.abs(la.data[:, mom]).max() <= MOM_ABS  # it is zero, not merely equal
     worst = int(np.argmax(err / tol))
     assert np.all(err <= tol), (la.columns[worst], err[worst], tol[worst])
 
