@@ -162,6 +162,17 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    if args.port and not (0 < args.port < 65536):
+        raise InputError(f"--port {args.port}: expected 1..65535")
+    try:
+        from .monitor.replay import serve_view
+    except ImportError as exc:
+        raise InputError(f"view needs the monitor's packages ({exc.name} is missing)") from None
+    serve_view(args.runs, port=args.port)
+    return 0
+
+
 def _maybe_parquet(args: argparse.Namespace) -> None:
     if getattr(args, "parquet", False) and args.out:
         from pathlib import Path
@@ -255,6 +266,12 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--to", choices=("parquet", "csv"), required=True)
     exp.add_argument("--out", help="output file (default: the recording's name, new suffix)")
     exp.set_defaults(func=_cmd_export)
+
+    view = sub.add_parser("view", help="replay finished runs in the monitor page (3D + plots)")
+    view.add_argument("runs", nargs="+", metavar="RUN",
+                      help="run log .csv (with its .json/.urdf), .parquet export or .mcap")
+    view.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: any free)")
+    view.set_defaults(func=_cmd_view)
 
     rep = sub.add_parser("reproduce", help="the paper's three examples x algorithms")
     rep.add_argument("--out", default="results", help="output directory (default results/)")

@@ -21,14 +21,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.fake:
         p.error("no source: use --fake (a real run connects through spacearm.monitor.run_monitor)")
+    from ..model import SpaceRobot
+    from .scene import scene_for_robot
     from .server import run_monitor
     from .source import FakeSource
+    from .view_api import ViewApi
 
     # A token from the environment (never on the command line, where `ps` shows it).
     token = os.environ.get("SPACEARM_MONITOR_TOKEN") or None
     try:
         run_monitor(FakeSource(rate_hz=args.rate, duration=args.duration), port=args.port,
-                    token=token, record=args.record)
+                    token=token, record=args.record,
+                    view=ViewApi([scene_for_robot(SpaceRobot.builtin("zhou2017"))]))
     except (OSError, ValueError) as e:
         print(f"monitor: {e}", file=sys.stderr)
         return 2

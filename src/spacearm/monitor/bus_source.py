@@ -102,7 +102,8 @@ class BusSource:
         return self._scenario
 
 
-def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> None:
+def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict,
+                  scene: Any = None) -> None:
     """Entry point of the monitor process (SCHED_OTHER, not pinned to the real-time CPU)."""
     from multiprocessing import shared_memory
 
@@ -129,14 +130,16 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
             def ready(url: str) -> None:
                 sys.stdout.flush()
 
+            from .view_api import ViewApi
+
             run_monitor(source, port=int(opts.get("port") or 0), record=opts.get("record"),
                         on_ready=ready, stop_event=stop, robot_meta=robot_meta,
-                        handle_signals=False)
+                        handle_signals=False, view=ViewApi([scene]) if scene else None)
         else:  # record only
             from .recorder import McapRecorder
 
             rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,
-                               params=source.params())
+                               params=source.params(), scene=scene)
             try:
                 while not stop.is_set():
                     rows = source.read_new()
@@ -175,7 +178,10 @@ def start_monitor_process(ctx, child_cfg: dict, scen, opts: dict) -> MonitorProc
                   "base_link": robot.base_link, "ee_link": robot.ee_link, "n": robot.n}
     cfg = dict(child_cfg)
     cfg["servo_dt"] = 1.0 / scen.servo.rate_hz
-    p = ctx.Process(target=_monitor_main, args=(cfg, scen.to_dict(), opts, robot_meta),
+    from .scene import scene_for_robot
+
+    scene = scene_for_robot(robot)   # the 3D view's robot (link poses are computed in the page)
+    p = ctx.Process(target=_monitor_main, args=(cfg, scen.to_dict(), opts, robot_meta, scene),
                     name="spacearm-monitor", daemon=True)
     p.start()
     return MonitorProcess(p)

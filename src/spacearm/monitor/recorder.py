@@ -135,7 +135,7 @@ class McapRecorder:
 
     def __init__(self, path: str | os.PathLike[str], columns: Sequence[str], scenario: dict,
                  robot_meta: dict | None = None, *, params: dict | None = None,
-                 chunk_size: int = 256 * 1024, flush_interval: float = 1.0,
+                 scene: Any = None, chunk_size: int = 256 * 1024, flush_interval: float = 1.0,
                  batch_seconds: float = 0.1) -> None:
         from mcap.writer import CompressionType, Writer
 
@@ -167,6 +167,10 @@ class McapRecorder:
         self._ch_par = channel(PARAMS_TOPIC, _PARAMS_SCHEMA)
         self._ch_sta = channel(STATUS_TOPIC, _STATUS_SCHEMA)
         self._seq = {self._ch_tel: 0, self._ch_par: 0, self._ch_sta: 0}
+        self._fox = None   # the Foxglove channels (foxglove.py), given the robot's scene
+        if scene is not None:
+            from .foxglove import FoxgloveChannels
+            self._fox = FoxgloveChannels(self._w, scene, self.columns, time.time_ns())
         self._pending: list[np.ndarray] = []
         self._pending_since = time.monotonic()
         self._last_flush = time.monotonic()
@@ -198,6 +202,8 @@ class McapRecorder:
         if rows.ndim != 2 or rows.shape[1] != len(self.columns):
             raise ValueError(f"rows must be k x {len(self.columns)}, got shape {rows.shape}")
         if len(rows):
+            if self._fox is not None:
+                self._fox.add_rows(rows)
             if not self._pending:
                 self._pending_since = time.monotonic()
             self._pending.append(rows)

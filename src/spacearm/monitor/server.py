@@ -192,7 +192,7 @@ class MonitorServer:
                  token: str | None = None, record: str | os.PathLike[str] | None = None, *,
                  allow_remote: bool = False, robot_meta: dict | None = None,
                  limits: Limits | None = None,
-                 extra_allowed_hosts: tuple[str, ...] = ()) -> None:
+                 extra_allowed_hosts: tuple[str, ...] = (), view: Any = None) -> None:
         if host == "localhost":
             host = "127.0.0.1"
         if host != "127.0.0.1" and not allow_remote:
@@ -208,6 +208,7 @@ class MonitorServer:
         self.token = token or secrets.token_urlsafe(24)
         self.record_path = Path(record) if record is not None else None
         self.robot_meta = robot_meta
+        self.view = view   # a ViewApi (view_api.py): the 3D view's routes, behind the guards
         self.limits = limits or Limits()
         self.allow_remote = allow_remote
         self.extra_allowed_hosts = tuple(extra_allowed_hosts)
@@ -273,7 +274,8 @@ class MonitorServer:
             params = self._safe(self.source.params, {})
             self.recorder = McapRecorder(self.record_path, self.columns,
                                          self._safe(self.source.scenario, {}), self.robot_meta,
-                                         params=params)
+                                         params=params,
+                                         scene=self.view.robots[0] if self.view else None)
         app = web.Application(middlewares=[self._headers_mw, self._guard_mw],
                               client_max_size=self.limits.max_body)
         app.router.add_get("/", self._page)
@@ -283,6 +285,8 @@ class MonitorServer:
         app.router.add_post("/api/params", self._post_params)
         app.router.add_get("/api/status", self._get_status)
         app.router.add_get("/ws", self._ws)
+        if self.view is not None:
+            self.view.add_routes(app.router)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
                                      shutdown_timeout=1.0)
         await self._runner.setup()
@@ -660,7 +664,8 @@ def run_monitor(source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
                 token: str | None = None, record: Path | None = None,
                 on_ready: Callable[[str], None] | None = None, *, allow_remote: bool = False,
                 stop_event: threading.Event | None = None, robot_meta: dict | None = None,
-                limits: Limits | None = None, handle_signals: bool | None = None) -> None:
+                limits: Limits | None = None, handle_signals: bool | None = None,
+                view: Any = None) -> None:
     """Serve ``source`` until stopped; blocks. Prints ``monitor: URL`` and calls ``on_ready(URL)``.
 
     Stops on SIGTERM/SIGINT (when called from the main thread) or when ``stop_event`` (a
@@ -668,7 +673,7 @@ def run_monitor(source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
     finished, showing the final state, until stopped.
     """
     server = MonitorServer(source, host, port, token, record, allow_remote=allow_remote,
-                           robot_meta=robot_meta, limits=limits)
+                           robot_meta=robot_meta, limits=limits, view=view)
     if handle_signals is None:
         handle_signals = threading.current_thread() is threading.main_thread()
 

@@ -24,22 +24,25 @@
   const timing = { t: [], series: {} };
   let timingPlot = null;
 
-  const DEG = 180 / Math.PI;
-  const clamp1 = (v) => Math.max(-1, Math.min(1, v));
-  function euler(r, p) {  // ZYX Euler angles (deg) of the scalar-first quaternion p+"qw".."qz"
-    const w = r[idx[p + "w"]], x = r[idx[p + "x"]], y = r[idx[p + "y"]], z = r[idx[p + "z"]];
-    if ([w, x, y, z].some((v) => v === null || v === undefined)) return [null, null, null];
-    return [Math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)) * DEG,
-            Math.asin(clamp1(2 * (w * y - z * x))) * DEG,
-            Math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) * DEG];
-  }
-  const col = (name, scale) => (r) => {
-    const v = r[idx[name]];
-    return v === null || v === undefined ? null : v * (scale || 1);
-  };
-  const has = (name) => name in idx;
-
-  function plotSpecs() {
+  // The plots for a set of columns (pure: also used by replay.js, once per run).
+  function plotSpecs(cols) {
+    const idx = {};
+    cols.forEach((c, i) => { idx[c] = i; });
+    const columns = cols;
+    const DEG = 180 / Math.PI;
+    const clamp1 = (v) => Math.max(-1, Math.min(1, v));
+    function euler(r, p) {  // ZYX Euler angles (deg) of the scalar-first quaternion p+"qw".."qz"
+      const w = r[idx[p + "w"]], x = r[idx[p + "x"]], y = r[idx[p + "y"]], z = r[idx[p + "z"]];
+      if ([w, x, y, z].some((v) => v === null || v === undefined)) return [null, null, null];
+      return [Math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)) * DEG,
+              Math.asin(clamp1(2 * (w * y - z * x))) * DEG,
+              Math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) * DEG];
+    }
+    const col = (name, scale) => (r) => {
+      const v = r[idx[name]];
+      return v === null || v === undefined ? null : v * (scale || 1);
+    };
+    const has = (name) => name in idx;
     const specs = [];
     const nj = columns.filter((c) => /^dq\d+$/.test(c)).length;
     if (has("base_qw")) {
@@ -118,7 +121,7 @@
     plots.forEach((p) => p.u.destroy());
     if (timingPlot) timingPlot.u.destroy();
     $("plots").textContent = "";
-    plots = plotSpecs().map((s) => makePlot(s, $("plots")));
+    plots = plotSpecs(columns).map((s) => makePlot(s, $("plots")));
     timing.t = []; timing.series = {}; timingPlot = null;
     rowsTotal = 0; lastRow = null;
   }
@@ -136,6 +139,7 @@
       }
       lastRow = r;
     }
+    if (window.spacearmView) window.spacearmView.addRows(columns, rows);   // the 3D view
     rowsTotal += rows.length;
     if (lastRow) {
       const tmin = lastRow[ti] - HISTORY_S;
@@ -356,6 +360,7 @@
           idx = {};
           columns.forEach((c, i) => { idx[c] = i; });
           resetPlots();
+          if (window.spacearmView) window.spacearmView.resetPath();
         }
       }
       if (msg.type === "telemetry") addRows(msg.rows);
@@ -365,6 +370,18 @@
   }
 
   async function init() {
+    // the 3D view's robot, and the mode: "replay" hands the page to replay.js (no WebSocket)
+    let scene = null;
+    try {
+      const r = await fetch("/api/scene", { credentials: "same-origin" });
+      if (r.ok) scene = await r.json();
+    } catch (e) { scene = null; }
+    if (scene && window.spacearmView) window.spacearmView.setScene(scene);
+    if (scene && scene.mode === "replay" && window.spacearmReplay) {
+      window.spacearmReplay.start(scene);
+      return;
+    }
+    if (!scene) document.body.classList.add("no-view");
     $("params-form").addEventListener("submit", submitParams);
     $("params-reset").addEventListener("click", resetParams);
     window.addEventListener("resize", () => {
@@ -382,6 +399,8 @@
     connect();
     requestAnimationFrame(frame);
   }
+
+  window.spacearmMonitor = { plotSpecs: plotSpecs, COLORS: COLORS, onStatus: onStatus };
 
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);
   else init();

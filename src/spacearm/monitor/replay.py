@@ -1,0 +1,224 @@
+"""Replay of finished runs: ``spacearm view RUN...`` serves the monitor page on logs.
+
+A run is a CSV run log (with its ``.json`` sidecar and ``.urdf`` copy), its Parquet export or
+an MCAP recording. Each becomes a :class:`Run` (columns, rows, label, robot scene); the page
+gets them all from ``GET /api/scene`` and plays them back itself (play, pause, speed, a time
+slider that moves the 3D view and a cursor in every plot). Several runs are overlaid, each in
+its own colour. The server is the live monitor's (same token, Host and Origin checks) over a
+:class:`ReplaySource` that produces no new rows and takes no parameters.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .scene import RobotScene, robot_scene
+
+__all__ = ["MAX_ROWS", "ReplaySource", "Run", "load_run", "serve_view", "view_api"]
+
+#: Rows per run sent to the page (longer runs are thinned evenly; the last row is kept).
+MAX_ROWS = 20_000
+
+
+@dataclass
+class Run:
+    path: Path
+    label: str
+    columns: list[str]
+    rows: np.ndarray
+    scene: RobotScene
+    scenario: dict
+    status: str
+
+
+def _scene_from_meta(path: Path, urdf_text: str | None, meta: dict, scenario: dict,
+                     joints: Sequence[str] | None) -> RobotScene:
+    """The run's robot: its URDF copy, or (for the visuals, which the copy may lack) the URDF
+    the scenario named, when that file still exists and has the same links."""
+    rob = scenario.get("robot", {}) if isinstance(scenario, dict) else {}
+    source_text, source_dir = None, None
+    if rob.get("builtin"):
+        from ..model import BUILTIN_ROBOTS
+        name = BUILTIN_ROBOTS.get(rob["builtin"])
+        if name:
+            source_text = (resources.files("spacearm") / "models" / name).read_text("utf-8")
+    elif rob.get("urdf"):
+        p = Path(rob["urdf"])
+        if p.is_file():
+            source_text, source_dir = p.read_text(encoding="utf-8"), p.parent
+    ee = meta.get("ee_link") or rob.get("ee_link")
+    off = meta.get("ee_offset") or rob.get("ee_offset_m") or (0.0, 0.0, 0.0)
+    kw = dict(joint_names=joints, ee_link=ee, ee_offset=off)
+    copy = None
+    if urdf_text is not None:
+        copy = robot_scene(urdf_text, str(path), urdf_dir=path.parent,
+                           search_dirs=[source_dir] if source_dir else [], **kw)
+    if source_text is not None:
+        try:
+            src = robot_scene(source_text, str(path), urdf_dir=source_dir, **kw)
+        except InputError:
+            src = None
+        if src is not None and (copy is None or set(src.data["links"]) ==
+                                set(copy.data["links"])):
+            if copy is None or any(lk["visuals"] for lk in src.data["links"].values()):
+                return src
+    if copy is None:
+        raise InputError(f"{path}: no URDF for the robot (expected {path.with_suffix('.urdf')} "
+                         "or a scenario naming the robot)")
+    return copy
+
+
+def _label(meta: dict, scenario: dict, path: Path) -> str:
+    alg = meta.get("algorithm") or (scenario.get("planner") or {}).get("algorithm")
+    return str(alg) if alg else path.stem
+
+
+def load_run(path: str | os.PathLike[str]) -> Run:
+    """Read one run (``.csv``, ``.parquet`` or ``.mcap``); ``InputError`` for bad input."""
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such file")
+    if not p.is_file():
+        raise InputError(f"{p}: not a file")
+    suffix = p.suffix.lower()
+    urdf_text: str | None = None
+    if suffix in (".csv", ".parquet"):
+        from ..runlog import OptionalDependencyError, read_parquet, read_run_log
+        if suffix == ".csv":
+            log = read_run_log(p)
+        else:
+            try:
+                log = read_parquet(p)
+            except OptionalDependencyError as e:
+                raise InputError(f"{p}: {e}") from None
+        meta, columns, rows = log.meta, list(log.columns), log.data
+        scenario = meta.get("scenario") or {}
+        copy = p.with_name(meta["robot_urdf"]) if meta.get("robot_urdf") else None
+        if copy is None or not copy.is_file():
+            copy = p.with_suffix(".urdf")
+        if copy.is_file():
+            urdf_text = copy.read_text(encoding="utf-8")
+        status = str(meta.get("status", "unknown"))
+        joints = meta.get("joints")
+    elif suffix == ".mcap":
+        from .recorder import read_mcap
+        columns, rows, _changes, metadata = read_mcap(p)
+        scenario = metadata.get("scenario") or {}
+        meta = {}
+        robot = metadata.get("robot") or {}
+        joints = robot.get("joints") if isinstance(robot, dict) else None
+        if isinstance(robot, dict):
+            meta["ee_link"] = robot.get("ee_link")
+        urdf_text = _mcap_urdf(p)
+        status = "complete" if metadata.get("_file", {}).get("complete") else "cut short"
+    else:
+        raise InputError(f"{p}: unknown run format {p.suffix!r} (expected a .csv run log, "
+                         "a .parquet export or a .mcap recording)")
+    if "t" not in columns:
+        raise InputError(f"{p}: not a run log (no column 't')")
+    if len(rows) == 0:
+        raise InputError(f"{p}: the run has no rows")
+    scene = _scene_from_meta(p, urdf_text, meta, scenario, joints)
+    n = int(scene.data["n"])
+    missing = [c for c in ("base_x", "base_qw", *(f"q{i}" for i in range(1, n + 1)))
+               if c not in columns]
+    if missing:
+        raise InputError(f"{p}: the log lacks the columns {missing} the robot needs")
+    return Run(p, _label(meta, scenario, p), columns, rows, scene, scenario, status)
+
+
+def _mcap_urdf(path: Path) -> str | None:
+    """The URDF a recording carries (attachment ``robot.urdf``), if any."""
+    from mcap.records import Attachment
+
+    from .recorder import _read_records
+    records, _ = _read_records(path)
+    for rec in records:
+        if isinstance(rec, Attachment) and rec.name == "robot.urdf":
+            return rec.data.decode("utf-8", "replace")
+    return None
+
+
+def _thin(rows: np.ndarray, cap: int = MAX_ROWS) -> np.ndarray:
+    if len(rows) <= cap:
+        return rows
+    idx = np.unique(np.r_[np.linspace(0, len(rows) - 1, cap).round().astype(int)])
+    return rows[idx]
+
+
+def view_api(runs: Sequence[Run]) -> Any:
+    """The :class:`~spacearm.monitor.view_api.ViewApi` of ``runs`` (robots shared by text)."""
+    from .recorder import rows_to_lists
+    from .view_api import ViewApi
+
+    robots: list[RobotScene] = []
+    index: dict[str, int] = {}
+    labels = [r.label for r in runs]
+    out = []
+    for r in runs:
+        key = json.dumps(r.scene.data, sort_keys=True)
+        if key not in index:
+            index[key] = len(robots)
+            robots.append(r.scene)
+        label = r.label if labels.count(r.label) == 1 else f"{r.label} ({r.path.stem})"
+        out.append({"label": label, "robot": index[key], "path": str(r.path),
+                    "status": r.status, "columns": r.columns,
+                    "rows": rows_to_lists(_thin(r.rows))})
+    return ViewApi(robots, out, mode="replay")
+
+
+class ReplaySource:
+    """A finished run as a :class:`~spacearm.monitor.source.MonitorSource`: no new rows, no
+    parameters; the status names the runs."""
+
+    def __init__(self, runs: Sequence[Run]) -> None:
+        self.runs = list(runs)
+        self.columns = list(self.runs[0].columns)
+
+    def read_new(self) -> np.ndarray:
+        return np.empty((0, len(self.columns)))
+
+    def params(self) -> dict[str, dict]:
+        return {}
+
+    def apply_params(self, changes: dict[str, float]) -> None:
+        raise ValueError("a replay takes no parameter changes")
+
+    def status(self) -> dict:
+        t_end = max(float(np.nanmax(r.rows[:, r.columns.index("t")])) for r in self.runs)
+        return {"state": "replay", "t": t_end, "cycles": sum(len(r.rows) for r in self.runs),
+                "reason": ", ".join(f"{r.label}: {r.status}" for r in self.runs), "timing": {}}
+
+    def scenario(self) -> dict:
+        return self.runs[0].scenario
+
+
+def serve_view(paths: Sequence[str | os.PathLike[str]], port: int = 0) -> None:
+    """Load ``paths`` (bad input: ``InputError`` before anything is served) and serve them
+    until SIGINT/SIGTERM; prints ``view: URL``."""
+    import asyncio
+
+    from .server import MonitorServer
+
+    runs = [load_run(p) for p in paths]
+    api = view_api(runs)
+    server = MonitorServer(ReplaySource(runs), port=port, view=api)
+
+    def ready(url: str) -> None:
+        print(f"view: {url}", flush=True)
+        for r, info in zip(runs, api.runs, strict=True):
+            print(f"view: {info['label']:<12} {len(r.rows)} rows  {r.path}", flush=True)
+
+    try:
+        asyncio.run(server.serve(on_ready=ready, handle_signals=True, print_url=False))
+    except OSError as e:
+        raise InputError(f"--port {port}: {e.strerror or e}") from None
