@@ -44,7 +44,8 @@ def _scene_from_meta(path: Path, urdf_text: str | None, meta: dict, scenario: di
                      joints: Sequence[str] | None) -> RobotScene:
     """The run's robot: its URDF copy, or (for the visuals, which the copy may lack) the URDF
     the scenario named, when that file still exists and has the same links."""
-    rob = scenario.get("robot", {}) if isinstance(scenario, dict) else {}
+    rob = scenario.get("robot") if isinstance(scenario, dict) else None
+    rob = rob if isinstance(rob, dict) else {}
     source_text, source_dir = None, None
     if rob.get("builtin"):
         from ..model import BUILTIN_ROBOTS
@@ -78,7 +79,9 @@ def _scene_from_meta(path: Path, urdf_text: str | None, meta: dict, scenario: di
 
 
 def _label(meta: dict, scenario: dict, path: Path) -> str:
-    alg = meta.get("algorithm") or (scenario.get("planner") or {}).get("algorithm")
+    planner = scenario.get("planner") if isinstance(scenario, dict) else None
+    alg = meta.get("algorithm") or (planner.get("algorithm") if isinstance(planner, dict)
+                                    else None)
     return str(alg) if alg else path.stem
 
 
@@ -155,6 +158,19 @@ def _thin(rows: np.ndarray, cap: int = MAX_ROWS) -> np.ndarray:
     return rows[idx]
 
 
+def _unique_labels(runs: Sequence[Run]) -> list[str]:
+    """The runs' labels, told apart by as much of their paths as it takes."""
+    labels = [r.label for r in runs]
+    for depth in range(1, 8):
+        dup = {lb for lb in labels if labels.count(lb) > 1}
+        if not dup:
+            return labels
+        labels = [f"{r.label} ({'/'.join(r.path.with_suffix('').parts[-depth:])})"
+                  if r.label in {x.split(' (')[0] for x in dup} and lb in dup else lb
+                  for r, lb in zip(runs, labels, strict=True)]
+    return [f"{lb} #{i + 1}" for i, lb in enumerate(labels)]
+
+
 def view_api(runs: Sequence[Run]) -> Any:
     """The :class:`~spacearm.monitor.view_api.ViewApi` of ``runs`` (robots shared by text)."""
     from .recorder import rows_to_lists
@@ -162,15 +178,14 @@ def view_api(runs: Sequence[Run]) -> Any:
 
     robots: list[RobotScene] = []
     index: dict[str, int] = {}
-    labels = [r.label for r in runs]
+    labels = _unique_labels(runs)
     out = []
     for r in runs:
         key = json.dumps(r.scene.data, sort_keys=True)
         if key not in index:
             index[key] = len(robots)
             robots.append(r.scene)
-        label = r.label if labels.count(r.label) == 1 else f"{r.label} ({r.path.stem})"
-        out.append({"label": label, "robot": index[key], "path": str(r.path),
+        out.append({"label": labels[len(out)], "robot": index[key], "path": str(r.path),
                     "status": r.status, "columns": r.columns,
                     "rows": rows_to_lists(_thin(r.rows))})
     return ViewApi(robots, out, mode="replay")

@@ -124,6 +124,11 @@ class RobotModel {
     this.refN = 0;
     this.com = makeComMarker(0.05 * scale);
     this.group.add(this.com);
+    // markers show through the bodies (the CoM is usually inside the base)
+    for (const o of [this.ee, this.target, this.com, this.path, this.refPath]) {
+      o.traverse((x) => { if (x.material) { x.material.depthTest = false; x.material.transparent = true; } });
+      o.renderOrder = 10;
+    }
     this._m = new THREE.Matrix4();
     this._r = new THREE.Matrix4();
     this._q = new THREE.Quaternion();
