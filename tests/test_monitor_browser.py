@@ -11,6 +11,8 @@ import pytest
 
 CHROMIUM = "/usr/bin/chromium"
 if not os.path.exists(CHROMIUM):
+    if os.environ.get("CI"):
+        pytest.fail(f"{CHROMIUM} missing in CI (.ci/run installs it)", pytrace=False)
     pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)", allow_module_level=True)
 pytest.importorskip("aiohttp")
 sync_api = pytest.importorskip("playwright.sync_api")
@@ -19,7 +21,8 @@ expect = sync_api.expect
 from spacearm.monitor.server import MonitorServer  # noqa: E402
 from spacearm.monitor.source import FakeSource  # noqa: E402
 
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic",
+        "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 

@@ -65,6 +65,7 @@
         scales: { x: { time: false }, y: spec.log ? { distr: 3 } : {} },
         axes: [{ label: "t (s)" }, { label: spec.y }],
         series: series, legend: { show: !overlay },
+        hooks: { ready: [() => setTimeout(placeCursors, 0)], setSize: [() => setTimeout(placeCursors, 0)] },
       }, data, div);
       const line = document.createElement("div");
       line.className = "cursor-line";
@@ -79,6 +80,7 @@
   function placeCursors() {
     for (const p of state.plots) {
       const x = p.u.valToPos(state.t, "x");
+      if (!isFinite(x)) continue;
       p.line.style.left = x + "px";
       p.line.style.display = x >= 0 && x <= p.u.over.clientWidth ? "block" : "none";
     }
@@ -133,7 +135,9 @@
     st.textContent = "replay";
     st.dataset.state = "replay";
     $("st-cycles").textContent = String(runs.length) + (runs.length > 1 ? " runs" : " run");
-    $("st-rec").textContent = runs.map((r) => r.path).join(", ");
+    const rec = $("st-rec");
+    rec.textContent = runs.map((r) => r.path.split("/").pop()).join(", ");
+    rec.title = runs.map((r) => r.path).join("\n");
     $("st-conn").textContent = "replay";
     const rc = $("rows-count");
     rc.textContent = String(rows);
@@ -150,6 +154,7 @@
     buildPlots(scene);
     if (window.spacearmView) window.spacearmView.loadReplay();
     setTime(t0);
+    requestAnimationFrame(placeCursors);
     if (window.spacearmView) window.spacearmView.resetView();
     window.addEventListener("resize", () => {
       state.plots.forEach((p) => p.u.setSize({ width: plotWidth(), height: 220 }));

@@ -103,7 +103,7 @@ class RobotModel {
                              new THREE.MeshBasicMaterial({ color: eeColor }));
     this.group.add(this.ee);
     this.target = new THREE.Mesh(new THREE.SphereGeometry(0.04 * scale, 20, 10),
-                                 new THREE.MeshBasicMaterial({ color: 0x2ca02c, wireframe: true }));
+                                 new THREE.MeshBasicMaterial({ color: 0x30363d, wireframe: true }));
     this.group.add(this.target);
     this.pathPos = new Float32Array(PATH_MAX * 3);
     const pg = new THREE.BufferGeometry();
@@ -118,7 +118,7 @@ class RobotModel {
     rg.setAttribute("position", new THREE.BufferAttribute(this.refPos, 3));
     rg.setDrawRange(0, 0);
     this.refPath = new THREE.Line(rg, new THREE.LineDashedMaterial({
-      color: 0x2ca02c, dashSize: 0.02 * scale, gapSize: 0.015 * scale, transparent: true, opacity: 0.8 }));
+      color: 0x30363d, dashSize: 0.02 * scale, gapSize: 0.015 * scale, transparent: true, opacity: 0.8 }));
     this.refPath.frustumCulled = false;
     this.group.add(this.refPath);
     this.refN = 0;
@@ -369,6 +369,7 @@ class View {
     m.refPath.geometry.attributes.position.needsUpdate = true;
     m.refPath.computeLineDistances();
     this.latest = rows[rows.length - 1];
+    this.applyRow(0, this.latest, this.ix);
     this.t = this.latest[this.ix.t];
     this.dirty = true;
   }

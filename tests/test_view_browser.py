@@ -1,0 +1,289 @@
+"""The 3D view and the replay in headless Chromium (Debian's /usr/bin/chromium + Playwright).
+
+The rendered robot is checked against Pinocchio: the pixels the robot covers (drawn minus not
+drawn) must contain the projections of the link frames Pinocchio computes for the row the page
+drew, and lie within their neighbourhood. Screenshots of the live page and of a replay are
+written to ``$SPACEARM_TEST_ARTIFACTS`` (default ``test-artifacts/`` in the repository).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+if not os.path.exists(CHROMIUM):
+    if os.environ.get("CI"):
+        pytest.fail(f"{CHROMIUM} missing in CI (.ci/run installs it)", pytrace=False)
+    pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)", allow_module_level=True)
+sync_api = pytest.importorskip("playwright.sync_api")
+expect = sync_api.expect
+from PIL import Image  # noqa: E402
+
+from spacearm.model import SpaceRobot  # noqa: E402
+from spacearm.monitor.scene import scene_for_robot  # noqa: E402
+from spacearm.monitor.server import MonitorServer  # noqa: E402
+from spacearm.monitor.source import FakeSource  # noqa: E402
+from spacearm.monitor.view_api import ViewApi  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = Path(os.environ.get("SPACEARM_TEST_ARTIFACTS", ROOT / "test-artifacts"))
+# SwiftShader (software WebGL) must be allowed explicitly in current Chromium.
+ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic",
+        "--no-first-run", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync"]
+ROBOT = SpaceRobot.builtin("zhou2017")
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+def new_page(browser, url):
+    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+    pg = context.new_page()
+    pg.set_default_timeout(15_000)
+    problems: list[str] = []
+    pg.on("console", lambda m: problems.append(f"console.{m.type}: {m.text}")
+          if m.type == "error" or (m.type == "warning" and "GPU stall" not in m.text)
+          else None)
+    pg.on("pageerror", lambda e: problems.append(f"pageerror: {e}"))
+    pg.problems = problems
+    pg.goto(url)
+    return pg
+
+
+def canvas_image(pg) -> np.ndarray:
+    """The 3D canvas as an RGB array (CSS pixels), after the page's next two frames."""
+    pg.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    url = pg.evaluate("document.querySelector('#view canvas').toDataURL('image/png')")
+    img = Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))).convert("RGB")
+    w = pg.evaluate("document.querySelector('#view canvas').clientWidth")
+    if img.width != w:
+        img = img.resize((w, round(img.height * w / img.width)))
+    return np.asarray(img).astype(int)
+
+
+def pinocchio_link_origins(row: list, columns: list[str]) -> dict[str, np.ndarray]:
+    c = {n: i for i, n in enumerate(columns)}
+    s = ROBOT.state(q=[row[c[f"q{i}"]] for i in range(1, 8)],
+                    base_pos_world=[row[c[f"base_{a}"]] for a in "xyz"],
+                    base_quat_wxyz=[row[c[f"base_q{a}"]] for a in "wxyz"])
+    m, d = ROBOT.model, ROBOT.model.createData()
+    pin.framesForwardKinematics(m, d, ROBOT.pin_q(s))
+    names = ["base_link", *(f"link{i}" for i in range(1, 8)), "tcp"]
+    return {n: d.oMf[m.getFrameId(n)].translation.copy() for n in names}
+
+
+SNAPSHOT = """() => {
+  const v = window.spacearmView;
+  v.setRobotVisible(true); v.renderNow();
+  const on = document.querySelector('#view canvas').toDataURL('image/png');
+  v.setRobotVisible(false); v.renderNow();
+  const off = document.querySelector('#view canvas').toDataURL('image/png');
+  v.setRobotVisible(true); v.renderNow();
+  return {on: on, off: off, row: v.view.latest || null, origins: v.linkOrigins(0)};
+}"""
+
+
+def decode(url: str, w: int) -> np.ndarray:
+    img = Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))).convert("RGB")
+    if img.width != w:
+        img = img.resize((w, round(img.height * w / img.width)))
+    return np.asarray(img).astype(int)
+
+
+def check_silhouette(pg, row, columns, extra_points=()):
+    """The robot's pixels cover the projected link frames and stay near them."""
+    snap = pg.evaluate(SNAPSHOT)
+    w = pg.evaluate("document.querySelector('#view canvas').clientWidth")
+    on, off = decode(snap["on"], w), decode(snap["off"], w)
+    mask = np.abs(on - off).sum(axis=2) > 30
+    assert mask.sum() > 2000, "the robot covers almost no pixels"
+    row = snap["row"] or row
+    origins = pinocchio_link_origins(row, columns)
+    # the page's own forward kinematics agrees with Pinocchio's (parity, m)
+    for name, p in origins.items():
+        np.testing.assert_allclose(snap["origins"][name], p, atol=1e-6, err_msg=name)
+    pts = list(origins.values()) + list(extra_points)
+    proj = np.array(pg.evaluate("(p) => window.spacearmView.project(p)",
+                                [list(map(float, p)) for p in pts]))
+    h = mask.shape[0]
+    for name, (x, y, _z) in zip(origins, proj, strict=False):
+        xi, yi = int(round(x)), int(round(y))
+        assert 0 <= xi < w and 0 <= yi < h, f"{name} projects off the canvas"
+        win = mask[max(0, yi - 4):yi + 5, max(0, xi - 4):xi + 5]
+        assert win.any(), f"no robot pixel at the projection of {name} ({xi}, {yi})"
+    # and the silhouette lies within the projected points' box, widened by the link radius
+    ys, xs = np.nonzero(mask)
+    margin = 0.12 * max(proj[:, 0].max() - proj[:, 0].min(), proj[:, 1].max() - proj[:, 1].min())
+    inside = ((xs >= proj[:, 0].min() - margin) & (xs <= proj[:, 0].max() + margin)
+              & (ys >= proj[:, 1].min() - margin) & (ys <= proj[:, 1].max() + margin))
+    assert inside.mean() > 0.98, f"{1 - inside.mean():.1%} of the robot's pixels are elsewhere"
+    return mask
+
+
+def base_box_corners(row, columns):
+    c = {n: i for i, n in enumerate(columns)}
+    from spacearm.monitor.scene import quat_matrix
+    p = np.array([row[c[f"base_{a}"]] for a in "xyz"])
+    R = quat_matrix(*[row[c[f"base_q{a}"]] for a in "wxyz"])
+    half = np.array([0.5, 0.5, 0.55])
+    return [p + R @ (half * np.array(s)) for s in np.ndindex(2, 2, 2)
+            for s in [np.array(s) * 2 - 1]]
+
+
+# ---- live ---------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    srv = MonitorServer(FakeSource(rate_hz=100.0), record=tmp_path_factory.mktemp("v") / "l.mcap",
+                        view=ViewApi([scene_for_robot(ROBOT)]))
+    srv.start_in_thread()
+    yield srv
+    srv.join()
+
+
+def test_live_page_draws_the_moving_robot(browser, live):
+    pg = new_page(browser, live.url)
+    expect(pg.locator("#st-state")).to_have_text("running")
+    expect(pg.locator("#view canvas")).to_have_count(1)
+    expect(pg.locator("#view")).to_have_attribute("data-renders", re.compile(r"[1-9]"))
+    pg.wait_for_function("() => window.spacearmView && window.spacearmView.view.latest")
+    a = canvas_image(pg)
+    t_a = float(pg.get_attribute("#view", "data-t"))
+    time.sleep(1.0)
+    pg.wait_for_function(f"() => window.spacearmView.view.t > {t_a + 0.5}")
+    b = canvas_image(pg)
+    changed = (np.abs(a - b).sum(axis=2) > 30).mean()
+    assert changed > 0.002, f"only {changed:.2%} of the pixels changed in a moving run"
+    columns = pg.evaluate("() => window.spacearmView.view.columns")
+    row = pg.evaluate("() => window.spacearmView.view.latest")
+    check_silhouette(pg, row, columns, base_box_corners(row, columns))
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    pg.screenshot(path=str(ARTIFACTS / "monitor-live.png"), full_page=True)
+    # controls: reset view and follow-base do not break drawing
+    pg.click("#view-reset")
+    pg.check("#view-follow")
+    n = int(pg.get_attribute("#view", "data-renders"))
+    pg.wait_for_function(f"() => window.spacearmView.info().renders > {n}")
+    assert pg.problems == []
+    pg.context.close()
+
+
+def test_orbit_with_the_mouse_moves_the_camera(browser, live):
+    pg = new_page(browser, live.url)
+    pg.wait_for_function("() => window.spacearmView && window.spacearmView.view.latest")
+    before = pg.evaluate("() => window.spacearmView.view.camera.position.toArray()")
+    box = pg.locator("#view canvas").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    pg.mouse.move(cx, cy)
+    pg.mouse.down()
+    pg.mouse.move(cx + 150, cy + 40, steps=8)
+    pg.mouse.up()
+    pg.mouse.wheel(0, -300)
+    after = pg.evaluate("() => window.spacearmView.view.camera.position.toArray()")
+    assert np.linalg.norm(np.subtract(after, before)) > 0.1
+    pg.click("#view-reset")
+    reset = pg.evaluate("() => window.spacearmView.view.camera.position.toArray()")
+    assert np.linalg.norm(np.subtract(reset, after)) > 0.1
+    pg.context.close()
+
+
+# ---- replay -------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def replay(tmp_path_factory):
+    from test_view_replay import make_runs
+
+    runs = make_runs(tmp_path_factory.mktemp("r") / "example1", ("rns", "ej", "tprns", "ctp"),
+                     duration=8.0)
+    proc = subprocess.Popen([sys.executable, "-m", "spacearm", "view", *map(str, runs)],
+                            stdout=subprocess.PIPE, text=True)
+    m = re.match(r"view: (\S+)", proc.stdout.readline())
+    assert m
+    yield m.group(1), runs
+    proc.terminate()
+    assert proc.wait(timeout=20) == 0
+
+
+def test_replay_slider_moves_robot_and_cursors(browser, replay):
+    url, runs = replay
+    pg = new_page(browser, url)
+    expect(pg.locator("#st-state")).to_have_text("replay")
+    expect(pg.locator(".view-legend .swatch")).to_have_count(4)
+    expect(pg.locator(".view-legend")).to_contain_text("tprns")
+    expect(pg.locator(".plot .cursor-line")).to_have_count(6)
+    expect(pg.locator("#params-form")).to_be_hidden()
+    assert pg.evaluate("() => window.spacearmView.info().runs") == 4
+    slider = pg.locator("#replay-slider")
+    expect(slider).to_have_attribute("data-t", "0.000")
+    a = canvas_image(pg)
+    left_a = pg.eval_on_selector("#plot-errors .cursor-line", "e => e.style.left")
+    slider.focus()
+    pg.keyboard.press("End")
+    expect(slider).to_have_attribute("data-t", "8.000")
+    expect(pg.locator("#replay-t")).to_have_text("8.00")
+    b = canvas_image(pg)
+    assert (np.abs(a - b).sum(axis=2) > 30).mean() > 0.002
+    left_b = pg.eval_on_selector("#plot-errors .cursor-line", "e => e.style.left")
+    assert float(left_b.rstrip("px")) > float(left_a.rstrip("px")) + 100
+    # each run in its own colour: the pixels of the four arms have the four hues
+    hsv = np.asarray(Image.fromarray(b.astype(np.uint8)).convert("HSV")).astype(int)
+    for color in pg.evaluate("() => window.spacearmView.view.runs.map(r => r.color)"):
+        rgb = Image.new("RGB", (1, 1), color).convert("HSV").getpixel((0, 0))
+        dh = np.minimum(np.abs(hsv[..., 0] - rgb[0]), 256 - np.abs(hsv[..., 0] - rgb[0]))
+        n = ((dh < 10) & (hsv[..., 1] > 90) & (hsv[..., 2] > 40)).sum()
+        assert n > 150, f"run colour {color}: {n} pixels"
+    # the first run's drawn links are where Pinocchio puts them at the slider's time
+    columns = pg.evaluate("() => window.spacearmView.view.runs[0].columns")
+    row = pg.evaluate("""() => { const rp = window.spacearmView.view.replay[0];
+                                 return rp.rows[rp.rows.length - 1]; }""")
+    origins = pinocchio_link_origins(row, columns)
+    js = pg.evaluate("() => window.spacearmView.linkOrigins(0)")
+    for name, p in origins.items():
+        np.testing.assert_allclose(js[name], p, atol=1e-6, err_msg=name)
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    pg.keyboard.press("Home")
+    for _ in range(12):
+        pg.keyboard.press("PageUp")   # to about 60 % of the run: the planners have parted
+    pg.wait_for_timeout(200)
+    pg.screenshot(path=str(ARTIFACTS / "monitor-replay.png"), full_page=True)
+    assert pg.problems == []
+    pg.context.close()
+
+
+def test_replay_play_and_click_in_a_plot(browser, replay):
+    url, _ = replay
+    pg = new_page(browser, url)
+    expect(pg.locator("#st-state")).to_have_text("replay")
+    pg.select_option("#replay-speed", "5")
+    pg.click("#replay-play")
+    expect(pg.locator("#replay-play")).to_have_attribute("data-playing", "1")
+    pg.wait_for_function("() => window.spacearmReplay.state.t > 1.0")
+    pg.click("#replay-play")
+    expect(pg.locator("#replay-play")).to_have_attribute("data-playing", "0")
+    t = pg.evaluate("() => window.spacearmReplay.state.t")
+    pg.wait_for_timeout(300)
+    assert pg.evaluate("() => window.spacearmReplay.state.t") == t       # paused
+    over = pg.locator("#plot-attitude .u-over").bounding_box()
+    pg.mouse.click(over["x"] + over["width"] * 0.75, over["y"] + over["height"] / 2)
+    t_click = pg.evaluate("() => window.spacearmReplay.state.t")
+    assert 5.0 < t_click < 7.0                  # 3/4 of the 8 s axis
+    assert abs(pg.evaluate("() => window.spacearmView.view.t") - t_click) < 1e-9
+    assert pg.problems == []
+    pg.context.close()
