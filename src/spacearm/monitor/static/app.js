@@ -210,7 +210,8 @@
       const tr = body.insertRow();
       tr.dataset.task = name;
       [name, tm.p50_us, tm.p99_us, tm.max_us, tm.misses].forEach((v) => {
-        tr.insertCell().textContent = v === undefined || v === null ? "–" : String(v);
+        tr.insertCell().textContent = v === undefined || v === null ? "–"
+          : typeof v === "number" && !Number.isInteger(v) ? v.toFixed(1) : String(v);
       });
     }
     if (tasks.length && typeof st.t === "number" && st.state === "running") {

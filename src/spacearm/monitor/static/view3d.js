@@ -301,6 +301,7 @@ class View {
     this.payload = payload;
     this.runs = payload.runs;
     const overlay = payload.runs.length > 1;
+    this.framed = false;
     this.robots = payload.runs.map((run) => {
       const m = new RobotModel(payload.robots[run.robot], run.robot, run.color, overlay, this);
       this.scene.add(m.group);
@@ -371,10 +372,12 @@ class View {
     this.latest = rows[rows.length - 1];
     this.applyRow(0, this.latest, this.ix);
     this.t = this.latest[this.ix.t];
+    if (!this.framed) { this.framed = true; this.resetView(); }   // frame the first real pose
     this.dirty = true;
   }
 
   resetPath() {
+    this.framed = false;
     for (const m of this.robots) {
       m.pathN = 0; m.refN = 0;
       m.path.geometry.setDrawRange(0, 0); m.refPath.geometry.setDrawRange(0, 0);
@@ -424,7 +427,8 @@ class View {
     const box = new THREE.Box3();
     for (const m of this.robots) {
       for (const name of Object.keys(m.world)) box.expandByPoint(new THREE.Vector3().setFromMatrixPosition(m.world[name]));
-      if (m.pathN) box.expandByPoint(m.ee.position);
+      if (m.ee.visible) box.expandByPoint(m.ee.position);
+      if (m.target.visible) box.expandByPoint(m.target.position);
       m.body.updateMatrixWorld(true);
       box.expandByObject(m.body);
     }
