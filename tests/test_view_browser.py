@@ -12,6 +12,7 @@ import base64
 import io
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -91,11 +92,12 @@ def pinocchio_link_origins(row: list, columns: list[str]) -> dict[str, np.ndarra
 
 SNAPSHOT = """() => {
   const v = window.spacearmView;
+  v.setMarkersVisible(false);
   v.setRobotVisible(true); v.renderNow();
   const on = document.querySelector('#view canvas').toDataURL('image/png');
   v.setRobotVisible(false); v.renderNow();
   const off = document.querySelector('#view canvas').toDataURL('image/png');
-  v.setRobotVisible(true); v.renderNow();
+  v.setRobotVisible(true); v.setMarkersVisible(true); v.renderNow();
   return {on: on, off: off, row: v.view.latest || null, origins: v.linkOrigins(0)};
 }"""
 
@@ -287,3 +289,42 @@ def test_replay_play_and_click_in_a_plot(browser, replay):
     assert abs(pg.evaluate("() => window.spacearmView.view.t") - t_click) < 1e-9
     assert pg.problems == []
     pg.context.close()
+
+
+# ---- the real run: spacearm rt --monitor ------------------------------------------------------
+
+def test_rt_monitor_shows_the_robot_moving(browser, tmp_path):
+    from mcap.reader import make_reader
+
+    text = (ROOT / "scenarios" / "paper-example1.toml").read_text()
+    scen = tmp_path / "ex1.toml"
+    scen.write_text(text.replace("duration_s = 10.0", "duration_s = 6.0"))
+    rec = tmp_path / "rt.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "spacearm", "rt", str(scen), "--monitor",
+                             "--record", str(rec)], stdout=subprocess.PIPE, text=True)
+    try:
+        url = None
+        while url is None:
+            line = proc.stdout.readline()
+            assert line, "rt ended before printing the monitor URL"
+            m = re.search(r"monitor: (\S+)", line)
+            url = m.group(1) if m else None
+        pg = new_page(browser, url)
+        pg.wait_for_function("() => window.spacearmView && window.spacearmView.view.t > 1.5")
+        a = canvas_image(pg)
+        pg.wait_for_function("() => window.spacearmView.view.t > 5.5", timeout=30_000)
+        b = canvas_image(pg)
+        assert (np.abs(a - b).sum(axis=2) > 30).mean() > 0.002
+        columns = pg.evaluate("() => window.spacearmView.view.columns")
+        row = pg.evaluate("() => window.spacearmView.view.latest")
+        check_silhouette(pg, row, columns, base_box_corners(row, columns))
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        pg.screenshot(path=str(ARTIFACTS / "monitor-rt.png"), full_page=True)
+        assert pg.problems == []
+        pg.context.close()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    with open(rec, "rb") as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert {"/tf", "/robot_description", "/spacearm/targets"} <= topics

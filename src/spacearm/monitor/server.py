@@ -285,8 +285,8 @@ class MonitorServer:
         app.router.add_post("/api/params", self._post_params)
         app.router.add_get("/api/status", self._get_status)
         app.router.add_get("/ws", self._ws)
-        if self.view is not None:
-            self.view.add_routes(app.router)
+        from .view_api import ViewApi  # the 3D view's routes (an empty scene without a robot)
+        (self.view if self.view is not None else ViewApi([])).add_routes(app.router)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
                                      shutdown_timeout=1.0)
         await self._runner.setup()

@@ -24,13 +24,16 @@ RUN_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", 
 
 
 class ViewApi:
-    """``robots``: the scenes; ``runs``: ``[{"label", "robot", ...}]`` (colours added)."""
+    """``robots``: the scenes; ``runs``: ``[{"label", "robot", ...}]`` (colours added). With no
+    robots (a source the monitor knows no robot for) the page hides its 3D view."""
 
     def __init__(self, robots: Sequence[RobotScene], runs: Sequence[dict] | None = None,
                  mode: str = "live") -> None:
         self.robots = list(robots)
         self.mode = mode
-        self.runs = [dict(r) for r in (runs or [{"label": "live", "robot": 0}])]
+        if runs is None:
+            runs = [{"label": "live", "robot": 0}] if self.robots else []
+        self.runs = [dict(r) for r in runs]
         for i, r in enumerate(self.runs):
             r.setdefault("color", RUN_COLORS[i % len(RUN_COLORS)])
         self._body: bytes | None = None

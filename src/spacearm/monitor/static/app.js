@@ -382,7 +382,7 @@
       window.spacearmReplay.start(scene);
       return;
     }
-    if (!scene) document.body.classList.add("no-view");
+    if (!scene || !scene.robots.length) document.body.classList.add("no-view");
     $("params-form").addEventListener("submit", submitParams);
     $("params-reset").addEventListener("click", resetParams);
     window.addEventListener("resize", () => {

@@ -500,6 +500,14 @@ class View {
     });
   }
 
+  setMarkersVisible(on) {
+    // the end-effector, target, path and CoM markers (they are drawn over the bodies)
+    for (const m of this.robots) {
+      for (const o of [m.ee, m.target, m.com, m.path, m.refPath, m.ghost, m.baseAxes]) o.visible = !!on;
+    }
+    this.dirty = true;
+  }
+
   setRobotVisible(on) {
     this.robotVisible = !!on;
     for (const m of this.robots) { m.body.visible = on; m.sticks.visible = on; m.balls.forEach((b) => { b.visible = on; }); }
@@ -525,35 +533,42 @@ function upperBound(a, x) {
 function init() {
   const box = document.getElementById("view");
   if (!box) return;
-  let view;
-  try {
-    view = new View(box);
-  } catch (e) {
-    box.querySelector(".view-canvas").textContent = "3D view unavailable: " + e.message;
-    console.warn("spacearm view: " + e);
-    return;
-  }
-  box.querySelector("#view-reset").addEventListener("click", () => view.resetView());
-  const follow = box.querySelector("#view-follow");
-  follow.addEventListener("change", () => view.setFollow(follow.checked));
+  let view = null;   // made on the first scene with a robot (no WebGL context otherwise)
+  const make = () => {
+    try {
+      view = new View(box);
+    } catch (e) {
+      box.querySelector(".view-canvas").textContent = "3D view unavailable: " + e.message;
+      console.warn("spacearm view: " + e);
+      return null;
+    }
+    box.querySelector("#view-reset").addEventListener("click", () => view.resetView());
+    const follow = box.querySelector("#view-follow");
+    follow.addEventListener("change", () => view.setFollow(follow.checked));
+    api.view = view;
+    return view;
+  };
   const api = {
-    view: view,
-    setScene: (p) => view.setScene(p),
-    addRows: (cols, rows) => view.addRows(cols, rows),
-    resetPath: () => view.resetPath(),
-    loadReplay: () => view.loadReplay(),
-    setTime: (t) => view.setTime(t),
-    resetView: () => view.resetView(),
+    view: null,
+    setScene: (p) => {
+      if (!p.robots.length) { document.body.classList.add("no-view"); return; }
+      if (view || make()) view.setScene(p);
+    },
+    addRows: (cols, rows) => { if (view) view.addRows(cols, rows); },
+    resetPath: () => { if (view) view.resetPath(); },
+    loadReplay: () => { if (view) view.loadReplay(); },
+    setTime: (t) => { if (view) view.setTime(t); },
+    resetView: () => { if (view) view.resetView(); },
     project: (pts) => view.project(pts),
     linkOrigins: (k) => view.robots[k || 0].linkOrigins(),
     comPosition: (k) => view.robots[k || 0].com.position.toArray(),
     setRobotVisible: (on) => view.setRobotVisible(on),
+    setMarkersVisible: (on) => view.setMarkersVisible(on),
     renderNow: () => { view.dirty = true; view.frame(); return view.renders; },
-    info: () => ({ frames: view.frames, renders: view.renders, t: view.t, runs: view.robots.length,
-                   pendingMeshes: view.pendingMeshes }),
+    info: () => (view ? { frames: view.frames, renders: view.renders, t: view.t,
+                          runs: view.robots.length, pendingMeshes: view.pendingMeshes } : {}),
   };
   window.spacearmView = api;
-  document.dispatchEvent(new CustomEvent("spacearm:view-ready"));
 }
 
 init();
