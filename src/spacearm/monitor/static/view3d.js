@@ -19,7 +19,8 @@ function hexColor(s) { return new THREE.Color(s); }
 
 class RobotModel {
   // One drawn robot (one run): link groups, visuals, skeleton, base axes, targets, path, CoM.
-  constructor(desc, robotIndex, color, overlay, view) {
+  constructor(desc, robotIndex, color, overlay, view, order) {
+    const robotIndexOrder = order || 0;
     this.desc = desc;
     this.color = color;
     this.group = new THREE.Group();
@@ -41,10 +42,13 @@ class RobotModel {
         let c = v.rgba ? new THREE.Color(v.rgba[0], v.rgba[1], v.rgba[2])
           : new THREE.Color(isBase ? DEFAULT_BASE : DEFAULT_LINK);
         if (tint) c = isBase ? tint.clone().lerp(new THREE.Color(0xffffff), 0.55) : tint;
-        const opacity = overlay ? (isBase ? 0.28 : 0.9) : (v.rgba ? v.rgba[3] : (isBase ? 0.9 : 1));
+        const opacity = overlay ? (isBase ? 0.28 : 1) : (v.rgba ? v.rgba[3] : (isBase ? 0.9 : 1));
         const mat = new THREE.MeshStandardMaterial({
           color: c, metalness: isBase ? 0.35 : 0.15, roughness: 0.55,
           transparent: opacity < 1, opacity: opacity, depthWrite: opacity >= 0.5,
+          // overlaid runs in the same pose: the earlier run wins cleanly (no z-fighting)
+          polygonOffset: overlay, polygonOffsetFactor: overlay ? robotIndexOrder : 0,
+          polygonOffsetUnits: overlay ? 4 * robotIndexOrder : 0,
         });
         const holder = new THREE.Group();
         holder.position.set(v.xyz[0], v.xyz[1], v.xyz[2]);
@@ -302,8 +306,8 @@ class View {
     this.runs = payload.runs;
     const overlay = payload.runs.length > 1;
     this.framed = false;
-    this.robots = payload.runs.map((run) => {
-      const m = new RobotModel(payload.robots[run.robot], run.robot, run.color, overlay, this);
+    this.robots = payload.runs.map((run, k) => {
+      const m = new RobotModel(payload.robots[run.robot], run.robot, run.color, overlay, this, k);
       this.scene.add(m.group);
       return m;
     });
