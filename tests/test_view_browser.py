@@ -328,3 +328,78 @@ def test_rt_monitor_shows_the_robot_moving(browser, tmp_path):
     with open(rec, "rb") as f:
         topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
     assert {"/tf", "/robot_description", "/spacearm/targets"} <= topics
+
+
+# ---- meshes -------------------------------------------------------------------------------
+
+DAE = """<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit name="meter" meter="1"/><up_axis>Z_UP</up_axis></asset>
+  <library_geometries><geometry id="tri" name="tri"><mesh>
+    <source id="tri-pos">
+      <float_array id="tri-pos-array" count="9">0 0 0 0.3 0 0 0 0.3 0.3</float_array>
+      <technique_common><accessor source="#tri-pos-array" count="3" stride="3">
+        <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/>
+      </accessor></technique_common></source>
+    <vertices id="tri-vtx"><input semantic="POSITION" source="#tri-pos"/></vertices>
+    <triangles count="1"><input semantic="VERTEX" source="#tri-vtx" offset="0"/>
+      <p>0 1 2</p></triangles>
+  </mesh></geometry></library_geometries>
+  <library_visual_scenes><visual_scene id="s"><node id="n">
+    <instance_geometry url="#tri"/></node></visual_scene></library_visual_scenes>
+  <scene><instance_visual_scene url="#s"/></scene>
+</COLLADA>
+"""
+
+
+def test_stl_and_dae_meshes_are_drawn(browser, tmp_path):
+    from test_view_scene import write_stl
+
+    (tmp_path / "meshes").mkdir()
+    write_stl(tmp_path / "meshes" / "base.stl",
+              [[[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0]], [[0, 0, 0], [0, 0.5, 0], [0, 0, 0.5]]])
+    (tmp_path / "meshes" / "arm.dae").write_text(DAE)
+    inert = ('<inertial><mass value="2"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" '
+             'izz="1"/></inertial>')
+    urdf = tmp_path / "m.urdf"
+    urdf.write_text(
+        f'<robot name="m"><link name="base">{inert}<visual><geometry>'
+        '<mesh filename="meshes/base.stl"/></geometry></visual></link>'
+        f'<link name="arm">{inert}<visual><geometry><mesh filename="meshes/arm.dae"/>'
+        '</geometry></visual></link>'
+        '<joint name="j" type="revolute"><parent link="base"/><child link="arm"/>'
+        '<origin xyz="0 0 0.5"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+    scene = scene_for_robot(SpaceRobot.from_urdf(urdf))
+    assert len(scene.meshes) == 2
+    srv = MonitorServer(FakeSource(), view=ViewApi([scene]))
+    srv.start_in_thread()
+    try:
+        pg = new_page(browser, srv.url)
+        pg.wait_for_function("() => window.spacearmView && window.spacearmView.view"
+                             " && window.spacearmView.view.pendingMeshes === 0")
+        counts = pg.evaluate("""() => { const m = window.spacearmView.view.robots[0];
+            const n = (name) => { let k = 0; m.links[name].traverse((o) => { if (o.isMesh) k++; });
+                                  return k; };
+            return [n('base'), n('arm')]; }""")
+        assert counts == [1, 1]
+        # the DAE's vertices are in the link frame as given (the loader's Z-up turn undone)
+        lo, hi = pg.evaluate("""() => { const v = window.spacearmView, T = v.THREE;
+            const m = v.view.robots[0];
+            m.links.arm.updateMatrixWorld(true);
+            const inv = m.links.arm.matrixWorld.clone().invert();
+            const box = new T.Box3();
+            m.links.arm.traverse((o) => { if (!o.isMesh) return;
+              const pos = o.geometry.attributes.position;
+              const rel = inv.clone().multiply(o.matrixWorld);
+              for (let i = 0; i < pos.count; i++) {
+                box.expandByPoint(new T.Vector3().fromBufferAttribute(pos, i).applyMatrix4(rel));
+              } });
+            return [box.min.toArray(), box.max.toArray()]; }""")
+        np.testing.assert_allclose(lo, [0, 0, 0], atol=1e-6)
+        np.testing.assert_allclose(hi, [0.3, 0.3, 0.3], atol=1e-6)
+        # three's ColladaLoader warns about Z-up assets; the view resets that turn (above)
+        assert [p for p in pg.problems if "Z-UP coordinate system" not in p] == []
+        pg.context.close()
+    finally:
+        srv.join()

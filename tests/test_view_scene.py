@@ -141,3 +141,23 @@ def test_stick_figure_without_visuals():
     sc = robot_scene(robot.urdf_text, joint_names=robot.joint_names)   # the tidied text
     assert all(not lk["visuals"] for lk in sc.data["links"].values())
     assert len(sc.data["joints"]) == 8          # the page draws a stick per joint
+
+
+def test_vendored_three_matches_its_readme():
+    """The vendored files are the ones the vendor README names (hashes), and every page import
+    resolves to a vendored file (no bare 'three' specifier left, which CSP-bound pages cannot
+    map)."""
+    import hashlib
+    import re
+    from importlib import resources
+
+    vendor = resources.files("spacearm.monitor") / "static" / "vendor"
+    readme = (vendor / "README.txt").read_text()
+    core = re.findall(r"-> (three/\S+)\s+sha256 ([0-9a-f]{64})", readme)
+    addons = re.findall(r"  (three/addons/\S+)\n\s+[0-9a-f]{64}\n\s+([0-9a-f]{64})", readme)
+    assert len(core) == 2 and len(addons) == 6
+    for rel, digest in core + addons:
+        data = (vendor / rel).read_bytes()
+        assert hashlib.sha256(data).hexdigest() == digest, rel
+        if rel.startswith("three/addons/"):
+            assert not re.search(rb"from 'three'", data), rel

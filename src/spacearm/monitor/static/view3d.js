@@ -554,6 +554,7 @@ function init() {
   };
   const api = {
     view: null,
+    THREE: THREE,
     setScene: (p) => {
       if (!p.robots.length) { document.body.classList.add("no-view"); return; }
       if (view || make()) view.setScene(p);
