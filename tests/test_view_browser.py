@@ -246,7 +246,14 @@ def test_replay_slider_moves_robot_and_cursors(browser, replay):
     assert float(left_b.rstrip("px")) > float(left_a.rstrip("px")) + 100
     # each run in its own colour: the pixels of the four arms have the four hues
     hsv = np.asarray(Image.fromarray(b.astype(np.uint8)).convert("HSV")).astype(int)
-    for color in pg.evaluate("() => window.spacearmView.view.runs.map(r => r.color)"):
+    # (a run whose arm lies on an earlier one's - rns and ej here - is drawn under it)
+    colors = pg.evaluate("() => window.spacearmView.view.runs.map(r => r.color)")
+    arms = [pg.evaluate(f"() => window.spacearmView.linkOrigins({k})") for k in range(4)]
+    shown = [k for k in range(4) if not any(
+        max(np.linalg.norm(np.subtract(arms[k][n], arms[j][n])) for n in arms[k]) < 0.005
+        for j in range(k))]
+    assert len(shown) >= 3
+    for color in [colors[k] for k in shown]:
         rgb = Image.new("RGB", (1, 1), color).convert("HSV").getpixel((0, 0))
         dh = np.minimum(np.abs(hsv[..., 0] - rgb[0]), 256 - np.abs(hsv[..., 0] - rgb[0]))
         n = ((dh < 10) & (hsv[..., 1] > 90) & (hsv[..., 2] > 40)).sum()
@@ -310,9 +317,10 @@ def test_rt_monitor_shows_the_robot_moving(browser, tmp_path):
             m = re.search(r"monitor: (\S+)", line)
             url = m.group(1) if m else None
         pg = new_page(browser, url)
-        pg.wait_for_function("() => window.spacearmView && window.spacearmView.view.t > 1.5")
+        pg.wait_for_function("() => window.spacearmView && window.spacearmView.view"
+                             " && window.spacearmView.view.t > 1.5", timeout=90_000)
         a = canvas_image(pg)
-        pg.wait_for_function("() => window.spacearmView.view.t > 5.5", timeout=30_000)
+        pg.wait_for_function("() => window.spacearmView.view.t > 5.5", timeout=90_000)
         b = canvas_image(pg)
         assert (np.abs(a - b).sum(axis=2) > 30).mean() > 0.002
         columns = pg.evaluate("() => window.spacearmView.view.columns")

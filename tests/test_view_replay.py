@@ -143,3 +143,13 @@ def test_view_serves_with_token_and_stops_cleanly(runs, sig):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_long_runs_are_thinned_evenly():
+    from spacearm.monitor.replay import MAX_ROWS, _thin
+
+    rows = np.arange(3 * MAX_ROWS + 7, dtype=float)[:, None]
+    out = _thin(rows)
+    assert len(out) == MAX_ROWS and out[0, 0] == 0 and out[-1, 0] == rows[-1, 0]
+    assert np.all(np.diff(out[:, 0]) > 0)
+    assert _thin(rows[:10]) is not None and len(_thin(rows[:10])) == 10

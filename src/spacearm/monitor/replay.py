@@ -26,7 +26,7 @@ from .scene import RobotScene, robot_scene
 __all__ = ["MAX_ROWS", "ReplaySource", "Run", "load_run", "serve_view", "view_api"]
 
 #: Rows per run sent to the page (longer runs are thinned evenly; the last row is kept).
-MAX_ROWS = 20_000
+MAX_ROWS = 5_000
 
 
 @dataclass
