@@ -44,6 +44,7 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disab
         "--no-first-run", "--disable-background-networking", "--disable-component-update",
         "--disable-sync"]
 ROBOT = SpaceRobot.builtin("zhou2017")
+LIVE_DATA = "() => { const v = window.spacearmView; return !!(v && v.view && v.view.latest); }"
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +166,7 @@ def test_live_page_draws_the_moving_robot(browser, live):
     expect(pg.locator("#st-state")).to_have_text("running")
     expect(pg.locator("#view canvas")).to_have_count(1)
     expect(pg.locator("#view")).to_have_attribute("data-renders", re.compile(r"[1-9]"))
-    pg.wait_for_function("() => window.spacearmView && window.spacearmView.view.latest")
+    pg.wait_for_function(LIVE_DATA)
     a = canvas_image(pg)
     t_a = float(pg.get_attribute("#view", "data-t"))
     time.sleep(1.0)
@@ -189,7 +190,7 @@ def test_live_page_draws_the_moving_robot(browser, live):
 
 def test_orbit_with_the_mouse_moves_the_camera(browser, live):
     pg = new_page(browser, live.url)
-    pg.wait_for_function("() => window.spacearmView && window.spacearmView.view.latest")
+    pg.wait_for_function(LIVE_DATA)
     before = pg.evaluate("() => window.spacearmView.view.camera.position.toArray()")
     box = pg.locator("#view canvas").bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
