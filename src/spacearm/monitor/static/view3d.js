@@ -129,7 +129,8 @@ class RobotModel {
     this.com = makeComMarker(0.05 * scale);
     this.group.add(this.com);
     // markers show through the bodies (the CoM is usually inside the base)
-    for (const o of [this.ee, this.target, this.com, this.path, this.refPath]) {
+    for (const o of [this.ee, this.target, this.com, this.path, this.refPath, this.baseAxes,
+                     this.ghost]) {
       o.traverse((x) => { if (x.material) { x.material.depthTest = false; x.material.transparent = true; } });
       o.renderOrder = 10;
     }
