@@ -412,3 +412,19 @@ def test_stl_and_dae_meshes_are_drawn(browser, tmp_path):
         pg.context.close()
     finally:
         srv.join()
+
+
+def test_replay_keyboard(browser, replay):
+    url, _ = replay
+    pg = new_page(browser, url)
+    expect(pg.locator("#st-state")).to_have_text("replay")
+    pg.locator("#view canvas").click()
+    pg.keyboard.press("ArrowRight")
+    pg.keyboard.press("ArrowRight")
+    assert abs(pg.evaluate("() => window.spacearmReplay.state.t") - 0.16) < 1e-9
+    pg.keyboard.press(" ")
+    expect(pg.locator("#replay-play")).to_have_attribute("data-playing", "1")
+    pg.keyboard.press(" ")
+    expect(pg.locator("#replay-play")).to_have_attribute("data-playing", "0")
+    assert pg.problems == []
+    pg.context.close()

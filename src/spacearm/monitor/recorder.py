@@ -8,6 +8,10 @@ Channels (all ``json`` message encoding with a ``jsonschema`` schema; log time =
   "values"}``; ``t`` is the simulation time from the source's status.
 * ``/spacearm/status`` — the source's status now and then and at the end.
 
+Given the robot's scene (``scene=``), also the Foxglove channels of :mod:`.foxglove`
+(``/robot_description``, ``/tf``, ``/spacearm/targets``, ``/spacearm/sample``) and the
+attachment ``robot.urdf``.
+
 Metadata records: ``scenario`` (``{"json": ...}``), ``spacearm`` (columns, start time, version),
 ``robot`` if given, ``params_initial``. Chunks are zstd-compressed, at most ``chunk_size`` bytes
 and at most ``flush_interval`` s of data, and flushed to the OS when closed, so a ``kill -9``

@@ -151,6 +151,15 @@
     const speed = $("replay-speed");
     speed.addEventListener("change", () => { state.speed = Number(speed.value) || 1; });
     state.speed = Number(speed.value) || 1;
+    document.addEventListener("keydown", (e) => {   // space: play/pause; arrows: step 1 %
+      if (e.target && /^(INPUT|SELECT|BUTTON|TEXTAREA)$/.test(e.target.tagName)) return;
+      if (e.key === " ") { e.preventDefault(); play(!state.playing); }
+      else if (e.key === "ArrowRight" || e.key === "ArrowLeft") {
+        e.preventDefault();
+        play(false);
+        setTime(state.t + (e.key === "ArrowRight" ? 1 : -1) * (state.t1 - state.t0) / 100);
+      }
+    });
     buildPlots(scene);
     if (window.spacearmView) window.spacearmView.loadReplay();
     setTime(t0);
