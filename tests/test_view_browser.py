@@ -269,8 +269,10 @@ def test_replay_slider_moves_robot_and_cursors(browser, replay):
         np.testing.assert_allclose(js[name], p, atol=1e-6, err_msg=name)
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     pg.keyboard.press("Home")
-    for _ in range(12):
-        pg.keyboard.press("PageUp")   # to about 60 % of the run: the planners have parted
+    pg.locator("#view canvas").click()
+    for _ in range(70):
+        pg.keyboard.press("ArrowRight")   # to 70 % of the run: the planners have parted
+    expect(pg.locator("#replay-t")).to_have_text("5.60")
     pg.wait_for_timeout(200)
     pg.screenshot(path=str(ARTIFACTS / "monitor-replay.png"), full_page=True)
     assert pg.problems == []
