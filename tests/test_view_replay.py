@@ -153,3 +153,17 @@ def test_long_runs_are_thinned_evenly():
     assert len(out) == MAX_ROWS and out[0, 0] == 0 and out[-1, 0] == rows[-1, 0]
     assert np.all(np.diff(out[:, 0]) > 0)
     assert _thin(rows[:10]) is not None and len(_thin(rows[:10])) == 10
+
+
+def test_port_in_use_is_bad_input(runs):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "spacearm", "view", str(runs[0]), "--port",
+                            str(port)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"--port {port}" in lines[0]
