@@ -120,6 +120,8 @@
 
   function start(scene) {
     document.body.classList.add("replay");
+    document.title = "spacearm view";
+    document.querySelector("header h1").textContent = "spacearm view";
     const runs = scene.runs;
     let t0 = Infinity, t1 = -Infinity, rows = 0;
     runs.forEach((run) => {
@@ -134,7 +136,10 @@
     const st = $("st-state");
     st.textContent = "replay";
     st.dataset.state = "replay";
-    $("st-cycles").textContent = String(runs.length) + (runs.length > 1 ? " runs" : " run");
+    const relabel = (id, text) => { $(id).parentNode.firstChild.textContent = text + " "; };
+    relabel("st-cycles", "runs");
+    relabel("st-rec", "files");
+    $("st-cycles").textContent = String(runs.length);
     const rec = $("st-rec");
     rec.textContent = runs.map((r) => r.path.split("/").pop()).join(", ");
     rec.title = runs.map((r) => r.path).join("\n");
