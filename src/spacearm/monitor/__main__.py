@@ -21,11 +21,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.fake:
         p.error("no source: use --fake (a real run connects through spacearm.monitor.run_monitor)")
-    from ..model import SpaceRobot
-    from .scene import scene_for_robot
-    from .server import run_monitor
-    from .source import FakeSource
-    from .view_api import ViewApi
+    from spacearm.model import SpaceRobot
+    from spacearm.model.scene import scene_for_robot
+    from spacearm.monitor.server import run_monitor
+    from spacearm.monitor.source import FakeSource
+    from spacearm.monitor.view_api import ViewApi
 
     # A token from the environment (never on the command line, where `ps` shows it).
     token = os.environ.get("SPACEARM_MONITOR_TOKEN") or None

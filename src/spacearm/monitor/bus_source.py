@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from ..sim.bus import (
+from spacearm.runners.tasks import log_columns
+from spacearm.telemetry.bus import (
     FAULT,
     FINISHED,
     MISSES,
@@ -33,7 +34,6 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import log_columns
 
 
 class BusSource:
@@ -125,18 +125,18 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict,
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
     try:
         if opts.get("serve"):
-            from .server import run_monitor
+            from spacearm.monitor.server import run_monitor
 
             def ready(url: str) -> None:
                 sys.stdout.flush()
 
-            from .view_api import ViewApi
+            from spacearm.monitor.view_api import ViewApi
 
             run_monitor(source, port=int(opts.get("port") or 0), record=opts.get("record"),
                         on_ready=ready, stop_event=stop, robot_meta=robot_meta,
                         handle_signals=False, view=ViewApi([scene]) if scene else None)
         else:  # record only
-            from .recorder import McapRecorder
+            from spacearm.telemetry.mcap import McapRecorder
 
             rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,
                                params=source.params(), scene=scene)
@@ -178,7 +178,7 @@ def start_monitor_process(ctx, child_cfg: dict, scen, opts: dict) -> MonitorProc
                   "base_link": robot.base_link, "ee_link": robot.ee_link, "n": robot.n}
     cfg = dict(child_cfg)
     cfg["servo_dt"] = 1.0 / scen.servo.rate_hz
-    from .scene import scene_for_robot
+    from spacearm.model.scene import scene_for_robot
 
     scene = scene_for_robot(robot)   # the 3D view's robot (link poses are computed in the page)
     p = ctx.Process(target=_monitor_main, args=(cfg, scen.to_dict(), opts, robot_meta, scene),

@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from .scene import RobotScene, robot_scene
+from spacearm.errors import InputError
+from spacearm.model.scene import RobotScene, robot_scene
 
 __all__ = ["MAX_ROWS", "ReplaySource", "Run", "load_run", "serve_view", "view_api"]
 
@@ -48,7 +48,7 @@ def _scene_from_meta(path: Path, urdf_text: str | None, meta: dict, scenario: di
     rob = rob if isinstance(rob, dict) else {}
     source_text, source_dir = None, None
     if rob.get("builtin"):
-        from ..model import BUILTIN_ROBOTS
+        from spacearm.model import BUILTIN_ROBOTS
         name = BUILTIN_ROBOTS.get(rob["builtin"])
         if name:
             source_text = (resources.files("spacearm") / "models" / name).read_text("utf-8")
@@ -95,7 +95,7 @@ def load_run(path: str | os.PathLike[str]) -> Run:
     suffix = p.suffix.lower()
     urdf_text: str | None = None
     if suffix in (".csv", ".parquet"):
-        from ..runlog import OptionalDependencyError, read_parquet, read_run_log
+        from spacearm.telemetry.runlog import OptionalDependencyError, read_parquet, read_run_log
         if suffix == ".csv":
             log = read_run_log(p)
         else:
@@ -113,7 +113,7 @@ def load_run(path: str | os.PathLike[str]) -> Run:
         status = str(meta.get("status", "unknown"))
         joints = meta.get("joints")
     elif suffix == ".mcap":
-        from .recorder import read_mcap
+        from spacearm.telemetry.mcap import read_mcap
         columns, rows, _changes, metadata = read_mcap(p)
         scenario = metadata.get("scenario") or {}
         meta = {}
@@ -143,7 +143,7 @@ def _mcap_urdf(path: Path) -> str | None:
     """The URDF a recording carries (attachment ``robot.urdf``), if any."""
     from mcap.records import Attachment
 
-    from .recorder import _read_records
+    from spacearm.telemetry.mcap import _read_records
     records, _ = _read_records(path)
     for rec in records:
         if isinstance(rec, Attachment) and rec.name == "robot.urdf":
@@ -173,8 +173,8 @@ def _unique_labels(runs: Sequence[Run]) -> list[str]:
 
 def view_api(runs: Sequence[Run]) -> Any:
     """The :class:`~spacearm.monitor.view_api.ViewApi` of ``runs`` (robots shared by text)."""
-    from .recorder import rows_to_lists
-    from .view_api import ViewApi
+    from spacearm.monitor.view_api import ViewApi
+    from spacearm.telemetry.mcap import rows_to_lists
 
     robots: list[RobotScene] = []
     index: dict[str, int] = {}
@@ -222,7 +222,7 @@ def serve_view(paths: Sequence[str | os.PathLike[str]], port: int = 0) -> None:
     until SIGINT/SIGTERM; prints ``view: URL``."""
     import asyncio
 
-    from .server import MonitorServer
+    from spacearm.monitor.server import MonitorServer
 
     runs = [load_run(p) for p in paths]
     api = view_api(runs)

@@ -31,8 +31,8 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
-from .recorder import McapRecorder, dumps, dumps_clean, rows_to_lists
-from .source import MonitorSource
+from spacearm.monitor.source import MonitorSource
+from spacearm.telemetry.mcap import McapRecorder, dumps, dumps_clean, rows_to_lists
 
 __all__ = ["Limits", "MonitorServer", "run_monitor", "validate_changes"]
 
@@ -285,7 +285,9 @@ class MonitorServer:
         app.router.add_post("/api/params", self._post_params)
         app.router.add_get("/api/status", self._get_status)
         app.router.add_get("/ws", self._ws)
-        from .view_api import ViewApi  # the 3D view's routes (an empty scene without a robot)
+        from spacearm.monitor.view_api import (
+            ViewApi,  # the 3D view's routes (an empty scene without a robot)
+        )
         (self.view if self.view is not None else ViewApi([])).add_routes(app.router)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
                                      shutdown_timeout=1.0)

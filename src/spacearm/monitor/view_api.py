@@ -1,7 +1,7 @@
 """The 3D view's part of the monitor's API: ``GET /api/scene`` and ``GET /api/mesh/R/I``.
 
 Both sit behind the server's security middleware (Host, Origin, token). ``/api/scene`` is the
-mode (``live`` or ``replay``), the robots (:class:`~spacearm.monitor.scene.RobotScene` data)
+mode (``live`` or ``replay``), the robots (:class:`~spacearm.model.scene.RobotScene` data)
 and the runs (label, colour, robot index; in a replay also the columns and rows). Mesh files
 are served only from the fixed list the scenes were built with (no path from the client).
 """
@@ -13,8 +13,8 @@ from typing import Any
 
 from aiohttp import web
 
-from .recorder import dumps
-from .scene import MESH_TYPES, RobotScene
+from spacearm.model.scene import MESH_TYPES, RobotScene
+from spacearm.telemetry.mcap import dumps
 
 __all__ = ["RUN_COLORS", "ViewApi"]
 
