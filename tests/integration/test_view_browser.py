@@ -427,3 +427,25 @@ def test_replay_keyboard(browser, replay):
     expect(pg.locator("#replay-play")).to_have_attribute("data-playing", "0")
     assert pg.problems == []
     pg.context.close()
+
+
+def test_follow_base_keeps_the_camera_on_the_base(browser, live):
+    pg = new_page(browser, live.url)
+    pg.wait_for_function(LIVE_DATA)
+    rel = ("() => { const v = window.spacearmView.view, b = v.robots[0].basePos;"
+           " return [v.camera.position.x - b.x, v.camera.position.y - b.y,"
+           " v.camera.position.z - b.z, b.x, b.y, b.z]; }")
+    pg.check("#view-follow")
+    pg.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    a = pg.evaluate(rel)
+    pg.wait_for_timeout(1500)
+    pg.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    b = pg.evaluate(rel)
+    assert np.linalg.norm(np.subtract(b[3:], a[3:])) > 1e-4        # the base moved
+    np.testing.assert_allclose(b[:3], a[:3], atol=1e-3)             # the camera went with it
+    pg.uncheck("#view-follow")
+    c = pg.evaluate("() => window.spacearmView.view.camera.position.toArray()")
+    pg.wait_for_timeout(1000)
+    d = pg.evaluate("() => window.spacearmView.view.camera.position.toArray()")
+    np.testing.assert_allclose(c, d, atol=1e-12)                     # world-fixed
+    pg.context.close()
