@@ -7,7 +7,7 @@ the run log's ``q1..qn``) plus the list of mesh files it could find. The monitor
 the link poses from it in JavaScript (``monitor/static/view3d.js``) at its own frame rate, from
 the columns every run log has (``base_x..z``, ``base_qw..qz``, ``q1..qn``), so neither the
 real-time tasks nor the monitor process pay for drawing. :func:`link_poses` is the same forward
-kinematics in numpy, for the recording's ``foxglove.FrameTransforms`` (``telemetry/foxglove.py``)
+kinematics in numpy, for the recording's ``foxglove.FrameTransforms`` (``monitor/foxglove.py``)
 and for the parity test against Pinocchio.
 
 Frames: ``world`` is the run's inertial frame; the base link's pose in it is the logged base

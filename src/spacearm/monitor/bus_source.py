@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from spacearm.runners.tasks import log_columns
+from spacearm.telemetry import schema
 from spacearm.telemetry.bus import (
     FAULT,
     FINISHED,
@@ -44,7 +44,7 @@ class BusSource:
         self.bus = bus
         self.stats = stats
         self._scenario = scenario
-        self.columns = log_columns(bus.layout.n)
+        self.columns = schema.columns(bus.layout.n)
         self._head = 0
         self.lost_rows = 0
         self._servo_dt = servo_dt
@@ -136,10 +136,12 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict,
                         on_ready=ready, stop_event=stop, robot_meta=robot_meta,
                         handle_signals=False, view=ViewApi([scene]) if scene else None)
         else:  # record only
+            from spacearm.monitor.foxglove import foxglove_channels
             from spacearm.telemetry.mcap import McapRecorder
 
             rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,
-                               params=source.params(), scene=scene)
+                               params=source.params(),
+                               extra_channels=foxglove_channels(scene) if scene else None)
             try:
                 while not stop.is_set():
                     rows = source.read_new()

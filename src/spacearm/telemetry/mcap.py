@@ -8,9 +8,11 @@ Channels (all ``json`` message encoding with a ``jsonschema`` schema; log time =
   "values"}``; ``t`` is the simulation time from the source's status.
 * ``/spacearm/status`` — the source's status now and then and at the end.
 
-Given the robot's scene (``scene=``), also the Foxglove channels of :mod:`.foxglove`
-(``/robot_description``, ``/tf``, ``/spacearm/targets``, ``/spacearm/sample``) and the
-attachment ``robot.urdf``.
+More channels can be written beside these through ``extra_channels``: a factory
+``(writer, columns, start_ns) -> sink`` that registers its channels on the ``mcap`` writer and
+whose ``sink.add_rows(rows)`` is called with every block of rows (the monitor passes
+``spacearm.monitor.foxglove.foxglove_channels(scene)``: ``/robot_description``, ``/tf``,
+``/spacearm/targets``, ``/spacearm/sample`` and the attachment ``robot.urdf``).
 
 Metadata records: ``scenario`` (``{"json": ...}``), ``spacearm`` (columns, start time, version),
 ``robot`` if given, ``params_initial``. Chunks are zstd-compressed, at most ``chunk_size`` bytes
@@ -26,7 +28,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -139,7 +141,8 @@ class McapRecorder:
 
     def __init__(self, path: str | os.PathLike[str], columns: Sequence[str], scenario: dict,
                  robot_meta: dict | None = None, *, params: dict | None = None,
-                 scene: Any = None, chunk_size: int = 256 * 1024, flush_interval: float = 1.0,
+                 extra_channels: Callable[[Any, list[str], int], Any] | None = None,
+                 chunk_size: int = 256 * 1024, flush_interval: float = 1.0,
                  batch_seconds: float = 0.1) -> None:
         from mcap.writer import CompressionType, Writer
 
@@ -171,10 +174,9 @@ class McapRecorder:
         self._ch_par = channel(PARAMS_TOPIC, _PARAMS_SCHEMA)
         self._ch_sta = channel(STATUS_TOPIC, _STATUS_SCHEMA)
         self._seq = {self._ch_tel: 0, self._ch_par: 0, self._ch_sta: 0}
-        self._fox = None   # the Foxglove channels (foxglove.py), given the robot's scene
-        if scene is not None:
-            from spacearm.telemetry.foxglove import FoxgloveChannels
-            self._fox = FoxgloveChannels(self._w, scene, self.columns, time.time_ns())
+        # more channels (the monitor's Foxglove ones), fed with every block of rows
+        self._extra = (extra_channels(self._w, list(self.columns), time.time_ns())
+                       if extra_channels is not None else None)
         self._pending: list[np.ndarray] = []
         self._pending_since = time.monotonic()
         self._last_flush = time.monotonic()
@@ -206,8 +208,8 @@ class McapRecorder:
         if rows.ndim != 2 or rows.shape[1] != len(self.columns):
             raise ValueError(f"rows must be k x {len(self.columns)}, got shape {rows.shape}")
         if len(rows):
-            if self._fox is not None:
-                self._fox.add_rows(rows)
+            if self._extra is not None:
+                self._extra.add_rows(rows)
             if not self._pending:
                 self._pending_since = time.monotonic()
             self._pending.append(rows)

@@ -1,4 +1,5 @@
-"""Messages Foxglove's 3D panel understands with no set-up, written beside the spacearm channels.
+"""Messages Foxglove's 3D panel understands with no set-up, written beside the spacearm channels
+of a recording (through :class:`~spacearm.telemetry.mcap.McapRecorder`'s ``extra_channels``).
 
 * ``/robot_description`` — ``foxglove.RobotDescription`` once at the start: ``{"url": "",
   "format": "urdf", "data": base64 of the URDF}``; the URDF is also an MCAP attachment
@@ -37,7 +38,7 @@ from spacearm.model.scene import (
     system_com,
 )
 
-__all__ = ["FoxgloveChannels", "REQUIRED", "SCHEMAS", "TF_HZ"]
+__all__ = ["FoxgloveChannels", "REQUIRED", "SCHEMAS", "TF_HZ", "foxglove_channels"]
 
 TF_HZ = 30.0
 TF_TOPIC = "/tf"
@@ -180,6 +181,14 @@ def _entity(ts: dict, eid: str, **prims: list) -> dict:
 def _sphere(p: Sequence[float], d: float, color: dict) -> dict:
     return {"pose": {"position": _v(p), "orientation": _IDENT["orientation"]},
             "size": _v((d, d, d)), "color": color}
+
+
+def foxglove_channels(scene: RobotScene):
+    """The ``extra_channels`` factory of :class:`~spacearm.telemetry.mcap.McapRecorder` that
+    writes these channels for ``scene``'s robot."""
+    def make(writer: Any, columns: Sequence[str], start_ns: int) -> FoxgloveChannels:
+        return FoxgloveChannels(writer, scene, columns, start_ns)
+    return make
 
 
 class FoxgloveChannels:
