@@ -22,8 +22,11 @@ EX1 = ROOT / "scenarios" / "paper-example1.toml"
 SPACEARM = [sys.executable, "-m", "spacearm"]
 
 
-def shm_entries() -> set[str]:
-    return {p.name for p in Path("/dev/shm").iterdir() if "spacearm" in p.name}
+def shm_entries(supervisor: int | None = None) -> set[str]:
+    """spacearm's segments in /dev/shm (of one supervisor's run: the machine is shared, other
+    runs come and go meanwhile)."""
+    tag = "spacearm" if supervisor is None else f"spacearm-{supervisor}-"
+    return {p.name for p in Path("/dev/shm").iterdir() if tag in p.name}
 
 
 def short_scenario(tmp_path: Path, duration: float = 2.0) -> Path:
@@ -54,9 +57,11 @@ def test_lockstep_equals_offline_value_for_value(tmp_path):
 def test_clocked_run_stats_schema_and_log(tmp_path):
     scen = short_scenario(tmp_path, 1.0)
     stats, out = tmp_path / "s.json", tmp_path / "rt.csv"
-    before = shm_entries()
+    pidfile = tmp_path / "pids.json"
     r = subprocess.run([*SPACEARM, "rt", str(scen), "--stats", str(stats), "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "SPACEARM_RT_PIDS": str(pidfile)})
+    pids = json.loads(pidfile.read_text())
     assert r.returncode == 0, r.stderr
     s = json.loads(stats.read_text())
     for key in ("rate_hz", "cycles", "misses", "policy", "tasks"):
@@ -92,7 +97,7 @@ def test_clocked_run_stats_schema_and_log(tmp_path):
     subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off)],
                    check=True, capture_output=True, timeout=300)
     assert np.array_equal(read_run_log(off).data, lg.data)
-    assert shm_entries() <= before
+    assert not shm_entries(pids["supervisor"])
 
 
 def _start_and_wait_for_pids(tmp_path: Path, extra=()):
@@ -116,7 +121,6 @@ def _start_and_wait_for_pids(tmp_path: Path, extra=()):
 
 @pytest.mark.parametrize("victim", ["central", "dynamics"])
 def test_killed_task_stops_the_run_and_keeps_the_log(tmp_path, victim):
-    before = shm_entries()
     proc, pids, out = _start_and_wait_for_pids(tmp_path)
     t_kill = time.time()
     os.kill(pids[victim], signal.SIGKILL)
@@ -129,7 +133,7 @@ def test_killed_task_stops_the_run_and_keeps_the_log(tmp_path, victim):
     lg = read_run_log(out)
     assert lg.meta["status"] == "failed" and victim in lg.meta["reason"]
     assert len(lg.t) > 10
-    assert shm_entries() <= before
+    assert not shm_entries(pids["supervisor"])
 
 
 def _zombie(pid: int) -> bool:
@@ -141,7 +145,6 @@ def _zombie(pid: int) -> bool:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_shuts_down_cleanly(tmp_path, sig):
-    before = shm_entries()
     proc, pids, out = _start_and_wait_for_pids(tmp_path)
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
@@ -149,7 +152,7 @@ def test_signal_shuts_down_cleanly(tmp_path, sig):
     lg = read_run_log(out)
     assert lg.meta["status"] == "interrupted"
     assert len(lg.t) > 10
-    assert shm_entries() <= before
+    assert not shm_entries(pids["supervisor"])
     for pid in pids.values():
         assert not Path(f"/proc/{pid}").exists() or _zombie(pid)
 

@@ -99,11 +99,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     """plan / simulate [--dynamic]: run, write the log, print the one-line result."""
+    from .budget import check_log_size
     from .scenario import load_scenario
 
+    _check_parquet(args)
     overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
     scen = load_scenario(args.scenario, overrides=overrides)
     _check_out(args.out)
+    check_log_size(scen, args.out, "dynamic" if dynamic else "kinematic",
+                   parquet=args.parquet, log_every_step=getattr(args, "log_every_step", False))
     if dynamic:
         from .sim.dynamic import simulate_dynamic
 
@@ -133,12 +137,16 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
 
 
 def _cmd_rt(args: argparse.Namespace) -> int:
+    from .outputs import check_output
     from .rt.executive import main_entry
 
+    _check_parquet(args)
     if args.out is not None:
         _check_out(args.out)
     if args.record is not None and not args.record.endswith(".mcap"):
         raise InputError(f"{args.record}: --record must name a .mcap file")
+    check_output(args.record, "--record")
+    check_output(args.stats, "--stats")
     if args.port and not (0 < args.port < 65536):
         raise InputError(f"--port {args.port}: expected 1..65535")
     rc = main_entry(args)
@@ -147,12 +155,23 @@ def _cmd_rt(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .outputs import check_output
     from .runlog import OptionalDependencyError
 
     try:
         from .monitor.recorder import export_mcap
     except ImportError as exc:
         raise InputError(f"export needs the monitor's packages ({exc.name} is missing)") from None
+    if args.to == "parquet":
+        _check_parquet(args, "export --to parquet")
+    src = Path(args.recording)
+    if not src.is_file():
+        raise InputError(f"{src}: no such file")
+    dst = Path(args.out) if args.out is not None else src.with_suffix("." + args.to)
+    check_output(dst, "--out")
+    check_output(dst.with_name(dst.stem + "_params" + dst.suffix), "--out")
     try:
         paths = export_mcap(args.recording, to=args.to, out=args.out)
     except OptionalDependencyError as exc:
@@ -176,14 +195,30 @@ def _maybe_parquet(args: argparse.Namespace) -> None:
         print(f"parquet: {dest}")
 
 
-def _check_out(out: str) -> None:
-    from pathlib import Path
+def _check_parquet(args: argparse.Namespace, what: str = "--parquet") -> None:
+    """Before any work: an option that needs pyarrow fails at once without it."""
+    if what == "--parquet" and not getattr(args, "parquet", False):
+        return
+    if what == "--parquet" and not getattr(args, "out", None):
+        raise InputError("--parquet needs --out (the Parquet file is written beside the CSV)")
+    try:
+        import pyarrow  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        raise InputError(f"{what} needs the optional package 'pyarrow' "
+                         "(pip install pyarrow)") from None
 
-    p = Path(out)
-    if p.suffix != ".csv":
-        raise InputError(f"{out}: --out must name a .csv file")
-    if p.parent.exists() and not p.parent.is_dir():
-        raise InputError(f"{out}: {p.parent} is not a directory")
+
+def _check_out(out: str) -> None:
+    """The run log and everything written beside it, before the run (docs/cli.md, Outputs)."""
+    from .outputs import check_output
+
+    p = check_output(out, "--out", suffix=".csv")
+    assert p is not None
+    for sib in (".json", ".urdf", ".parquet"):
+        q = p.with_suffix(sib)
+        if q.is_dir():
+            raise InputError(f"{out}: {q} is a directory (the log writes it beside the CSV)")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -248,6 +283,12 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--record", help="record telemetry and parameter changes to FILE.mcap")
     rt.add_argument("--parquet", action="store_true",
                     help="also write the log as FILE.parquet (needs pyarrow)")
+    rt.add_argument("--stall-misses", type=int, metavar="K",
+                    help="the watchdog: K deadlines missed in a row is a stall "
+                         "(default: simulation.stall_misses, 10)")
+    rt.add_argument("--on-stall", choices=("stop", "continue"),
+                    help="stop: a stall fails the run; continue: count and report it "
+                         "(default: simulation.on_stall, stop)")
     rt.set_defaults(func=_cmd_rt)
 
     exp = sub.add_parser("export", help="turn an MCAP recording into tables")
@@ -274,9 +315,32 @@ def _extend_parser(sub: argparse._SubParsersAction) -> None:
         ext(sub)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C: runs keep their log (interrupted)."""
+
+
+def _on_sigterm(signum, frame) -> None:  # noqa: ARG001
+    raise Terminated("terminated by SIGTERM")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"spacearm: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import signal
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    old_show = warnings.showwarning
+    warnings.showwarning = _show_warning
+    old_term = None
+    if args.command in ("plan", "simulate", "reproduce"):  # rt handles SIGTERM itself
+        try:
+            old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        except ValueError:  # not the main thread
+            old_term = None
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
@@ -285,9 +349,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunFailure as exc:
         print(f"spacearm: run failed: {exc}", file=sys.stderr)
         return 1
+    except Terminated:
+        print("spacearm: terminated (SIGTERM); the log so far is kept", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("spacearm: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = old_show
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

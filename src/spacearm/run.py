@@ -192,8 +192,8 @@ def plan_scenario(
             ctrl, state, scenario.planner.dt_s, scenario.task.total_s, on_row,
             mode=scenario.simulation.kinematic,
         )
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the user"
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.Terminated)
+        status, reason = "interrupted", str(exc) or "interrupted by the user"
         raise
     finally:
         summary = stats.summary()

@@ -6,13 +6,17 @@ beside it describes the run (robot, algorithm, scenario, column units, status) a
 is a copy of the robot's URDF. Floats are written with ``%.17g``, so a log read back equals
 the in-memory values bit for bit (NaN and +-inf included).
 
-The CSV is written to ``run.csv.part`` and renamed into place on :meth:`RunLogWriter.close`,
-which always finalises: a failed or interrupted run keeps its rows so far and says so in the
-sidecar's ``status`` and ``reason``.
+The three files are written as ``run.csv.part``, ``run.json.part``, ``run.urdf.part`` and
+renamed into place on :meth:`RunLogWriter.close` only when all three are complete: a failed or
+interrupted run keeps its rows so far and says so in the sidecar's ``status`` and ``reason``;
+a write error (disk full) keeps the ``.part`` files, publishes nothing and raises
+:class:`~spacearm.outputs.OutputError` naming them; a run that ended before its first row
+publishes nothing either (an existing log of that name is never replaced by an empty one).
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -28,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
+from .outputs import OutputError, output_failure, part_path, publish
 
 __all__ = [
     "FORMAT",
@@ -174,12 +179,6 @@ def _jsonable(obj: Any) -> Any:
     return str(obj)
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
 class RunLogWriter:
     """Writes a run log: ``csv_path`` plus ``<stem>.json`` and ``<stem>.urdf`` beside it.
 
@@ -257,6 +256,10 @@ class RunLogWriter:
         self.started_at = _now()
         self.status: str | None = None
         self.rows = 0
+        #: the first write error (the log is then never published)
+        self.error: OSError | None = None
+        #: True when close() published nothing because the run ended before its first row
+        self.discarded = False
 
         ncol = len(self.columns)
         self._buf = np.empty((int(flush_every), ncol), dtype=np.float64)
@@ -267,7 +270,8 @@ class RunLogWriter:
             self._fh.write(",".join(self.columns) + "\n")
             self._fh.flush()
         except OSError as e:
-            raise InputError(f"{self.csv_path}: cannot write run log: {e.strerror or e}") from e
+            self.error = e
+            raise output_failure(self.csv_path, "the run log", e, [self.tmp_path]) from None
 
     @staticmethod
     def _check_columns(columns: list[str]) -> None:
@@ -320,47 +324,84 @@ class RunLogWriter:
         """Format the buffered rows and hand them to the OS (the ``.part`` file)."""
         if self._nbuf == 0 or self._fh.closed:
             return
+        if self.error is not None:
+            raise self._failure()
         fmt = self._fmt
         text = "\n".join(map(fmt.__mod__, map(tuple, self._buf[:self._nbuf].tolist())))
-        self._fh.write(text + "\n")
-        self._fh.flush()
+        try:
+            self._fh.write(text + "\n")
+            self._fh.flush()
+        except OSError as e:
+            self.error = e
+            raise self._failure() from None
         self.rows += self._nbuf
         self._nbuf = 0
 
+    def _failure(self) -> OutputError:
+        assert self.error is not None
+        kept = [self.tmp_path, part_path(self.json_path), part_path(self.urdf_path)]
+        return output_failure(self.csv_path, "the run log", self.error, kept)
+
     def close(self, status: str = "completed", reason: str = "",
               summary: Mapping[str, Any] | None = None) -> None:
-        """Finalise the log: flush, rename the CSV into place, write the URDF copy and the
-        sidecar. A second call does nothing."""
+        """Finalise the log: flush, write the URDF copy and the sidecar, then rename the three
+        ``.part`` files into place. A second call does nothing (or raises the same error).
+
+        Raises :class:`~spacearm.outputs.OutputError` after a write error (the ``.part`` files
+        stay). With no row written and a status other than ``completed`` nothing is published
+        and the ``.part`` files are removed (``discarded``)."""
         if status not in STATUSES:
             raise ValueError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
         if self.closed:
+            if self.error is not None:
+                raise self._failure()
             return
         self.status = status
-        errors: list[BaseException] = []
         try:
             self.flush()
-        except Exception as e:  # keep finalising: the rows written so far are still there
-            errors.append(e)
-        finally:
-            self._fh.close()
-        for step in (lambda: os.replace(self.tmp_path, self.csv_path),
-                     lambda: _write_text_atomic(self.urdf_path, self._urdf_text),
-                     lambda: self._write_sidecar(status, reason, summary)):
-            try:
-                step()
-            except Exception as e:
-                errors.append(e)
-        if errors:
-            raise errors[0]
+        except OutputError:
+            pass
+        try:
+            if not self._fh.closed:
+                self._fh.close()
+        except OSError as e:
+            self.error = self.error or e
+        if self.rows == 0 and status != "completed" and self.error is None:
+            self.discarded = True
+            with contextlib.suppress(OSError):
+                self.tmp_path.unlink()
+            return
+        urdf_tmp, json_tmp = part_path(self.urdf_path), part_path(self.json_path)
+        if self.error is not None:  # say what happened in the kept sidecar, if it fits
+            reason = f"{reason}; " if reason else ""
+            reason += f"the run log could not be written: {self.error.strerror or self.error}"
+            with contextlib.suppress(OSError):
+                self._write_sidecar(json_tmp, "failed", reason, summary)
+            raise self._failure()
+        try:
+            urdf_tmp.write_text(self._urdf_text, encoding="utf-8")
+            self._write_sidecar(json_tmp, status, reason, summary)
+            for tmp in (urdf_tmp, self.tmp_path, json_tmp):
+                fd = os.open(tmp, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            os.replace(urdf_tmp, self.urdf_path)
+            publish(self.tmp_path, self.csv_path)
+            os.replace(json_tmp, self.json_path)
+        except OSError as e:
+            self.error = e
+            raise self._failure() from None
 
-    def _write_sidecar(self, status: str, reason: str,
+    def _write_sidecar(self, path: Path, status: str, reason: str,
                        summary: Mapping[str, Any] | None) -> None:
         doc = dict(self._head)
         doc.update(rows=self.rows, status=status, reason=str(reason),
                    started_at=self.started_at, finished_at=_now(),
                    summary=_jsonable(dict(summary or {})))
         doc.update(self._meta)
-        _write_text_atomic(self.json_path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
     def __enter__(self) -> RunLogWriter:
         return self
@@ -584,7 +625,10 @@ def export_parquet(csv_path: str | os.PathLike[str],
     arrays = [pa.array(np.ascontiguousarray(log.data[:, i]), type=pa.float64())
               for i in range(len(log.columns))]
     out = Path(parquet_path)
-    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), out)
+    from .outputs import atomic_path
+
+    with atomic_path(out, "the Parquet log") as tmp:
+        pq.write_table(pa.Table.from_arrays(arrays, schema=schema), tmp)
     return out
 
 

@@ -23,6 +23,7 @@ from .errors import InputError
 from .inverse import METHODS
 from .model import BUILTIN_ROBOTS, SpaceRobot
 from .planners.base import PlannerParams
+from .ranges import RANGES
 
 __all__ = [
     "ALGORITHMS",
@@ -161,6 +162,10 @@ class SimulationSpec:
     kd: tuple[float, ...] = ()
     base_force_N: Vec3 = (0.0, 0.0, 0.0)
     base_torque_Nm: Vec3 = (0.0, 0.0, 0.0)
+    #: ``spacearm rt``'s watchdog: ``stall_misses`` deadlines missed in a row is a stall;
+    #: ``on_stall``: "stop" (the run fails) or "continue" (counted and reported)
+    stall_misses: int = 10
+    on_stall: str = "stop"
 
 
 @dataclass(frozen=True)
@@ -314,7 +319,7 @@ _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", 
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
                  "k_ee", "k_att", "dt_s")
 _SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
-             "base_force_N", "base_torque_Nm")
+             "base_force_N", "base_torque_Nm", "stall_misses", "on_stall")
 _SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
 
 
@@ -461,6 +466,8 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
         kd=t.per_joint("kd", n, "1/s", default=40.0),
         base_force_N=_vec3(t.vector("base_force_N", 3, "N") or (0.0, 0.0, 0.0)),
         base_torque_Nm=_vec3(t.vector("base_torque_Nm", 3, "N m") or (0.0, 0.0, 0.0)),
+        stall_misses=t.whole("stall_misses", 10, "deadlines"),
+        on_stall=t.choice("on_stall", ("stop", "continue"), "stall action", default="stop"),
     )
 
 
@@ -572,6 +579,15 @@ class _Table:
             self.fail(key, f"expected a finite number{u}{where}, got {v!r}")
         return x
 
+    def _in_range(self, key: str, x: float, v: Any, where: str = "") -> float:
+        """``x`` if within the key's physical range (:data:`spacearm.ranges.RANGES`)."""
+        r = RANGES.get(f"{self.name}.{key}")
+        if r is not None and not (r[0] <= x <= r[1]):
+            ru = f" {r[2]}" if r[2] else ""
+            self.fail(key, f"{v!r}{where} is outside the physical range [{r[0]:g}, {r[1]:g}]"
+                           f"{ru} (docs/scenario.md, Physical ranges)")
+        return x
+
     def number(self, key: str, default: float, unit: str = "", *, minimum: float | None = None,
                strict: bool = False) -> float:
         if key not in self.data:
@@ -581,7 +597,14 @@ class _Table:
             rel = ">" if strict else ">="
             u = f" ({unit})" if unit else ""
             self.fail(key, f"expected a number {rel} {minimum:g}{u}, got {self.data[key]!r}")
-        return x
+        return self._in_range(key, x, self.data[key])
+
+    def whole(self, key: str, default: int, unit: str = "") -> int:
+        """A whole number (within its range in :mod:`spacearm.ranges`)."""
+        x = self.number(key, default, unit)
+        if x != int(x):
+            self.fail(key, f"expected a whole number, got {self.data[key]!r}")
+        return int(x)
 
     def numbers(self, key: str, unit: str) -> tuple[float, ...] | None:
         if key not in self.data:
@@ -589,7 +612,8 @@ class _Table:
         v = self.data[key]
         if not isinstance(v, list):
             self.fail(key, f"expected an array of numbers ({unit}), got {_kind(v)}")
-        return tuple(self._float(key, x, unit, f" at index {i}") for i, x in enumerate(v))
+        return tuple(self._in_range(key, self._float(key, x, unit, f" at index {i}"), x,
+                                    f" at index {i}") for i, x in enumerate(v))
 
     def vector(self, key: str, size: int, unit: str, *,
                required: bool = False) -> tuple[float, ...] | None:
@@ -622,4 +646,6 @@ class _Table:
         for x in vals:
             if x < 0 or (positive and x == 0):
                 self.fail(key, f"expected {what}, got {v!r}")
+        for x in vals:
+            self._in_range(key, x, x)
         return vals

@@ -10,6 +10,7 @@ next cycle boundary.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -33,14 +34,19 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import log_columns
+from ..sim.tasks import fault_reason, log_columns
 
 
 class BusSource:
-    """Monitor source over an attached bus and statistics array."""
+    """Monitor source over an attached bus and statistics array.
+
+    ``completer`` (a :class:`~spacearm.sim.tasks.RowCompleter`) fills the log-only columns the
+    joint task leaves to the logger; ``servo`` = ``{"kp", "kd", "inertia", "dt", "lag_s"}``
+    lets :meth:`check_params` refuse servo gains beyond the discrete stability limit."""
 
     def __init__(self, bus: Bus, stats: np.ndarray, scenario: dict[str, Any],
-                 servo_dt: float) -> None:
+                 servo_dt: float, *, completer=None, servo: dict | None = None,
+                 stall_misses: int | None = None) -> None:
         self.bus = bus
         self.stats = stats
         self._scenario = scenario
@@ -50,12 +56,41 @@ class BusSource:
         self._servo_dt = servo_dt
         self._lock = threading.Lock()
         self.finished_reason = ""
+        self._completer = completer
+        self._servo = servo
+        self._stall_misses = stall_misses
 
     def read_new(self) -> np.ndarray:
         with self._lock:
             rows, self._head, lost = self.bus.rows_since(self._head)
         self.lost_rows += lost
+        if self._completer is not None and len(rows):
+            self._completer.fill(rows)
         return rows
+
+    def check_params(self, changes: dict[str, float]) -> str | None:
+        """Why ``changes`` (already in range one by one) must not be applied, or None: servo
+        gains whose discrete closed loop diverges on some joint (``sim/servo_stability.py``)."""
+        sv = self._servo
+        if sv is None or not ({"servo_kp_scale", "servo_kd_scale"} & set(changes)):
+            return None
+        from ..sim.servo_stability import unstable_joints
+
+        vals = self.bus.get_params()
+        vals.update(changes)
+        ks, ds = vals["servo_kp_scale"], vals["servo_kd_scale"]
+        kp = [ks * v for v in sv["kp"]]
+        kd = [ds * v for v in sv["kd"]]
+        bad = unstable_joints(kp, kd, sv["inertia"], sv["dt"], sv["lag_s"])
+        if not bad:
+            return None
+        names = sv.get("joints") or [f"joint {i + 1}" for i in range(len(kp))]
+        worst = max(bad, key=lambda b: b[1])
+        which = ", ".join(names[i] for i, _ in bad)
+        return (f"servo_kp_scale {ks:g} with servo_kd_scale {ds:g} is beyond the servo's "
+                f"discrete stability limit on {len(bad)} joint(s) ({which};"
+                f" worst {names[worst[0]]}: spectral radius {worst[1]:.4f} > 1 at "
+                f"{1 / sv['dt']:g} Hz, inertia {sv['inertia'][worst[0]]:.3g} kg m^2)")
 
     def params(self) -> dict[str, dict]:
         vals = self.bus.get_params()
@@ -88,10 +123,13 @@ class BusSource:
                             "max_us": float(st[2]), "misses": int(st[3])}
             if name != "clock" and st[4] > 0:  # last 500 ticks
                 timing[name].update(p50_us=float(st[4]), p99_us=float(st[5]))
+        reason = fault_reason(self.bus, self._stall_misses) or self.finished_reason
+        if state == "failed" and not reason:
+            reason = "stopped by the supervisor"
         return {
             "state": state,
             "t": float(self.bus.dyn_t[0]),
-            "reason": self.finished_reason,
+            "reason": reason,
             "timing": timing,
             "cycles": int(ctl[PERIODS]),
             "misses": int(ctl[MISSES]),
@@ -102,10 +140,18 @@ class BusSource:
         return self._scenario
 
 
-def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> None:
-    """Entry point of the monitor process (SCHED_OTHER, not pinned to the real-time CPU)."""
+def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, events) -> None:
+    """Entry point of the monitor process (SCHED_OTHER, not pinned to the real-time CPU).
+
+    Tells the supervisor on ``events``: ``("ready", url)`` once serving/recording, or
+    ``("input", message)`` if it cannot start (port taken, recording not writable), then
+    ``("error", message)`` if the recording fails during the run."""
     from multiprocessing import shared_memory
 
+    from ..outputs import OutputError
+    from ..rt import lifeline
+
+    lifeline.die_with_parent(cfg["parent_pid"])
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor stops us with SIGTERM
     try:
         cpus = os.sched_getaffinity(0)
@@ -113,13 +159,25 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
             os.sched_setaffinity(0, cpus - {cfg["cpu"]})
     except OSError:
         pass
+    from ..scenario import load_scenario
+    from ..sim.servo_stability import effective_inertia
+    from ..sim.tasks import RowCompleter
+
+    scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
+    robot = scen.build_robot()
+    servo = {"kp": list(scen.servo.kp), "kd": list(scen.servo.kd),
+             "inertia": [float(v) for v in effective_inertia(robot)],
+             "dt": 1.0 / scen.servo.rate_hz, "lag_s": scen.servo.lag_s,
+             "joints": list(robot.joint_names)}
     layout = BusLayout(**cfg["layout"])
     bus_shm = shared_memory.SharedMemory(cfg["bus_name"])
     stats_shm = shared_memory.SharedMemory(cfg["stats_name"])
     bus = Bus(layout, bus_shm.buf, create=False)
     stats = np.ndarray((len(PROC_NAMES), STATS_FIELDS), dtype=np.float64,
                        buffer=stats_shm.buf)
-    source = BusSource(bus, stats, scenario, cfg["servo_dt"])
+    source = BusSource(bus, stats, scenario, cfg["servo_dt"],
+                       completer=RowCompleter(robot, scen), servo=servo,
+                       stall_misses=cfg.get("stall_misses"))
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
     try:
@@ -128,15 +186,29 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
 
             def ready(url: str) -> None:
                 sys.stdout.flush()
+                events.put(("ready", url))
 
-            run_monitor(source, port=int(opts.get("port") or 0), record=opts.get("record"),
-                        on_ready=ready, stop_event=stop, robot_meta=robot_meta,
-                        handle_signals=False)
+            try:
+                run_monitor(source, port=int(opts.get("port") or 0), record=opts.get("record"),
+                            on_ready=ready, stop_event=stop, robot_meta=robot_meta,
+                            handle_signals=False,
+                            on_record_error=lambda msg: events.put(("error", msg)))
+            except OutputError as exc:
+                events.put(("input", str(exc)))
+            except OSError as exc:
+                port = opts.get("port") or 0
+                events.put(("input", f"--port {port}: cannot serve the monitor on "
+                                     f"127.0.0.1:{port} ({exc.strerror or exc})"))
         else:  # record only
             from .recorder import McapRecorder
 
-            rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,
-                               params=source.params())
+            try:
+                rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,
+                                   params=source.params())
+            except OutputError as exc:
+                events.put(("input", str(exc)))
+                return
+            events.put(("ready", None))
             try:
                 while not stop.is_set():
                     rows = source.read_new()
@@ -146,18 +218,67 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict) -> No
                         rec.add_status(source.status())
                         break
                     time.sleep(0.05)
-            finally:
                 rec.close()
+            except OutputError as exc:
+                events.put(("error", str(exc)))
+            finally:
+                if not rec.closed:
+                    with contextlib.suppress(OutputError):
+                        rec.close()
     finally:
         del source, bus, stats
         detach(bus_shm, stats_shm)
 
 
 class MonitorProcess:
-    def __init__(self, proc) -> None:
+    def __init__(self, proc, events) -> None:
         self.proc = proc
+        self.events = events
+        self.error: str | None = None
+        self._stopping = False
+
+    def _take(self, timeout: float | None) -> tuple | None:
+        import queue
+
+        try:
+            return self.events.get(timeout=timeout) if timeout else self.events.get_nowait()
+        except (queue.Empty, OSError, ValueError):
+            return None
+
+    def wait_ready(self, timeout: float, interrupted) -> str | None:
+        """None once the monitor serves/records; else why it could not start."""
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            ev = self._take(0.1)
+            if ev is not None:
+                if ev[0] == "ready":
+                    return None
+                if ev[0] in ("input", "error"):
+                    return ev[1]
+            if not self.proc.is_alive():
+                ev = self._take(0.5)
+                if ev is not None and ev[0] != "ready":
+                    return ev[1]
+                return f"the monitor process died during start-up (exit code {self.proc.exitcode})"
+            if interrupted():
+                return "interrupted while the monitor started"
+        return f"the monitor did not start within {timeout:g} s"
+
+    def poll_error(self) -> str | None:
+        """The recording's failure, or the monitor's death, once either happened."""
+        if self.error is None:
+            ev = self._take(None)
+            while ev is not None:
+                if ev[0] in ("error", "input") and self.error is None:
+                    self.error = ev[1]
+                ev = self._take(None)
+        if self.error is None and not self._stopping and not self.proc.is_alive() \
+                and self.proc.exitcode not in (0, None):
+            self.error = f"the monitor process died (exit code {self.proc.exitcode})"
+        return self.error
 
     def stop(self, timeout: float = 10.0) -> None:
+        self._stopping = True
         if self.proc.is_alive():
             self.proc.terminate()  # SIGTERM: the monitor closes its recording and exits
             self.proc.join(timeout)
@@ -175,7 +296,8 @@ def start_monitor_process(ctx, child_cfg: dict, scen, opts: dict) -> MonitorProc
                   "base_link": robot.base_link, "ee_link": robot.ee_link, "n": robot.n}
     cfg = dict(child_cfg)
     cfg["servo_dt"] = 1.0 / scen.servo.rate_hz
-    p = ctx.Process(target=_monitor_main, args=(cfg, scen.to_dict(), opts, robot_meta),
+    events = ctx.Queue()
+    p = ctx.Process(target=_monitor_main, args=(cfg, scen.to_dict(), opts, robot_meta, events),
                     name="spacearm-monitor", daemon=True)
     p.start()
-    return MonitorProcess(p)
+    return MonitorProcess(p, events)

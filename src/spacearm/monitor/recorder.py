@@ -22,14 +22,15 @@ import json
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from .. import __version__ as _version
 from ..errors import InputError
+from ..outputs import OutputError
 
 __all__ = [
     "PARAMS_TOPIC",
@@ -131,6 +132,10 @@ class McapRecorder:
     :meth:`add_rows` buffers telemetry rows and writes one message per ``batch_seconds`` of
     wall time; :meth:`add_params` and :meth:`add_status` write at once. :meth:`close` flushes
     the last batch and writes the summary and footer (idempotent; also a context manager).
+
+    The file is written as ``FILE.mcap.part`` and renamed to ``FILE.mcap`` by a successful
+    :meth:`close`. A write error (disk full) closes the recorder, keeps the ``.part`` file and
+    raises :class:`~spacearm.outputs.OutputError` (also kept in :attr:`error`).
     """
 
     def __init__(self, path: str | os.PathLike[str], columns: Sequence[str], scenario: dict,
@@ -139,11 +144,25 @@ class McapRecorder:
                  batch_seconds: float = 0.1) -> None:
         from mcap.writer import CompressionType, Writer
 
+        from ..outputs import part_path
+
         self.path = Path(path)
+        self.part = part_path(self.path)
         self.columns = list(columns)
         self.batch_seconds = float(batch_seconds)
         self.flush_interval = float(flush_interval)
-        self._f = open(self.path, "wb")  # closed in close()
+        self.error: OutputError | None = None
+        self.closed = False
+        try:
+            self._f = open(self.part, "wb")  # closed in close()
+        except OSError as exc:
+            self._fail(exc)
+        with self._guard():
+            self._start(columns, scenario, robot_meta, params, chunk_size, Writer,
+                        CompressionType)
+
+    def _start(self, columns, scenario, robot_meta, params, chunk_size, Writer,
+               CompressionType) -> None:
         self._w = Writer(self._f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile=PROFILE, library=f"spacearm-monitor {_version}")
         self._w.add_metadata("scenario", {"json": dumps(scenario)})
@@ -171,8 +190,23 @@ class McapRecorder:
         self._pending_since = time.monotonic()
         self._last_flush = time.monotonic()
         self.rows_written = 0
-        self.closed = False
         self._f.flush()
+
+    def _fail(self, exc: BaseException) -> NoReturn:
+        from ..outputs import output_failure
+
+        self.closed = True
+        with contextlib.suppress(Exception):
+            self._f.close()
+        self.error = output_failure(self.path, "the recording", exc, [self.part])
+        raise self.error from None
+
+    @contextlib.contextmanager
+    def _guard(self) -> Iterator[None]:
+        try:
+            yield
+        except OSError as exc:
+            self._fail(exc)
 
     def _add(self, channel: int, obj: Any, now_ns: int | None = None,
              clean: bool = False) -> None:
@@ -201,9 +235,10 @@ class McapRecorder:
             if not self._pending:
                 self._pending_since = time.monotonic()
             self._pending.append(rows)
-        if self._pending and time.monotonic() - self._pending_since >= self.batch_seconds:
-            self._write_batch()
-        self._maybe_flush()
+        with self._guard():
+            if self._pending and time.monotonic() - self._pending_since >= self.batch_seconds:
+                self._write_batch()
+            self._maybe_flush()
 
     def _write_batch(self) -> None:
         if not self._pending:
@@ -224,28 +259,32 @@ class McapRecorder:
         if self.closed:
             return
         wall = time.time() if wall_time is None else wall_time
-        self._write_batch()  # keep telemetry before the change in order
-        self._add(self._ch_par, {"t": t, "wall_time": wall, "changes": changes,
-                                 "values": values}, now_ns=int(wall * 1e9))
-        self._maybe_flush(force=True)  # a parameter change is worth a chunk of its own
+        with self._guard():
+            self._write_batch()  # keep telemetry before the change in order
+            self._add(self._ch_par, {"t": t, "wall_time": wall, "changes": changes,
+                                     "values": values}, now_ns=int(wall * 1e9))
+            self._maybe_flush(force=True)  # a parameter change is worth a chunk of its own
 
     def add_status(self, status: dict) -> None:
         """Record the source's status."""
         if self.closed:
             return
-        self._add(self._ch_sta, status)
-        self._maybe_flush()
+        with self._guard():
+            self._add(self._ch_sta, status)
+            self._maybe_flush()
 
     def close(self) -> None:
         """Write the last batch, the summary and the footer; close the file."""
         if self.closed:
             return
-        self.closed = True
-        try:
+        from ..outputs import publish
+
+        with self._guard():
             self._write_batch()
             self._w.finish()
-        finally:
+            self.closed = True
             self._f.close()
+            publish(self.part, self.path)
 
     def __enter__(self) -> McapRecorder:
         return self
@@ -362,12 +401,16 @@ def export_mcap(path: str | os.PathLike[str], to: str = "csv",
     dst = Path(out) if out is not None else src.with_suffix(ext)
     pdst = dst.with_name(dst.stem + "_params" + ext)
     pheader, prows = _param_table(changes)
+    from ..outputs import atomic_path
+
     if to == "csv":
-        with open(dst, "w", newline="", encoding="utf-8") as f:
+        with atomic_path(dst, "the export") as tmp, \
+                open(tmp, "w", newline="", encoding="utf-8") as f:
             f.write(",".join(columns) + "\n")
             if len(rows):
                 np.savetxt(f, rows, fmt="%.17g", delimiter=",")
-        with open(pdst, "w", newline="", encoding="utf-8") as f:
+        with atomic_path(pdst, "the export") as tmp, \
+                open(tmp, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(pheader)
             for r in prows:
@@ -384,7 +427,8 @@ def export_mcap(path: str | os.PathLike[str], to: str = "csv",
     table = pa.table({c: rows[:, i] for i, c in enumerate(columns)})
     table = table.replace_schema_metadata(
         {"spacearm.scenario": dumps(metadata.get("scenario", {})), "spacearm.source": str(src)})
-    pq.write_table(table, dst, compression="zstd")
+    with atomic_path(dst, "the export") as tmp:
+        pq.write_table(table, tmp, compression="zstd")
     ptable = pa.table({
         "t": pa.array([r[0] for r in prows], type=pa.float64()),
         "wall_time": pa.array([r[1] for r in prows], type=pa.float64()),
@@ -392,5 +436,6 @@ def export_mcap(path: str | os.PathLike[str], to: str = "csv",
         "value": pa.array([None if r[3] is None else float(r[3]) for r in prows],
                           type=pa.float64()),
     })
-    pq.write_table(ptable, pdst, compression="zstd")
+    with atomic_path(pdst, "the export") as tmp:
+        pq.write_table(ptable, tmp, compression="zstd")
     return [dst, pdst]

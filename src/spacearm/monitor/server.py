@@ -31,6 +31,7 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
+from ..outputs import OutputError
 from .recorder import McapRecorder, dumps, dumps_clean, rows_to_lists
 from .source import MonitorSource
 
@@ -214,6 +215,9 @@ class MonitorServer:
         self.allowed_hosts: frozenset[str] = frozenset()
         self.allowed_origins: frozenset[str] = frozenset()
         self.recorder: McapRecorder | None = None
+        #: the recording's failure (one line), and who to tell (e.g. the rt supervisor)
+        self.record_error: str | None = None
+        self.on_record_error: Callable[[str], None] | None = None
         self.columns = list(source.columns)
         self._t_index = self.columns.index("t") if "t" in self.columns else None
         self._static = _load_static()
@@ -380,6 +384,8 @@ class MonitorServer:
             self._safe(self.source.status, {"state": "unknown"}))
         st["recording"] = str(self.record_path) if self.record_path else None
         st["recording_closed"] = bool(self.recorder is None or self.recorder.closed)
+        if self.record_error:
+            st["recording_error"] = self.record_error
         st["clients"] = len(self._clients)
         return st
 
@@ -387,8 +393,18 @@ class MonitorServer:
         if self.recorder is not None and not self.recorder.closed:
             try:
                 self.recorder.close()
+            except OutputError as e:
+                self._record_failed(e)
             except Exception:
                 log.exception("monitor: closing the recording failed")
+
+    def _record_failed(self, exc: OutputError) -> None:
+        """The recording cannot go on (disk full): say so once, in the status and upwards."""
+        if self.record_error is None:
+            self.record_error = str(exc)
+            log.error("monitor: %s", exc)
+            if self.on_record_error is not None:
+                self.on_record_error(str(exc))
 
     def _broadcast(self, msg: str) -> None:
         for c in list(self._clients):
@@ -487,6 +503,9 @@ class MonitorServer:
             return _error(413, f"body larger than {self.limits.max_body} bytes", json_body=True)
         try:
             changes = _strict_json(body)
+        except RecursionError:  # e.g. 10 000 nested arrays: not a parameter object anyway
+            return _error(400, "body is not a flat JSON object (nested too deeply)",
+                          json_body=True)
         except (ValueError, UnicodeDecodeError) as e:
             return _error(400, f"body is not valid JSON: {e}", json_body=True)
         if not isinstance(changes, dict):
@@ -503,6 +522,10 @@ class MonitorServer:
         if errors:
             return _json({"ok": False, "error": "; ".join(errors.values()), "errors": errors},
                          status=422)
+        check = getattr(self.source, "check_params", None)  # combinations with a known bound
+        why = self._safe(lambda: check(accepted), None) if check is not None else None
+        if why:
+            return _json({"ok": False, "error": why, "errors": {"": why}}, status=422)
         try:
             self.source.apply_params(accepted)
         except Exception as e:
@@ -517,6 +540,8 @@ class MonitorServer:
         if self.recorder is not None:
             try:
                 self.recorder.add_params(t, accepted, values, wall_time=wall)
+            except OutputError as e:
+                self._record_failed(e)
             except Exception:
                 log.exception("monitor: recording a parameter change failed")
         table = self._safe(self.source.params, table)
@@ -578,6 +603,8 @@ class MonitorServer:
         if self.recorder is not None and not self.recorder.closed:
             try:
                 self.recorder.add_rows(rows)
+            except OutputError as e:
+                self._record_failed(e)
             except Exception:
                 log.exception("monitor: recording telemetry failed")
         # downsample for the clients: at most max_rows_per_s rows per second of sim time
@@ -606,8 +633,12 @@ class MonitorServer:
         with contextlib.suppress(Exception):
             self._ingest()
         if self.recorder is not None and not self.recorder.closed:
-            with contextlib.suppress(Exception):
+            try:
                 self.recorder.add_status(self._safe(self.source.status, {}))
+            except OutputError as e:
+                self._record_failed(e)
+            except Exception:
+                pass
 
     async def _poll(self) -> None:
         lim = self.limits
@@ -625,8 +656,12 @@ class MonitorServer:
                 if self.recorder is not None and not self.recorder.closed and (
                         now >= next_record or state != "running"):
                     next_record = now + lim.record_status_s
-                    with contextlib.suppress(Exception):
+                    try:
                         self.recorder.add_status(self._last_status)
+                    except OutputError as e:
+                        self._record_failed(e)
+                    except Exception:
+                        pass
                 if state in ("finished", "failed") and not self._run_over:
                     self._run_over = True
                     self._drain_final()     # the last rows and status, then a complete file
@@ -660,7 +695,8 @@ def run_monitor(source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
                 token: str | None = None, record: Path | None = None,
                 on_ready: Callable[[str], None] | None = None, *, allow_remote: bool = False,
                 stop_event: threading.Event | None = None, robot_meta: dict | None = None,
-                limits: Limits | None = None, handle_signals: bool | None = None) -> None:
+                limits: Limits | None = None, handle_signals: bool | None = None,
+                on_record_error: Callable[[str], None] | None = None) -> None:
     """Serve ``source`` until stopped; blocks. Prints ``monitor: URL`` and calls ``on_ready(URL)``.
 
     Stops on SIGTERM/SIGINT (when called from the main thread) or when ``stop_event`` (a
@@ -669,6 +705,7 @@ def run_monitor(source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
     """
     server = MonitorServer(source, host, port, token, record, allow_remote=allow_remote,
                            robot_meta=robot_meta, limits=limits)
+    server.on_record_error = on_record_error
     if handle_signals is None:
         handle_signals = threading.current_thread() is threading.main_thread()
 

@@ -20,6 +20,7 @@ periods, keeps the log so far and unlinks the shared memory.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -28,7 +29,7 @@ import secrets
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import shared_memory
 from pathlib import Path
 from typing import Any
@@ -52,8 +53,18 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params, make_layout
-from . import sched
+from ..sim.tasks import (
+    FAULT_DIED,
+    FAULT_STALL,
+    TASK_NAMES,
+    RowCompleter,
+    Timing,
+    default_params,
+    fault_reason,
+    make_layout,
+)
+from . import lifeline, machine, sched
+from .histogram import DurationHistogram
 
 
 @dataclass
@@ -65,6 +76,10 @@ class RtConfig:
     warmup: int = 20
     spin_us: float = 400.0  # the clock spins up to this long before each deadline (FIFO only)
     realtime: bool = True  # request SCHED_FIFO / mlockall / affinity
+    #: the watchdog: this many deadlines missed in a row is a stall (None: the scenario's
+    #: simulation.stall_misses); on_stall "stop": the run fails, "continue": counted
+    stall_misses: int | None = None
+    on_stall: str | None = None
     extra: dict = field(default_factory=dict)
 
 
@@ -132,6 +147,7 @@ def _quiet_gc() -> None:
 
 
 def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
+    lifeline.die_with_parent(cfg["parent_pid"])  # SIGKILL with the supervisor, whatever it does
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor coordinates shutdown
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     layout = BusLayout(**cfg["layout"])
@@ -144,18 +160,27 @@ def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
 
 
 def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
-    """Entry point of a task process: build the task, then run ticks as released."""
+    """Entry point of a task process: build the task, then run ticks as released.
+
+    Memory does not grow with the run's length: the timing goes into fixed-size histograms
+    and a 512-tick window (for the monitor's running percentiles), the log rows into the
+    bus's ring, which the supervisor drains."""
     index = PROC_NAMES.index(kind)
     bus, stats, bus_shm, stats_shm = _child_setup(cfg)
     policy = {"policy": "SCHED_OTHER", "warnings": []}
+    exec_h = DurationHistogram()
+    late_h = DurationHistogram()
+    ru0 = machine.rusage()
+    count = 0
     try:
         from ..sim.tasks import CentralTask, DynamicsTask, JointTask
 
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
         robot = scen.build_robot()
-        task = {"dynamics": DynamicsTask, "central": CentralTask, "joint": JointTask}[kind](
-            robot, scen
-        )
+        if kind == "joint":  # ee position and momentum are the logger's work (RowCompleter)
+            task = JointTask(robot, scen, defer_log=True)
+        else:
+            task = {"dynamics": DynamicsTask, "central": CentralTask}[kind](robot, scen)
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"][kind], cfg["cpu"], lock_memory=True)
         _quiet_gc()
@@ -165,15 +190,14 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         warm_ticks = cfg["warmup"] * per_period
         wait = sems[{"dynamics": "dyn", "central": "cen", "joint": "joint"}[kind]]
         post = {"dynamics": sems["cen"], "central": sems["joint"]}.get(kind)
-        exec_ns = np.zeros(max(n_ticks, 1), dtype=np.int64)
-        late_ns = np.zeros(max(cfg["periods"], 1), dtype=np.int64)
+        window = np.zeros(512, dtype=np.int64)  # the last ticks' execution times (ns)
         ctl = bus.control
         st = stats[index]
         sems["ready"].release()
         pace = bool(cfg.get("pace"))
         servo_dt_ns = cfg.get("servo_dt", 0.001) * 1e9
         pace_t0 = 0
-        count = 0
+        ru0 = machine.rusage()
         for k in range(n_ticks):
             while not wait.acquire(timeout=0.05):
                 if ctl[STOP]:
@@ -197,18 +221,21 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
                     task.start(bus)
                 fault = task.step(bus, k)
             t1 = time.monotonic_ns()
-            exec_ns[k] = t1 - t0
-            if not lockstep and k % per_period == 0:
-                # response to the period's release: start of work - the period's deadline
-                # (the clock publishes each period's deadline before releasing it)
-                late_ns[k // per_period] = t0 - int(ctl[READY])
+            ex = t1 - t0
+            window[k & 511] = ex
+            if k >= warm_ticks or k == n_ticks - 1 and exec_h.n == 0:
+                exec_h.add(ex, k)
+                if not lockstep and k % per_period == 0:
+                    # response to the period's release: start of work - the period's deadline
+                    # (the clock publishes each period's deadline before releasing it)
+                    late_h.add(t0 - int(ctl[READY]), k // per_period)
             st[0] = k + 1
-            st[1] = (t1 - t0) / 1e3
+            st[1] = ex / 1e3
             if k >= warm_ticks and st[1] > st[2]:
                 st[2] = st[1]
             if k % 500 == 499:  # running percentiles of the last 500 ticks, for the monitor
-                window = exec_ns[k - 499 : k + 1]
-                st[4], st[5] = np.percentile(window, (50, 99)) / 1e3
+                last = window[(np.arange(k - 499, k + 1)) & 511]
+                st[4], st[5] = np.percentile(last, (50, 99)) / 1e3
             count = k + 1
             if fault:
                 ctl[FAULT] = fault
@@ -221,8 +248,8 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
                         pace_t0 = time.monotonic_ns()
                     sched.sleep_until_ns(pace_t0 + int(round(k * servo_dt_ns)))
                 ctl[TICKS] = k + 1
-                last = k == n_ticks - 1
-                if last:
+                last_tick = k == n_ticks - 1
+                if last_tick:
                     ctl[FINISHED] = 1
                     sems["done"].release()
                 elif lockstep or (k + 1) % per_period:
@@ -234,20 +261,18 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         count = n_ticks
     finally:
         _drop_priority()
-        sl = slice(min(cfg["warmup"] * cfg["ticks_per_period"], max(count - 1, 0)), count)
-        pl = slice(min(cfg["warmup"], max(count // cfg["ticks_per_period"] - 1, 0)),
-                   max(count // cfg["ticks_per_period"], 1))
         try:
-            ex = exec_ns[sl] / 1e3
-            la = late_ns[pl] / 1e3 if not cfg["lockstep"] else np.zeros(0)
-            out = _percentiles(ex)
-            lat = _percentiles(la)
-            out.update({f"lateness_{k}": v for k, v in lat.items()})
+            out = exec_h.summary_us()
+            if not cfg["lockstep"]:
+                out.update(late_h.summary_us("lateness_"))
+            else:
+                out.update(DurationHistogram().summary_us("lateness_"))
             out["ticks"] = int(count)
-            if ex.size:
-                out["max_at_tick"] = int(sl.start + int(np.argmax(ex)))
+            if exec_h.n:
+                out["max_at_tick"] = int(exec_h.max_at)
             out["policy"] = policy["policy"]
             out["warnings"] = policy.get("warnings", [])
+            out["machine"] = machine.rusage_delta(ru0)
             results.put((kind, out))
         except Exception:
             pass
@@ -255,15 +280,38 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         detach(bus_shm, stats_shm)
 
 
+def _stalled_task(stats: np.ndarray) -> int:
+    """Which task holds the period up: the chain runs dynamics -> central -> joint, each
+    counting its ticks when done, so it is the first whose count is behind the dynamics
+    task's (the dynamics task itself when all are level)."""
+    counts = [stats[PROC_NAMES.index(k)][0] for k in TASK_NAMES]
+    for i in (1, 2):
+        if counts[i] < counts[0]:
+            return PROC_NAMES.index(TASK_NAMES[i])
+    return PROC_NAMES.index("dynamics")
+
+
 def _clock_main(cfg: dict, sems: dict, results) -> None:
-    """The clock task: release one period of ticks at every absolute deadline."""
+    """The clock task: release one period of ticks at every absolute deadline; the watchdog.
+
+    A period not done by its deadline is a miss. While the clock waits for a late period it
+    counts the deadlines that pass; ``stall_misses`` of them in a row is a stall: with
+    ``on_stall = "stop"`` the run fails (fault ``FAULT_STALL`` naming the late task), with
+    ``"continue"`` it is counted and the clock resumes on the grid when the period ends. The
+    clock also stops the run within a period if the supervisor has gone."""
     index = PROC_NAMES.index("clock")
     bus, stats, bus_shm, stats_shm = _child_setup(cfg)
     policy = {"policy": "SCHED_OTHER", "warnings": []}
-    lateness = []
+    late_h = DurationHistogram()
     misses = 0
+    stalls = 0
+    stall_events: list[dict] = []
     periods = cfg["periods"]
     p = 0
+    parent = cfg["parent_pid"]
+    k_stall = int(cfg.get("stall_misses", 10))
+    stop_on_stall = cfg.get("on_stall", "stop") == "stop"
+    ru0 = machine.rusage()
     try:
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"]["clock"], cfg["cpu"], lock_memory=True)
@@ -274,16 +322,20 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
         warm = cfg["warmup"]
         # spin the last stretch only under SCHED_FIFO (elsewhere it would just burn a core)
         spin = cfg["spin_ns"] if policy["policy"] == "SCHED_FIFO" else 0
-        late = np.zeros(periods, dtype=np.int64)
+        wait_s = min(0.05, max(period / 1e9, 0.001))
         t0 = sched.now_ns() + 20_000_000  # first deadline 20 ms from now
         ctl[READY] = float(t0)
         deadline = t0
+        ru0 = machine.rusage()
         while p < periods:
             sched.wait_until_ns(deadline, spin)
             woke = sched.now_ns()
-            if ctl[STOP]:
+            if ctl[STOP] or not lifeline.parent_alive(parent):
+                ctl[STOP] = 1
                 break
-            late[p] = woke - deadline
+            lat = woke - deadline
+            if p >= warm or p == periods - 1 and late_h.n == 0:
+                late_h.add(lat, p)
             if p > 0:
                 # the previous period must be done by now, else it overran its deadline
                 if not sems["done"].acquire(block=False):
@@ -291,10 +343,25 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                         misses += 1
                         ctl[MISSES] = misses
                         st[3] = misses
-                    while not sems["done"].acquire(timeout=0.05):
-                        if ctl[STOP]:
+                    stalled = False
+                    while not sems["done"].acquire(timeout=wait_s):
+                        if ctl[STOP] or not lifeline.parent_alive(parent):
                             break
-                    if ctl[STOP]:
+                        missed = 1 + (sched.now_ns() - deadline) // period
+                        if missed >= k_stall and not stalled:
+                            stalled = True
+                            stalls += 1
+                            task = _stalled_task(stats)
+                            stall_events.append({"task": PROC_NAMES[task],
+                                                 "t_s": float(bus.dyn_t[0]),
+                                                 "period": p})
+                            if stop_on_stall:
+                                ctl[FAULT] = FAULT_STALL
+                                ctl[FAULT_TASK] = task
+                                ctl[STOP] = 1
+                                break
+                    if ctl[STOP] or not lifeline.parent_alive(parent):
+                        ctl[STOP] = 1
                         break
                     # resume on the grid: skip the deadlines that passed
                     now = sched.now_ns()
@@ -304,20 +371,22 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
             sems["dyn"].release()
             ctl[PERIODS] = p + 1
             st[0] = p + 1
-            st[1] = late[p] / 1e3
+            st[1] = lat / 1e3
             if p >= warm and st[1] > st[2]:
                 st[2] = st[1]
             p += 1
             deadline += period
-        lateness = late[min(warm, max(p - 1, 0)) : p] / 1e3
         # let the last period finish before this (highest-priority) process tears down
         while not ctl[STOP] and not sems["done"].acquire(timeout=0.05):
-            pass
+            if not lifeline.parent_alive(parent):
+                break
     finally:
         _drop_priority()
-        out = {f"lateness_{k}": v for k, v in _percentiles(np.asarray(lateness)).items()}
-        out.update({"periods": int(min(p, periods)), "misses": misses,
-                    "policy": policy["policy"], "warnings": policy.get("warnings", [])})
+        out = late_h.summary_us("lateness_")
+        out.update({"periods": int(min(p, periods)), "misses": misses, "stalls": stalls,
+                    "stall_events": stall_events[:100],
+                    "policy": policy["policy"], "warnings": policy.get("warnings", []),
+                    "machine": machine.rusage_delta(ru0)})
         results.put(("clock", out))
         del bus, stats
         detach(bus_shm, stats_shm)
@@ -326,6 +395,23 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
 # --------------------------------------------------------------------------- the supervisor
 class Interrupted(Exception):
     pass
+
+
+def _check_port(port: int) -> None:
+    """A monitor port that is taken is bad input, found before anything starts."""
+    if not port:
+        return
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(("127.0.0.1", int(port)))
+    except OSError as exc:
+        raise InputError(f"--port {port}: cannot serve the monitor on 127.0.0.1:{port} "
+                         f"({exc.strerror or exc})") from None
+    finally:
+        sock.close()
 
 
 def run_rt(
@@ -338,9 +424,15 @@ def run_rt(
 ) -> dict[str, Any]:
     """Run the real-time simulation; returns the statistics (also written to ``stats_path``).
 
-    Raises :class:`spacearm.errors.InputError` for bad settings. The returned dict has
-    ``status`` ("completed", "failed", "interrupted") and ``reason``.
+    Raises :class:`spacearm.errors.InputError` for bad settings, found before anything
+    starts: the rates, the duration, the output paths, the size of the log against the free
+    disk, the memory, the monitor's port. The returned dict has ``status`` ("completed",
+    "failed", "interrupted") and ``reason``; an output that could not be written completely
+    (the log, the statistics, the recording) makes the run ``failed`` with the file and why.
     """
+    from ..budget import check_log_size, check_memory
+    from ..outputs import OutputError, check_output, write_text
+
     scen: Scenario = load_scenario(cfg.scenario_path, overrides=cfg.extra.get("overrides"))
     timing = Timing(scen)
     servo_hz = 1.0 / timing.servo_dt
@@ -356,16 +448,33 @@ def run_rt(
     duration = scen.task.total_s if cfg.duration_s is None else cfg.duration_s
     if not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration: must be a positive number of seconds, got {duration}")
+    from ..ranges import check_value
+
+    check_value("--duration", duration, "task.duration_s")
+    if cfg.stall_misses is None:
+        cfg = replace(cfg, stall_misses=scen.simulation.stall_misses)
+    if cfg.on_stall is None:
+        cfg = replace(cfg, on_stall=scen.simulation.on_stall)
+    check_value("--stall-misses", cfg.stall_misses, "simulation.stall_misses")
+    if int(cfg.stall_misses) != cfg.stall_misses:
+        raise InputError(f"--stall-misses: expected a whole number, got {cfg.stall_misses}")
+    if cfg.on_stall not in ("stop", "continue"):
+        raise InputError(f"--on-stall: expected stop or continue, got {cfg.on_stall!r}")
     n_ticks = int(round(duration / timing.servo_dt)) + 1
     periods = -(-n_ticks // per_period)
     robot = scen.build_robot()
     n = robot.n
     layout = make_layout(n, ring_rows=8192)
     if out_csv is not None:
-        out_csv = Path(out_csv)
-        if out_csv.suffix != ".csv":
-            raise InputError(f"{out_csv}: --out must name a .csv file")
-        out_csv.parent.mkdir(parents=True, exist_ok=True)
+        out_csv = check_output(out_csv, "--out", suffix=".csv")
+    stats_path = check_output(stats_path, "--stats")
+    record = monitor.get("record") if monitor else None
+    if record is not None:
+        check_output(record, "--record", suffix=".mcap")
+    check_log_size(scen, out_csv, "rt", duration_s=duration, record=record)
+    check_memory(4 + (monitor is not None), layout.nbytes)
+    if monitor is not None and monitor.get("serve"):
+        _check_port(int(monitor.get("port") or 0))
     seg = Segments(layout, periods)
     ctx = mp.get_context("spawn")
     sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "joint", "done", "ready")}
@@ -382,13 +491,17 @@ def run_rt(
         "spin_ns": int(min(cfg.spin_us * 1000, 0.1e9 / cfg.rate_hz)),
         "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": timing.servo_dt,
         "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70}, "cpu": rt_cpu,
+        "parent_pid": os.getpid(), "stall_misses": int(cfg.stall_misses),
+        "on_stall": cfg.on_stall,
     }
     seg.bus.set_params(default_params(scen))
     bus = seg.bus
+    completer = RowCompleter(robot, scen)
     writer = None
     status, reason = "completed", ""
     procs: dict[str, Any] = {}
     stop_signal: list[int] = []
+    input_error: InputError | None = None
 
     def on_signal(signum, frame):  # noqa: ARG001
         stop_signal.append(signum)
@@ -400,7 +513,15 @@ def run_rt(
     rows_written = 0
     stats: dict[str, Any] = {}
     mon = None
+    machine0 = machine.snapshot()
     try:
+        if monitor is not None:  # first: a port or a recording it cannot open stops us here
+            from ..monitor.bus_source import start_monitor_process
+
+            mon = start_monitor_process(ctx, child_cfg, scen, monitor)
+            msg = mon.wait_ready(60.0, lambda: bool(stop_signal))
+            if msg is not None:
+                raise InputError(msg)
         if out_csv is not None:
             from ..run import open_run_log
 
@@ -429,10 +550,6 @@ def run_rt(
                 raise Interrupted(f"stopped by {signal.Signals(stop_signal[0]).name}")
             if time.monotonic() > t_wait:
                 raise RuntimeError("the task processes did not start within 120 s")
-        if monitor is not None:
-            from ..monitor.bus_source import start_monitor_process
-
-            mon = start_monitor_process(ctx, child_cfg, scen, monitor)
         if cfg.lockstep:
             sems["dyn"].release()
         else:
@@ -442,13 +559,19 @@ def run_rt(
             procs["clock"] = p
         pidfile = os.environ.get("SPACEARM_RT_PIDS")
         if pidfile:  # an operations/testing hook: where the processes are, once running
-            Path(pidfile).write_text(json.dumps({k: p.pid for k, p in procs.items()}))
+            pids = {k: p.pid for k, p in procs.items()}
+            if mon is not None:
+                pids["monitor"] = mon.proc.pid
+            Path(pidfile).write_text(json.dumps({
+                **pids, "supervisor": os.getpid(),
+                "segments": [seg.bus_name, seg.stats_name],
+                "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
         period_s = 1.0 / cfg.rate_hz
-        dead_since = None
         while True:
             time.sleep(min(0.02, period_s))
             rows, head, lost = bus.rows_since(head)
             if len(rows):
+                completer.fill(rows)
                 if writer is not None:
                     writer.write_rows(rows)
                 rows_written += len(rows)
@@ -457,30 +580,37 @@ def run_rt(
             if bus.control[FINISHED]:
                 break
             if bus.control[STOP] and bus.control[FAULT]:
-                task = TASK_NAMES[int(bus.control[FAULT_TASK]) - 1]
                 status = "failed"
-                reason = (f"t={bus.dyn_t[0]:.3f} s: {task} task: "
-                          f"{FAULT_TEXT.get(int(bus.control[FAULT]), 'fault')}")
+                reason = fault_reason(bus, cfg.stall_misses)
                 break
             if stop_signal:
                 status = "interrupted"
                 reason = f"stopped by {signal.Signals(stop_signal[0]).name}"
                 break
+            if mon is not None:
+                err = mon.poll_error()
+                if err is not None:
+                    status, reason = "failed", err
+                    break
             dead = [k for k, p in procs.items() if not p.is_alive() and p.exitcode != 0]
             dead += [k for k, p in procs.items()
                      if k != "clock" and not p.is_alive() and p.exitcode == 0
                      and not bus.control[FINISHED]]
             if dead:
-                if dead_since is None:
-                    dead_since = time.monotonic()
                 status = "failed"
                 code = procs[dead[0]].exitcode
-                reason = (f"t={bus.dyn_t[0]:.3f} s: the {dead[0]} task process died "
-                          f"(exit code {code})")
+                bus.control[FAULT] = FAULT_DIED
+                bus.control[FAULT_TASK] = PROC_NAMES.index(dead[0])
+                reason = fault_reason(bus) + f" (exit code {code})"
                 break
     except Interrupted as exc:
         status, reason = "interrupted", str(exc)
     except RuntimeError as exc:
+        status, reason = "failed", str(exc)
+    except InputError as exc:
+        status, reason = "failed", str(exc)
+        input_error = exc
+    except OutputError as exc:  # the run log could not be written: stop now
         status, reason = "failed", str(exc)
     finally:
         bus.control[STOP] = 1
@@ -494,10 +624,17 @@ def run_rt(
             if p.is_alive():
                 p.terminate()
                 p.join(1.0)
+            if p.is_alive():  # stopped (SIGSTOP) or stuck: SIGKILL works on those too
+                p.kill()
+                p.join(2.0)
         rows, head, _ = bus.rows_since(head)
         if len(rows):
-            if writer is not None:
-                writer.write_rows(rows)
+            completer.fill(rows)
+            if writer is not None and writer.error is None:
+                try:
+                    writer.write_rows(rows)
+                except OutputError:
+                    pass
             rows_written += len(rows)
         while True:
             try:
@@ -512,22 +649,46 @@ def run_rt(
         warnings = sorted({w for v in stats.values() for w in v.get("warnings", [])})
         policy = "SCHED_FIFO" if policies and all(v == "SCHED_FIFO" for v in policies.values()) \
             else ("mixed" if "SCHED_FIFO" in policies.values() else "SCHED_OTHER")
+        clock = stats.get("clock", {})
         result = {
             "rate_hz": cfg.rate_hz, "cycles": cycles, "misses": misses, "policy": policy,
             "lockstep": cfg.lockstep, "servo_rate_hz": servo_hz, "ticks_per_period": per_period,
             "ticks": int(bus.control[TICKS]), "warmup_cycles": child_cfg["warmup"],
             "duration_s": duration, "rows": rows_written, "status": status, "reason": reason,
+            "stall_misses": int(cfg.stall_misses), "on_stall": cfg.on_stall,
+            "stalls": int(clock.get("stalls", 0)),
+            "stall_events": clock.get("stall_events", []),
             "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
                 0 if qos_fd is not None else None),
+            "machine": machine.report(machine0, machine.snapshot(), rt_cpu),
             "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
         }
+        out_errors: list[str] = []
         if writer is not None:
-            writer.close(status=status, reason=reason, summary={"rt": {
-                k: v for k, v in result.items() if k != "tasks"}})
-        if stats_path is not None:
-            Path(stats_path).write_text(json.dumps(result, indent=1))
+            if input_error is not None:  # nothing ran: no rows, so nothing is published
+                with contextlib.suppress(OutputError):
+                    writer.close(status="failed", reason=reason)
+            else:
+                try:
+                    writer.close(status=status, reason=reason, summary={"rt": {
+                        k: v for k, v in result.items() if k != "tasks"}})
+                except OutputError as exc:
+                    out_errors.append(str(exc))
         if mon is not None:
             _finish_monitor(mon, monitor, result, stop_signal)
+            err = mon.poll_error()
+            if err is not None and err not in (reason, *out_errors):
+                out_errors.append(err)
+        if out_errors and input_error is None:
+            result["status"] = status = "failed"
+            result["reason"] = reason = "; ".join(
+                ([reason] if reason and reason not in out_errors else []) + out_errors)
+        if stats_path is not None and input_error is None:
+            try:
+                write_text(stats_path, json.dumps(result, indent=1), "the statistics")
+            except OutputError as exc:
+                result["status"] = "failed"
+                result["reason"] = (f"{result['reason']}; " if result["reason"] else "") + str(exc)
         del bus
         seg.bus = None  # type: ignore[assignment]
         seg.stats = None  # type: ignore[assignment]
@@ -536,6 +697,8 @@ def run_rt(
             signal.signal(s, h)
         if qos_fd is not None:
             os.close(qos_fd)
+    if input_error is not None:
+        raise input_error
     return result
 
 
@@ -560,23 +723,42 @@ def format_stats(r: dict[str, Any]) -> str:
              + f", misses {r['misses']}, policy {r['policy']}, rows {r['rows']}"]
     for w in r.get("warnings", []):
         lines.append(f"rt: warning: {w}")
+    if r.get("stalls"):
+        ev = ", ".join(f"{e['task']} at t={e['t_s']:.3f} s" for e in r["stall_events"][:5])
+        lines.append(f"rt: {r['stalls']} stall(s) of {r['stall_misses']} consecutive missed "
+                     f"deadlines ({r['on_stall']}): {ev}")
     for k, v in r["tasks"].items():
         if not v:
             continue
+        m = v.get("machine", {})
+        ivcsw = f"   preempted {m.get('involuntary_switches', 0)}x" if m else ""
         if k == "clock":
             lines.append(f"  {k:<9} lateness p50 {v.get('lateness_p50_us', 0):8.1f} us  "
                          f"p99 {v.get('lateness_p99_us', 0):8.1f}  max "
-                         f"{v.get('lateness_max_us', 0):8.1f}")
+                         f"{v.get('lateness_max_us', 0):8.1f}{ivcsw}")
         else:
             lines.append(f"  {k:<9} exec p50 {v.get('p50_us', 0):8.1f} us  p99 "
                          f"{v.get('p99_us', 0):8.1f}  max {v.get('max_us', 0):8.1f}   "
-                         f"lateness p99 {v.get('lateness_p99_us', 0):8.1f}")
+                         f"lateness p99 {v.get('lateness_p99_us', 0):8.1f}{ivcsw}")
+    mc = r.get("machine")
+    if mc:
+        thr = mc.get("cgroup_throttled_periods")
+        rt_b = (f"{mc['rt_runtime_us']}/{mc['rt_period_us']} us"
+                if mc.get("rt_runtime_us") is not None else "?")
+        lines.append(
+            f"  machine   steal {mc.get('steal_s', 0):.3f} s"
+            + (f" (rt cpu {mc['steal_rt_cpu_s']:.3f} s)" if "steal_rt_cpu_s" in mc else "")
+            + (f", cgroup throttled {thr} periods ({mc['cgroup_throttled_s']:.3f} s)"
+               if thr is not None else ", cgroup throttling n/a")
+            + f", rt budget {rt_b}")
     return "\n".join(lines)
 
 
 def main_entry(args) -> int:  # used by the CLI
     cfg = RtConfig(scenario_path=args.scenario, rate_hz=args.rate, duration_s=args.duration,
-                   lockstep=args.lockstep)
+                   lockstep=args.lockstep,
+                   stall_misses=getattr(args, "stall_misses", None),
+                   on_stall=getattr(args, "on_stall", None))
     monitor = None
     if getattr(args, "monitor", False) or getattr(args, "record", None):
         monitor = {"port": getattr(args, "port", 0) or 0, "record": getattr(args, "record", None),
@@ -587,4 +769,6 @@ def main_entry(args) -> int:  # used by the CLI
     if r["status"] == "completed":
         return 0
     print(f"spacearm: rt {r['status']}: {r['reason']}", file=sys.stderr)
-    return 1 if r["status"] == "failed" else 130
+    if r["status"] == "failed":
+        return 1
+    return 143 if "SIGTERM" in r["reason"] else 130

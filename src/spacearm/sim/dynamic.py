@@ -243,8 +243,8 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         if fault:
             status = "failed"
             reason = f"t={k * timing.servo_dt:.3f} s: {task} task: {FAULT_TEXT[fault]}"
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the user"
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.Terminated)
+        status, reason = "interrupted", str(exc) or "interrupted by the user"
         raise
     finally:
         s = summ.summary()

@@ -39,12 +39,33 @@ _sa_momentum_PL = getattr(_clib.lib, "sa_momentum_PL", None) if _clib.lib is not
 CENTRAL_ROW = 33
 
 FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
+#: set by the real-time clock's watchdog and by the supervisor (``rt`` only)
+FAULT_STALL, FAULT_DIED = 4, 5
 FAULT_TEXT = {
     FAULT_NONFINITE: "non-finite state (NaN or inf)",
     FAULT_RATE: "joint rate beyond the bound simulation.max_joint_rate_rad_s",
     FAULT_PLANNER: "the planner failed",
+    FAULT_STALL: "stalled",
+    FAULT_DIED: "the task process died",
 }
 TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
+
+
+def fault_reason(bus: Bus, stall_misses: int | None = None) -> str:
+    """The one-line reason of the fault recorded in the bus's control block ("" if none):
+    the simulated time, the task and what happened (the same text everywhere: the run log's
+    sidecar, the statistics, the monitor's status and its recording)."""
+    from .bus import FAULT, FAULT_TASK
+
+    code = int(bus.control[FAULT])
+    if not code:
+        return ""
+    idx = int(bus.control[FAULT_TASK])
+    task = PROC_NAMES[idx] if 0 <= idx < len(PROC_NAMES) else "?"
+    what = FAULT_TEXT.get(code, f"fault {code}")
+    if code == FAULT_STALL and stall_misses:
+        what += f" ({stall_misses} consecutive deadlines missed)"
+    return f"t={bus.dyn_t[0]:.3f} s: {task} task: {what}"
 
 
 def log_columns(n: int) -> list[str]:
@@ -251,9 +272,11 @@ class JointTask:
 
     name = "joint"
 
-    def __init__(self, robot: SpaceRobot, scenario: Scenario, log_every_step: bool = False
-                 ) -> None:
+    def __init__(self, robot: SpaceRobot, scenario: Scenario, log_every_step: bool = False,
+                 defer_log: bool = False) -> None:
         self.timing = Timing(scenario)
+        #: leave the log-only columns (ee position, momentum) to the logger (:class:`RowCompleter`)
+        self.defer_log = defer_log
         sv = scenario.servo
         self.kp0 = np.array(sv.kp, dtype=float)
         self.kd0 = np.array(sv.kd, dtype=float)
@@ -315,18 +338,31 @@ class JointTask:
                      ) -> np.ndarray:
         """One log row (``log_columns(n)``) for the state at ``t`` (of ``tick``)."""
         n, r = self.n, self.row
-        sh = self.shared
-        if sh is not None and tick is not None and sh.ws_tick == tick:
-            ws = sh.ctrl.ws  # computed at this very state by this tick's plan
-        else:
-            ws = self.ws
-            ws.compute(s)
         r[0] = t
         i = 14 + 2 * n
         s.x.take(self._row_take, out=r[1:i])
-        r[i : i + 3] = ws.p_ee_world
         # cmd, rate_scale, ee_ref, base_ref_q, R1, R2, sv, singularity, engaged, errors
         r[i + 3 : i + 36] = bus.central_row[0:33]
+        if not self.defer_log:
+            sh = self.shared
+            if sh is not None and tick is not None and sh.ws_tick == tick:
+                ws = sh.ctrl.ws  # computed at this very state by this tick's plan
+            else:
+                ws = self.ws
+                ws.compute(s)
+            self._log_only(ws)
+        i += 42
+        r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
+        r[i + n : i + 2 * n] = bus.dq_ref
+        r[i + 2 * n : i + 3 * n] = bus.tau
+        return r
+
+    def _log_only(self, ws) -> None:
+        """The columns nothing in the control chain reads: the end-effector position and the
+        total momentum, from ``ws`` computed at the row's state."""
+        n, r = self.n, self.row
+        i = 14 + 2 * n
+        r[i : i + 3] = ws.p_ee_world
         i += 36
         # the total momentum P = M v_b + A_vw w_b + J_Tw dq, L = I_S w_b + I_M dq
         if _sa_momentum_PL is not None:  # in one kernel call, arguments bound once per workspace
@@ -343,11 +379,6 @@ class JointTask:
             b = r[i + 3 : i + 6]
             np.matmul(ws.I_S, w, out=b)
             b += np.matmul(ws.I_M, dq, out=m)
-        i += 6
-        r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
-        r[i + n : i + 2 * n] = bus.dq_ref
-        r[i + 2 * n : i + 3 * n] = bus.tau
-        return r
 
     def _bind_momentum(self, ws, out: np.ndarray) -> tuple:
         """The ``sa_momentum_PL`` arguments for ``ws`` (its arrays, the measured state's
@@ -363,5 +394,30 @@ class JointTask:
         return entry
 
 
+class RowCompleter:
+    """Fills the log-only columns of rows a :class:`JointTask` pushed with ``defer_log``, in
+    the logger's process (the rt supervisor, the monitor): the same code on the same state as
+    the joint task would run, so the rows are bit for bit those of an offline run."""
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
+        self._jt = JointTask(robot, scenario)
+        n = robot.n
+        self._i = 14 + 2 * n
+        self._take = self._jt._row_take
+
+    def fill(self, rows: np.ndarray) -> np.ndarray:
+        """Complete ``rows`` (k x log width) in place; returns them."""
+        jt = self._jt
+        x, row, i = jt.state.x, jt.row, self._i
+        for r in rows:
+            x[self._take] = r[1:i]
+            jt.ws.compute(jt.state)
+            row[:] = r
+            jt._log_only(jt.ws)
+            r[i : i + 3] = row[i : i + 3]
+            r[i + 36 : i + 42] = row[i + 36 : i + 42]
+        return rows
+
+
 __all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "log_columns",
-           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT"]
+           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT", "RowCompleter", "fault_reason"]

@@ -1,0 +1,79 @@
+"""The physical range of every number a scenario (or the rt command line) can give.
+
+One table, :data:`RANGES`, is the source of both the check (:func:`check_value`, called by
+the scenario parser for every number, element by element for vectors) and the table in
+``docs/scenario.md`` (:func:`markdown_table`; a test keeps the two equal). A finite value
+outside its range is refused with one line naming the key, the range and its unit: such a
+value is a typo or a unit slip (1e300 mm, q0 in radians given as degrees...), never a run.
+The bounds are generous on purpose: they stop absurd input, not unusual experiments.
+"""
+
+from __future__ import annotations
+
+from .errors import InputError
+
+__all__ = ["RANGES", "check_value", "markdown_table"]
+
+#: ``"table.key": (min, max, unit, why)``; both bounds inclusive (strict positivity, where a
+#: key needs it, is checked by the parser as before).
+RANGES: dict[str, tuple[float, float, str, str]] = {
+    "robot.ee_offset_m": (-100.0, 100.0, "m", "a point on the last link, within 100 m"),
+    "robot.q0_deg": (-3600.0, 3600.0, "deg", "ten turns either way"),
+    "robot.joint_rate_limit_rad_s": (0.0, 1e10, "rad/s", "1e10 is a URDF's 'unlimited'"),
+    "task.duration_s": (1e-3, 1e6, "s", "1 ms to 11.6 days of motion"),
+    "task.ramp_s": (0.0, 5e5, "s", "at most half the longest motion"),
+    "task.hold_s": (0.0, 1e6, "s", "up to 11.6 days"),
+    "task.ee_displacement_mm": (-1e5, 1e5, "mm", "100 m: beyond any arm's reach"),
+    "task.base_attitude_deg": (-360.0, 360.0, "deg", "one turn about each axis"),
+    "planner.sigma0": (0.0, 1e3, "", "a singular-value bound of I_M (kg m^2) / J_M (m)"),
+    "planner.sigma0_J": (0.0, 1e3, "", "as sigma0"),
+    "planner.nu": (0.0, 1e4, "", "SVF shape factor"),
+    "planner.damping": (0.0, 1e6, "", "damped least-squares factor"),
+    "planner.lambda_max": (0.0, 1e6, "", "maximal damping"),
+    "planner.epsilon": (0.0, 1e6, "", "damping region"),
+    "planner.lambda_b": (0.0, 1e12, "", "EJ base-task weight"),
+    "planner.lambda_x": (0.0, 1e12, "", "EJ end-effector weight"),
+    "planner.rank_tol": (0.0, 1.0, "", "relative rank tolerance"),
+    "planner.ctp_lambda_max": (0.0, 1e6, "", "CTP maximal damping"),
+    "planner.ctp_epsilon": (0.0, 1e6, "", "CTP damping region"),
+    "planner.k_ee": (0.0, 1e4, "1/s", "feedback gain; above 1/dt_s it is unstable anyway"),
+    "planner.k_att": (0.0, 1e4, "1/s", "feedback gain; above 1/dt_s it is unstable anyway"),
+    "planner.dt_s": (1e-6, 10.0, "s", "control cycle from 1 us to 10 s"),
+    "simulation.dynamics_dt_s": (1e-7, 1.0, "s", "integration step from 0.1 us to 1 s"),
+    "simulation.max_joint_rate_rad_s": (0.0, 1e6, "rad/s", "blow-up bound"),
+    "simulation.kp": (0.0, 1e8, "1/s^2", "computed-torque stiffness"),
+    "simulation.kd": (0.0, 1e5, "1/s", "computed-torque damping"),
+    "simulation.base_force_N": (-1e6, 1e6, "N", "a constant force on the base"),
+    "simulation.base_torque_Nm": (-1e6, 1e6, "N m", "a constant torque on the base"),
+    "simulation.stall_misses": (1.0, 1e6, "deadlines", "rt watchdog"),
+    "servo.rate_hz": (1.0, 1e6, "Hz", "servo rate from 1 Hz to 1 MHz"),
+    "servo.kp": (0.0, 1e9, "N m/rad", "servo stiffness"),
+    "servo.kd": (0.0, 1e8, "N m s/rad", "servo damping"),
+    "servo.torque_limit_Nm": (0.0, 1e10, "N m", "1e10 is a URDF's 'unlimited'"),
+    "servo.lag_s": (0.0, 10.0, "s", "actuator lag time constant"),
+}
+
+
+def _g(x: float) -> str:
+    return f"{x:g}"
+
+
+def check_value(where: str, x: float, key: str) -> float:
+    """``x`` if ``key`` has no range or ``x`` lies in it; else InputError naming ``where``."""
+    r = RANGES.get(key)
+    if r is None:
+        return x
+    lo, hi, unit, _ = r
+    if not (lo <= x <= hi):
+        u = f" {unit}" if unit else ""
+        raise InputError(f"{where}: {x:g} is outside the physical range "
+                         f"[{_g(lo)}, {_g(hi)}]{u}")
+    return x
+
+
+def markdown_table() -> str:
+    """The table of ``docs/scenario.md`` ("Physical ranges"), generated from :data:`RANGES`."""
+    lines = ["| key | min | max | unit | why |", "|---|---|---|---|---|"]
+    for key, (lo, hi, unit, why) in RANGES.items():
+        lines.append(f"| `{key}` | {_g(lo)} | {_g(hi)} | {unit or '-'} | {why} |")
+    return "\n".join(lines)
