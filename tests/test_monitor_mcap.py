@@ -202,16 +202,19 @@ def test_kill_9_keeps_complete_chunks(tmp_path):
         proc.stdout.close()
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
-    assert path.stat().st_size > 0
+    # an incomplete recording never reaches its final name: it stays FILE.mcap.part
+    assert not path.exists()
+    part = path.with_name(path.name + ".part")
+    assert part.stat().st_size > 0
     # the footer is missing: the seeking reader's summary can't be used ...
-    columns, rows, changes, meta = read_mcap(path)
+    columns, rows, changes, meta = read_mcap(part)
     assert meta["_file"]["complete"] is False
     assert meta["scenario"]["name"] == "fake"
     # ... yet every complete chunk (flushed at least once a second) is there
     assert len(rows) >= 50 and rows.shape[1] == len(columns)
     assert np.all(np.diff(rows[:, 0]) > 0) and rows[0, 0] == 0.0
     assert rows[-1, 0] >= 0.5
-    out = export_mcap(path, "csv", tmp_path / "killed.csv")
+    out = export_mcap(part, "csv", tmp_path / "killed.csv")
     assert out[0].exists()
 
 

@@ -10,7 +10,10 @@ per-thread scratch lives in a :class:`Workspace` made by :meth:`SpaceRobot.works
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -198,6 +201,7 @@ class SpaceRobot:
             raise InputError(f"{source}: the robot has no moving joints")
         if ee_link is None:
             ee_link = self._default_ee(report, children)
+            self._check_branches(report, children, ee_link, source)
         if ee_link not in links:
             raise InputError(f"{source}: unknown end-effector link '{ee_link}' (links: {links})")
         # the moving joints from the base to the end-effector, in chain order
@@ -219,10 +223,15 @@ class SpaceRobot:
             )
         if not chain:
             raise InputError(f"{source}: no moving joint between '{base_link}' and '{ee_link}'")
-        try:
-            model = pin.buildModelFromXML(report.text, pin.JointModelFreeFlyer())
-        except Exception as exc:  # pinocchio's parser errors are RuntimeError/ValueError
-            raise InputError(f"{source}: Pinocchio cannot read the URDF ({exc})") from None
+        with _captured_stderr() as said:
+            try:
+                model = pin.buildModelFromXML(report.text, pin.JointModelFreeFlyer())
+            except Exception as exc:  # pinocchio's parser errors are RuntimeError/ValueError
+                model, err = None, exc
+        if model is None:
+            detail = said()  # urdfdom's own message (C++, to stderr), as one line
+            detail = f"{detail}; " if detail else ""
+            raise InputError(f"{source}: Pinocchio cannot read the URDF ({detail}{err})")
         n = len(chain)
         if model.nq != 7 + n or model.nv != 6 + n:
             raise InputError(f"{source}: unexpected joint coordinates (nq={model.nq})")
@@ -283,6 +292,29 @@ class SpaceRobot:
         self.ee_mask = tuple(1.0 if (k + 2) in support else 0.0 for k in range(n))
         if self.total_mass <= 0.0:
             raise InputError(f"{source}: total mass is not positive")
+
+    @staticmethod
+    def _check_branches(report: UrdfReport, children: dict[str, list[str]], lk: str,
+                        source: str) -> None:
+        """A default end-effector at a branch point: name the chains that start there."""
+        def moves(c: str) -> bool:  # a moving joint anywhere in c's subtree
+            return report.parent_of[c][1] != "fixed" or any(moves(k) for k in children[c])
+
+        def end(c: str) -> str:
+            while children[c]:
+                kids = [k for k in children[c] if moves(k)] or children[c]
+                c = kids[0]
+            return c
+
+        branches = [c for c in children[lk] if moves(c)]
+        if len(branches) > 1:
+            ends = [end(c) for c in branches]
+            chains = ", ".join(f"'{lk}' -> '{c}' ... '{e}'" for c, e in zip(branches, ends,
+                                                                              strict=True))
+            raise InputError(
+                f"{source}: the robot branches at link '{lk}' into {len(branches)} moving "
+                f"chains ({chains}); only one serial arm is supported: pick the arm with "
+                f"ee_link (e.g. '{ends[0]}') and make the other chains' joints fixed")
 
     @staticmethod
     def _default_ee(report: UrdfReport, children: dict[str, list[str]]) -> str:
@@ -356,6 +388,33 @@ class SpaceRobot:
         return np.concatenate(
             [R.T @ state.base_vel_world, R.T @ state.base_omega_world, state.dq]
         )
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Capture what C++ code writes to file descriptor 2 (urdfdom prints its parse errors
+    there); yields a function returning it as one line."""
+    import tempfile
+
+    saved: list[str] = []
+    try:
+        sys.stderr.flush()
+        fd = os.dup(2)
+    except (OSError, ValueError):
+        yield lambda: ""
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lambda: saved[0] if saved else ""
+        finally:
+            os.dup2(fd, 2)
+            os.close(fd)
+            tmp.seek(0)
+            text = tmp.read().decode("utf-8", "replace")
+            lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+            keep = [ln for ln in lines if not ln.startswith("at line ")]
+            saved.append(" ".join(keep).removeprefix("Error:").strip())
 
 
 def _rebuild(args: dict[str, Any]) -> SpaceRobot:

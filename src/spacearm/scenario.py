@@ -293,6 +293,7 @@ def parse_scenario(
     planner = _parse_planner(t_plan, task)
     robot_spec, robot = _parse_robot(t_rob, base_dir)
     n = robot.n
+    _warn_rank(source, robot, task)
     simulation = _parse_simulation(t_sim, task, n)
     servo = _parse_servo(t_servo, n, robot)
     p = Path(source)
@@ -486,6 +487,27 @@ def _parse_servo(t: _Table, n: int, robot: SpaceRobot) -> ServoSpec:
 
 
 # ------------------------------------------------------------------------------ helpers
+
+
+#: Task-space dimensions the two tasks ask for: end-effector position (3) + base attitude (3,
+#: or the reactionless w_b = 0).
+TASK_DIM = 6
+
+
+def _warn_rank(source: str, robot: SpaceRobot, task: TaskSpec) -> None:
+    """Fewer joints than the two tasks need: both cannot be met; say so (a warning: the
+    planners still run, which is what a study of such an arm wants)."""
+    if robot.n >= TASK_DIM:
+        return
+    import warnings
+
+    base = "w_b = 0 (reactionless)" if task.reactionless else "3 base attitude"
+    warnings.warn(
+        f"{source}: the arm has {robot.n} joint(s), fewer than the {TASK_DIM} the two tasks "
+        f"need (3 end-effector position + {base}): the stacked task Jacobian has rank at "
+        f"most {robot.n} < {TASK_DIM}, so the tasks cannot both be tracked",
+        UserWarning, stacklevel=3)
+
 
 
 def _vec3(v: Any) -> Vec3:

@@ -84,6 +84,13 @@ def tidy_urdf(text: str, source: str) -> UrdfReport:
     if len(set(links)) != len(links):
         dup = sorted({n for n in links if links.count(n) > 1})
         raise InputError(f"{source}: duplicate link names {dup}")
+    jnames = [j.get("name") for j in root.findall("joint")]
+    if any(n is None for n in jnames):
+        raise InputError(f"{source}: a <joint> has no name attribute")
+    if len(set(jnames)) != len(jnames):
+        dup = sorted({n for n in jnames if jnames.count(n) > 1})
+        raise InputError(f"{source}: duplicate joint names {dup} (every joint needs its own "
+                         "name)")
     notes: list[str] = []
     masses: dict[str, float] = {}
     for lk in root.findall("link"):
