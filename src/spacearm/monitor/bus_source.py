@@ -176,7 +176,8 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, event
     stats = np.ndarray((len(PROC_NAMES), STATS_FIELDS), dtype=np.float64,
                        buffer=stats_shm.buf)
     source = BusSource(bus, stats, scenario, cfg["servo_dt"],
-                       completer=RowCompleter(robot, scen), servo=servo,
+                       completer=RowCompleter(robot, scen) if cfg.get("defer_log", True)
+                       else None, servo=servo,
                        stall_misses=cfg.get("stall_misses"))
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())

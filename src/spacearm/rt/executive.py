@@ -80,6 +80,9 @@ class RtConfig:
     #: simulation.stall_misses); on_stall "stop": the run fails, "continue": counted
     stall_misses: int | None = None
     on_stall: str | None = None
+    #: the joint task leaves the log-only columns (ee position, momentum) to the supervisor;
+    #: False puts that work back into the control chain (the benchmark's baseline)
+    defer_log: bool = True
     extra: dict = field(default_factory=dict)
 
 
@@ -178,7 +181,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
         robot = scen.build_robot()
         if kind == "joint":  # ee position and momentum are the logger's work (RowCompleter)
-            task = JointTask(robot, scen, defer_log=True)
+            task = JointTask(robot, scen, defer_log=cfg.get("defer_log", True))
         else:
             task = {"dynamics": DynamicsTask, "central": CentralTask}[kind](robot, scen)
         if cfg["realtime"]:
@@ -492,11 +495,11 @@ def run_rt(
         "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": timing.servo_dt,
         "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70}, "cpu": rt_cpu,
         "parent_pid": os.getpid(), "stall_misses": int(cfg.stall_misses),
-        "on_stall": cfg.on_stall,
+        "on_stall": cfg.on_stall, "defer_log": bool(cfg.defer_log),
     }
     seg.bus.set_params(default_params(scen))
     bus = seg.bus
-    completer = RowCompleter(robot, scen)
+    completer = RowCompleter(robot, scen) if cfg.defer_log else None
     writer = None
     status, reason = "completed", ""
     procs: dict[str, Any] = {}
@@ -571,7 +574,8 @@ def run_rt(
             time.sleep(min(0.02, period_s))
             rows, head, lost = bus.rows_since(head)
             if len(rows):
-                completer.fill(rows)
+                if completer is not None:
+                    completer.fill(rows)
                 if writer is not None:
                     writer.write_rows(rows)
                 rows_written += len(rows)
@@ -629,7 +633,8 @@ def run_rt(
                 p.join(2.0)
         rows, head, _ = bus.rows_since(head)
         if len(rows):
-            completer.fill(rows)
+            if completer is not None:
+                completer.fill(rows)
             if writer is not None and writer.error is None:
                 try:
                     writer.write_rows(rows)
