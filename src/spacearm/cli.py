@@ -224,9 +224,13 @@ def _check_out(out: str) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from .outputs import check_output
     from .reproduce import format_table, reproduce
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: --out must name a directory")
+    check_output(out / "summary.json", "--out")
     rows = reproduce(out, Path(args.scenarios) if args.scenarios else None,
                      figures=not args.no_figures)
     print(format_table(rows))

@@ -52,7 +52,7 @@ def case_figures(d: Path, algorithms: Sequence[str], title: str = "") -> list[Pa
     fig.suptitle(f"{title}: base attitude and end-effector position")
     fig.tight_layout()
     p1 = d / "attitude_position.png"
-    fig.savefig(p1, dpi=90)
+    _save(fig, p1)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
@@ -71,6 +71,14 @@ def case_figures(d: Path, algorithms: Sequence[str], title: str = "") -> list[Pa
     fig.suptitle(f"{title}: tracking errors")
     fig.tight_layout()
     p2 = d / "errors.png"
-    fig.savefig(p2, dpi=90)
+    _save(fig, p2)
     plt.close(fig)
     return [p1, p2]
+
+
+def _save(fig, path) -> None:
+    """A figure through ``FILE.part`` (renamed when complete; spacearm.outputs)."""
+    from .outputs import atomic_path
+
+    with atomic_path(path, "the figure") as tmp:
+        fig.savefig(tmp, dpi=90, format=str(path).rsplit(".", 1)[-1])

@@ -83,7 +83,9 @@ def reproduce(out: Path, scen_dir: Path | None = None, algorithms=COMPARED,
             print(f"[{k:3d}/{len(jobs)}] example{ex} {reading:<10} {loop:<6} {alg:<6} "
                   f"{res.status:<9} att {row['final_attitude_error_deg']:.4f} deg  "
                   f"ee {row['final_ee_error_mm']:.1f} mm  ({el:.0f} s)", file=sys.stderr)
-    (out / "summary.json").write_text(json.dumps(rows, indent=1))
+    from .outputs import write_text
+
+    write_text(out / "summary.json", json.dumps(rows, indent=1), "the summary")
     if figures:
         from .figures import case_figures
 

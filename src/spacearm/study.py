@@ -366,8 +366,10 @@ def run_study(out_dir: str | Path, quick: bool = False, *, robots=None, configs=
            "elapsed_s": time.time() - t0,
            "grid": {"ramp_fraction": RAMP_FRACTION, "joint_rate_limit_rad_s": JOINT_RATE_LIMIT,
                     "algorithms": list(algorithms)}}
-    (out / "study.json").write_text(json.dumps(doc, indent=1, default=_json_default))
-    (out / "study.md").write_text(format_markdown(variants, props))
+    from .outputs import write_text
+
+    write_text(out / "study.json", json.dumps(doc, indent=1, default=_json_default), "the study")
+    write_text(out / "study.md", format_markdown(variants, props), "the study")
     return cells
 
 

@@ -402,9 +402,10 @@ class MonitorServer:
         """The recording cannot go on (disk full): say so once, in the status and upwards."""
         if self.record_error is None:
             self.record_error = str(exc)
-            log.error("monitor: %s", exc)
-            if self.on_record_error is not None:
+            if self.on_record_error is not None:  # the rt supervisor says it, in one line
                 self.on_record_error(str(exc))
+            else:
+                log.error("monitor: %s", exc)
 
     def _broadcast(self, msg: str) -> None:
         for c in list(self._clients):
