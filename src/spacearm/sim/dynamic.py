@@ -250,6 +250,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         s = summ.summary()
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
         if writer is not None:
-            drain()
+            if writer.error is None:  # after a write error only close (it names the .part)
+                drain()
             writer.close(status=status, reason=reason, summary=s)
     return DynamicRun(status, reason, s, summ.rows)
