@@ -98,12 +98,13 @@ def fill_when(path: Path, disk: Path, timeout: float = 120) -> threading.Thread:
 
 
 # ------------------------------------------------------------------------------ item 3
-def test_plan_on_a_disk_that_fills_keeps_the_part_files_and_fails(tmp_path, small_disk):
-    disk = small_disk("12M")
+@pytest.mark.parametrize("cmd", [["plan"], ["simulate", "--dynamic"]])
+def test_run_on_a_disk_that_fills_keeps_the_part_files_and_fails(tmp_path, small_disk, cmd):
+    disk = small_disk("16M")
     scen = scenario(tmp_path, 60.0)
     out = disk / "run.csv"
     th = fill_when(out.with_name("run.csv.part"), disk)
-    r = run("plan", scen, "--out", out)
+    r = run(*cmd, scen, "--out", out)
     th.join(5)
     assert r.returncode == 1, r.stderr
     line = one_line(r.stderr)
@@ -529,9 +530,10 @@ def _rt_with_a_stopped_task(tmp_path: Path, *extra: str) -> tuple[subprocess.Com
                              str(stats), "--out", str(tmp_path / "r.csv"), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     t_end = time.time() + 120
-    while not pidfile.exists() and time.time() < t_end:
+    part = tmp_path / "r.csv.part"
+    while not (pidfile.exists() and part.exists() and part.stat().st_size > 20_000) \
+            and time.time() < t_end:  # running, rows reaching the log
         time.sleep(0.05)
-    time.sleep(1.0)
     victim = json.loads(pidfile.read_text())["central"]
     os.kill(victim, signal.SIGSTOP)
     time.sleep(3.0)

@@ -4,6 +4,7 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import SpaceRobot
+from ..outputs import OutputError
 from ..scenario import Scenario
 from .bus import Bus
 from .tasks import (
@@ -251,6 +253,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
         if writer is not None:
             if writer.error is None:  # after a write error only close (it names the .part)
-                drain()
+                with contextlib.suppress(OutputError):
+                    drain()
             writer.close(status=status, reason=reason, summary=s)
     return DynamicRun(status, reason, s, summ.rows)
