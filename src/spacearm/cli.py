@@ -9,12 +9,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import __version__
-from .errors import InputError, RunFailure
+from spacearm import __version__
+from spacearm.errors import InputError, NativeUnavailable, RunFailure
 
 
 def _load_robot(args: argparse.Namespace):
-    from .model import SpaceRobot
+    from spacearm.model.robot import SpaceRobot
 
     if args.urdf is None:
         if args.base_link is not None or args.ee_link is not None:
@@ -99,8 +99,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     """plan / simulate [--dynamic]: run, write the log, print the one-line result."""
-    from .budget import check_log_size
-    from .scenario import load_scenario
+    from spacearm.config.scenario import load_scenario
+    from spacearm.telemetry.budget import check_log_size
 
     _check_parquet(args)
     overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
@@ -109,11 +109,11 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     check_log_size(scen, args.out, "dynamic" if dynamic else "kinematic",
                    parquet=args.parquet, log_every_step=getattr(args, "log_every_step", False))
     if dynamic:
-        from .sim.dynamic import simulate_dynamic
+        from spacearm.runners.dynamic import simulate_dynamic
 
         res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
     else:
-        from .run import plan_scenario
+        from spacearm.runners.plan import plan_scenario
 
         res = plan_scenario(scen, args.out)
     _maybe_parquet(args)
@@ -137,8 +137,8 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
 
 
 def _cmd_rt(args: argparse.Namespace) -> int:
-    from .outputs import check_output
-    from .rt.executive import main_entry
+    from spacearm.rt.executive import main_entry
+    from spacearm.telemetry.outputs import check_output
 
     _check_parquet(args)
     if args.out is not None:
@@ -157,11 +157,11 @@ def _cmd_rt(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .outputs import check_output
-    from .runlog import OptionalDependencyError
+    from spacearm.telemetry.outputs import check_output
+    from spacearm.telemetry.runlog import OptionalDependencyError
 
     try:
-        from .monitor.recorder import export_mcap
+        from spacearm.telemetry.mcap import export_mcap
     except ImportError as exc:
         raise InputError(f"export needs the monitor's packages ({exc.name} is missing)") from None
     if args.to == "parquet":
@@ -185,7 +185,7 @@ def _maybe_parquet(args: argparse.Namespace) -> None:
     if getattr(args, "parquet", False) and args.out:
         from pathlib import Path
 
-        from .runlog import OptionalDependencyError, export_parquet
+        from spacearm.telemetry.runlog import OptionalDependencyError, export_parquet
 
         dest = Path(args.out).with_suffix(".parquet")
         try:
@@ -211,7 +211,7 @@ def _check_parquet(args: argparse.Namespace, what: str = "--parquet") -> None:
 
 def _check_out(out: str) -> None:
     """The run log and everything written beside it, before the run (docs/cli.md, Outputs)."""
-    from .outputs import check_output
+    from spacearm.telemetry.outputs import check_output
 
     p = check_output(out, "--out", suffix=".csv")
     assert p is not None
@@ -224,8 +224,8 @@ def _check_out(out: str) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .outputs import check_output
-    from .reproduce import format_table, reproduce
+    from spacearm.experiments.reproduce import format_table, reproduce
+    from spacearm.telemetry.outputs import check_output
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -348,6 +348,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
+        print(f"spacearm: error: {exc}", file=sys.stderr)
+        return 2
+    except NativeUnavailable as exc:
         print(f"spacearm: error: {exc}", file=sys.stderr)
         return 2
     except RunFailure as exc:

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ..sim.bus import (
+from spacearm.runners.tasks import fault_reason, log_columns
+from spacearm.telemetry.bus import (
     FAULT,
     FINISHED,
     MISSES,
@@ -34,13 +35,12 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import fault_reason, log_columns
 
 
 class BusSource:
     """Monitor source over an attached bus and statistics array.
 
-    ``completer`` (a :class:`~spacearm.sim.tasks.RowCompleter`) fills the log-only columns the
+    ``completer`` (a :class:`~spacearm.runners.tasks.RowCompleter`) fills the log-only columns the
     joint task leaves to the logger; ``servo`` = ``{"kp", "kd", "inertia", "dt", "lag_s"}``
     lets :meth:`check_params` refuse servo gains beyond the discrete stability limit."""
 
@@ -70,11 +70,11 @@ class BusSource:
 
     def check_params(self, changes: dict[str, float]) -> str | None:
         """Why ``changes`` (already in range one by one) must not be applied, or None: servo
-        gains whose discrete closed loop diverges on some joint (``sim/servo_stability.py``)."""
+        gains whose discrete closed loop diverges on some joint (``control/servo_stability.py``)."""
         sv = self._servo
         if sv is None or not ({"servo_kp_scale", "servo_kd_scale"} & set(changes)):
             return None
-        from ..sim.servo_stability import unstable_joints
+        from spacearm.control.servo_stability import unstable_joints
 
         vals = self.bus.get_params()
         vals.update(changes)
@@ -148,8 +148,8 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, event
     ``("error", message)`` if the recording fails during the run."""
     from multiprocessing import shared_memory
 
-    from ..outputs import OutputError
-    from ..rt import lifeline
+    from spacearm.telemetry import lifeline
+    from spacearm.telemetry.outputs import OutputError
 
     lifeline.die_with_parent(cfg["parent_pid"])
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor stops us with SIGTERM
@@ -159,9 +159,9 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, event
             os.sched_setaffinity(0, cpus - {cfg["cpu"]})
     except OSError:
         pass
-    from ..scenario import load_scenario
-    from ..sim.servo_stability import effective_inertia
-    from ..sim.tasks import RowCompleter
+    from spacearm.config.scenario import load_scenario
+    from spacearm.control.servo_stability import effective_inertia
+    from spacearm.runners.tasks import RowCompleter
 
     scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
     robot = scen.build_robot()
@@ -183,7 +183,7 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, event
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
     try:
         if opts.get("serve"):
-            from .server import run_monitor
+            from spacearm.monitor.server import run_monitor
 
             def ready(url: str) -> None:
                 sys.stdout.flush()
@@ -201,7 +201,7 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, event
                 events.put(("input", f"--port {port}: cannot serve the monitor on "
                                      f"127.0.0.1:{port} ({exc.strerror or exc})"))
         else:  # record only
-            from .recorder import McapRecorder
+            from spacearm.telemetry.mcap import McapRecorder
 
             try:
                 rec = McapRecorder(opts["record"], source.columns, scenario, robot_meta,

@@ -31,9 +31,9 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
-from ..outputs import OutputError
-from .recorder import McapRecorder, dumps, dumps_clean, rows_to_lists
-from .source import MonitorSource
+from spacearm.monitor.source import MonitorSource
+from spacearm.telemetry.mcap import McapRecorder, dumps, dumps_clean, rows_to_lists
+from spacearm.telemetry.outputs import OutputError
 
 __all__ = ["Limits", "MonitorServer", "run_monitor", "validate_changes"]
 

@@ -36,9 +36,22 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..scenario import Scenario, load_scenario
-from ..sim.bus import (
+from spacearm.config.scenario import Scenario, load_scenario
+from spacearm.errors import InputError
+from spacearm.rt import machine, sched
+from spacearm.rt.histogram import DurationHistogram
+from spacearm.runners.tasks import (
+    FAULT_DIED,
+    FAULT_STALL,
+    TASK_NAMES,
+    RowCompleter,
+    Timing,
+    default_params,
+    fault_reason,
+    make_layout,
+)
+from spacearm.telemetry import lifeline
+from spacearm.telemetry.bus import (
     FAULT,
     FAULT_TASK,
     FINISHED,
@@ -53,18 +66,6 @@ from ..sim.bus import (
     BusLayout,
     detach,
 )
-from ..sim.tasks import (
-    FAULT_DIED,
-    FAULT_STALL,
-    TASK_NAMES,
-    RowCompleter,
-    Timing,
-    default_params,
-    fault_reason,
-    make_layout,
-)
-from . import lifeline, machine, sched
-from .histogram import DurationHistogram
 
 
 @dataclass
@@ -176,7 +177,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
     ru0 = machine.rusage()
     count = 0
     try:
-        from ..sim.tasks import CentralTask, DynamicsTask, JointTask
+        from spacearm.runners.tasks import CentralTask, DynamicsTask, JointTask
 
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
         robot = scen.build_robot()
@@ -433,8 +434,8 @@ def run_rt(
     "failed", "interrupted") and ``reason``; an output that could not be written completely
     (the log, the statistics, the recording) makes the run ``failed`` with the file and why.
     """
-    from ..budget import check_log_size, check_memory
-    from ..outputs import OutputError, check_output, write_text
+    from spacearm.telemetry.budget import check_log_size, check_memory
+    from spacearm.telemetry.outputs import OutputError, check_output, write_text
 
     scen: Scenario = load_scenario(cfg.scenario_path, overrides=cfg.extra.get("overrides"))
     timing = Timing(scen)
@@ -451,7 +452,7 @@ def run_rt(
     duration = scen.task.total_s if cfg.duration_s is None else cfg.duration_s
     if not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration: must be a positive number of seconds, got {duration}")
-    from ..ranges import check_value
+    from spacearm.config.ranges import check_value
 
     check_value("--duration", duration, "task.duration_s")
     if cfg.stall_misses is None:
@@ -526,7 +527,7 @@ def run_rt(
             if msg is not None:
                 raise InputError(msg)
         if out_csv is not None:
-            from ..run import open_run_log
+            from spacearm.runners.plan import open_run_log
 
             writer = open_run_log(
                 out_csv, robot, scen, dynamic=True,
