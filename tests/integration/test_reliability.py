@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from spacearm.runlog import read_run_log
 
 from spacearm.errors import InputError
 from spacearm.telemetry.outputs import OutputError, check_output, write_text
+from spacearm.telemetry.runlog import read_run_log
 
 ROOT = Path(__file__).resolve().parents[2]
 EX1 = ROOT / "scenarios" / "paper-example1.toml"
