@@ -356,9 +356,10 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                             stalled = True
                             stalls += 1
                             task = _stalled_task(stats)
-                            stall_events.append({"task": PROC_NAMES[task],
-                                                 "t_s": float(bus.dyn_t[0]),
-                                                 "period": p})
+                            if len(stall_events) < 100:  # fixed memory: the first 100
+                                stall_events.append({"task": PROC_NAMES[task],
+                                                     "t_s": float(bus.dyn_t[0]),
+                                                     "period": p})
                             if stop_on_stall:
                                 ctl[FAULT] = FAULT_STALL
                                 ctl[FAULT_TASK] = task
@@ -388,7 +389,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
         _drop_priority()
         out = late_h.summary_us("lateness_")
         out.update({"periods": int(min(p, periods)), "misses": misses, "stalls": stalls,
-                    "stall_events": stall_events[:100],
+                    "stall_events": stall_events,
                     "policy": policy["policy"], "warnings": policy.get("warnings", []),
                     "machine": machine.rusage_delta(ru0)})
         results.put(("clock", out))
