@@ -185,6 +185,30 @@ def test_rt_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
     assert lg.meta["status"] == "failed" and "run.mcap" in lg.meta["reason"]
 
 
+def test_served_monitor_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
+    disk = small_disk("3M")
+    rec = disk / "run.mcap"
+    th = fill_when(rec.with_name("run.mcap.part"), disk)
+    proc = subprocess.Popen([*SPACEARM, "rt", str(scenario(tmp_path, 20.0)), "--duration",
+                             "10", "--monitor", "--record", str(rec)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t_end = time.time() + 120
+        for line in proc.stdout:  # the run ends; the page keeps serving until SIGTERM
+            if "keeps serving" in line or time.time() > t_end:
+                break
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    th.join(5)
+    assert proc.returncode == 1, err
+    line = one_line(err)
+    assert "run.mcap" in line and "No space left on device" in line, line
+    assert not rec.exists()
+
+
 def test_monitor_port_in_use_is_refused_before_the_run(tmp_path):
     sock = socket.socket()
     sock.bind(("127.0.0.1", 0))
