@@ -596,3 +596,22 @@ def test_check_output_refuses_a_path_under_a_file(tmp_path):
         check_output(tmp_path / "f" / "x.json", "--stats")
     assert check_output(tmp_path / "a" / "b" / "x.json", "--stats") is not None
     assert (tmp_path / "a" / "b").is_dir()
+
+
+def test_another_real_time_run_is_named_in_the_machine_statistics(tmp_path):
+    """Two runs on one CPU at one priority delay each other without steal or preemption:
+    the statistics name the other run's real-time processes."""
+    stats = tmp_path / "a.json"
+    a = subprocess.Popen([*SPACEARM, "rt", str(scenario(tmp_path, 10.0)), "--duration", "8",
+                          "--stats", str(stats), "--on-stall", "continue"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(1.0)
+    b = run("rt", scenario(tmp_path, 3.0, name="b.toml"), "--duration", "3", "--on-stall",
+            "continue")
+    assert a.wait(120) == 0 and b.returncode == 0, b.stderr
+    s = json.loads(stats.read_text())
+    if s["policy"] != "SCHED_FIFO":
+        pytest.skip("SCHED_FIFO not granted here: no real-time competitor to see")
+    m = s["machine"]
+    assert m["foreign_rt_processes"] >= 3, m
+    assert {e["policy"] for e in m["foreign_rt"]} == {"SCHED_FIFO"}

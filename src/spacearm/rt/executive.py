@@ -519,6 +519,7 @@ def run_rt(
     stats: dict[str, Any] = {}
     mon = None
     machine0 = machine.snapshot()
+    foreign: dict[int, dict] = {}
     try:
         if monitor is not None:  # first: a port or a recording it cannot open stops us here
             from ..monitor.bus_source import start_monitor_process
@@ -572,8 +573,15 @@ def run_rt(
                 "segments": [seg.bus_name, seg.stats_name],
                 "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
         period_s = 1.0 / cfg.rate_hz
+        ours = {os.getpid(), *(p.pid for p in procs.values())}
+        if mon is not None:
+            ours.add(mon.proc.pid)
+        next_scan = 0.0
         while True:
             time.sleep(min(0.02, period_s))
+            if time.monotonic() >= next_scan:  # other real-time runs competing for the CPU
+                next_scan = time.monotonic() + 2.0
+                foreign.update(machine.foreign_rt_processes(ours))
             rows, head, lost = bus.rows_since(head)
             if len(rows):
                 if completer is not None:
@@ -667,7 +675,9 @@ def run_rt(
             "stall_events": clock.get("stall_events", []),
             "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
                 0 if qos_fd is not None else None),
-            "machine": machine.report(machine0, machine.snapshot(), rt_cpu),
+            "machine": {**machine.report(machine0, machine.snapshot(), rt_cpu),
+                        "foreign_rt_processes": len(foreign),
+                        "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]},
             "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
         }
         out_errors: list[str] = []
@@ -757,7 +767,11 @@ def format_stats(r: dict[str, Any]) -> str:
             + (f" (rt cpu {mc['steal_rt_cpu_s']:.3f} s)" if "steal_rt_cpu_s" in mc else "")
             + (f", cgroup throttled {thr} periods ({mc['cgroup_throttled_s']:.3f} s)"
                if thr is not None else ", cgroup throttling n/a")
-            + f", rt budget {rt_b}")
+            + f", rt budget {rt_b}"
+            + (f", other real-time processes {mc['foreign_rt_processes']} ("
+               + ", ".join(f"{e['comm']} {e['policy']} {e['priority']} cpu{e['cpu']}"
+                           for e in mc.get("foreign_rt", [])[:3]) + ")"
+               if mc.get("foreign_rt_processes") else ""))
     return "\n".join(lines)
 
 

@@ -113,3 +113,32 @@ def rusage_delta(before: tuple[int, int, int, int]) -> dict[str, int]:
     a = rusage()
     return {"involuntary_switches": a[0] - before[0], "voluntary_switches": a[1] - before[1],
             "minor_faults": a[2] - before[2], "major_faults": a[3] - before[3]}
+
+
+def foreign_rt_processes(ours: set[int]) -> dict[int, dict]:
+    """User-space SCHED_FIFO/SCHED_RR processes that are not ``ours`` (another real-time run on
+    a shared machine competes for the same CPU at the same priority, which neither steal time
+    nor preemption counts show): ``{pid: {"comm", "policy", "priority", "cpu"}}``."""
+    out: dict[int, dict] = {}
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return out
+    for name in entries:
+        if not name.isdigit() or int(name) in ours:
+            continue
+        text = _read(f"/proc/{name}/stat")
+        if not text:
+            continue
+        try:
+            comm = text[text.index("(") + 1 : text.rindex(")")]
+            f = text[text.rindex(")") + 2 :].split()
+            ppid, flags = int(f[1]), int(f[6])
+            rt_prio, policy, cpu = int(f[37]), int(f[38]), int(f[36])
+        except (ValueError, IndexError):
+            continue
+        if policy not in (1, 2) or ppid == 2 or flags & 0x00200000:  # PF_KTHREAD
+            continue
+        out[int(name)] = {"comm": comm, "policy": "SCHED_FIFO" if policy == 1 else "SCHED_RR",
+                          "priority": rt_prio, "cpu": cpu}
+    return out
