@@ -478,12 +478,12 @@ def _bus_source():
     from spacearm.config.scenario import load_scenario
     from spacearm.control.servo_stability import effective_inertia
     from spacearm.monitor.bus_source import BusSource
-    from spacearm.runners.tasks import default_params, make_layout
-    from spacearm.telemetry.bus import PROC_NAMES, STATS_FIELDS, Bus
+    from spacearm.runners.tasks import default_params
+    from spacearm.telemetry.bus import PROC_NAMES, STATS_FIELDS, Bus, BusLayout
 
     scen = load_scenario(EX1)
     robot = scen.build_robot()
-    bus = Bus(make_layout(robot.n, ring_rows=16))
+    bus = Bus(BusLayout.for_joints(robot.n, ring_rows=16))
     bus.set_params(default_params(scen))
     servo = {"kp": list(scen.servo.kp), "kd": list(scen.servo.kd),
              "inertia": list(effective_inertia(robot)), "dt": 1 / scen.servo.rate_hz,

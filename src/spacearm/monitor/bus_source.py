@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from spacearm.runners.tasks import fault_reason, log_columns
+from spacearm.runners.tasks import fault_reason
+from spacearm.telemetry import schema
 from spacearm.telemetry.bus import (
     FAULT,
     FINISHED,
@@ -50,7 +51,7 @@ class BusSource:
         self.bus = bus
         self.stats = stats
         self._scenario = scenario
-        self.columns = log_columns(bus.layout.n)
+        self.columns = schema.columns(bus.layout.n)
         self._head = 0
         self.lost_rows = 0
         self._servo_dt = servo_dt

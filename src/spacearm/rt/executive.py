@@ -38,8 +38,10 @@ import numpy as np
 
 from spacearm.config.scenario import Scenario, load_scenario
 from spacearm.errors import InputError
+from spacearm.monitor.bus_source import start_monitor_process
 from spacearm.rt import machine, sched
 from spacearm.rt.histogram import DurationHistogram
+from spacearm.runners.plan import open_run_log
 from spacearm.runners.tasks import (
     FAULT_DIED,
     FAULT_STALL,
@@ -48,9 +50,9 @@ from spacearm.runners.tasks import (
     Timing,
     default_params,
     fault_reason,
-    make_layout,
 )
 from spacearm.telemetry import lifeline
+from spacearm.telemetry.budget import check_log_size, check_memory
 from spacearm.telemetry.bus import (
     FAULT,
     FAULT_TASK,
@@ -66,6 +68,7 @@ from spacearm.telemetry.bus import (
     BusLayout,
     detach,
 )
+from spacearm.telemetry.outputs import OutputError, check_output, write_text
 
 
 @dataclass
@@ -90,7 +93,7 @@ class RtConfig:
 class Segments:
     """The shared-memory segments of one run (bus + per-process timing), unlinked on close."""
 
-    def __init__(self, layout: BusLayout, periods: int) -> None:
+    def __init__(self, layout: BusLayout) -> None:
         tag = f"spacearm-{os.getpid()}-{secrets.token_hex(4)}"
         self.bus_name = tag + "-bus"
         self.stats_name = tag + "-stats"
@@ -402,42 +405,27 @@ class Interrupted(Exception):
     pass
 
 
-def _check_port(port: int) -> None:
-    """A monitor port that is taken is bad input, found before anything starts."""
-    if not port:
-        return
-    import socket
+@dataclass
+class _Plan:
+    """What a run will do, validated before anything is started."""
 
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        sock.bind(("127.0.0.1", int(port)))
-    except OSError as exc:
-        raise InputError(f"--port {port}: cannot serve the monitor on 127.0.0.1:{port} "
-                         f"({exc.strerror or exc})") from None
-    finally:
-        sock.close()
+    scen: Scenario
+    timing: Timing
+    robot: Any
+    layout: BusLayout
+    per_period: int
+    duration: float
+    n_ticks: int
+    periods: int
+    out_csv: Path | None
+
+    @property
+    def servo_hz(self) -> float:
+        return 1.0 / self.timing.servo_dt
 
 
-def run_rt(
-    cfg: RtConfig,
-    out_csv: str | Path | None = None,
-    stats_path: str | Path | None = None,
-    *,
-    monitor: dict | None = None,
-    progress=None,
-) -> dict[str, Any]:
-    """Run the real-time simulation; returns the statistics (also written to ``stats_path``).
-
-    Raises :class:`spacearm.errors.InputError` for bad settings, found before anything
-    starts: the rates, the duration, the output paths, the size of the log against the free
-    disk, the memory, the monitor's port. The returned dict has ``status`` ("completed",
-    "failed", "interrupted") and ``reason``; an output that could not be written completely
-    (the log, the statistics, the recording) makes the run ``failed`` with the file and why.
-    """
-    from spacearm.telemetry.budget import check_log_size, check_memory
-    from spacearm.telemetry.outputs import OutputError, check_output, write_text
-
+def _plan(cfg: RtConfig, out_csv: str | Path | None) -> _Plan:
+    """Load and check the scenario and the settings (InputError for bad ones)."""
     scen: Scenario = load_scenario(cfg.scenario_path, overrides=cfg.extra.get("overrides"))
     timing = Timing(scen)
     servo_hz = 1.0 / timing.servo_dt
@@ -456,6 +444,18 @@ def run_rt(
     from spacearm.config.ranges import check_value
 
     check_value("--duration", duration, "task.duration_s")
+    n_ticks = int(round(duration / timing.servo_dt)) + 1
+    robot = scen.build_robot()
+    if out_csv is not None:
+        out_csv = check_output(out_csv, "--out", suffix=".csv")
+    return _Plan(scen, timing, robot, BusLayout.for_joints(robot.n, ring_rows=8192),
+                 per_period, duration, n_ticks, -(-n_ticks // per_period), out_csv)
+
+
+def _check_watchdog(cfg: RtConfig, scen: Scenario) -> RtConfig:
+    """The watchdog's settings: the command line's, else the scenario's."""
+    from spacearm.config.ranges import check_value
+
     if cfg.stall_misses is None:
         cfg = replace(cfg, stall_misses=scen.simulation.stall_misses)
     if cfg.on_stall is None:
@@ -465,43 +465,223 @@ def run_rt(
         raise InputError(f"--stall-misses: expected a whole number, got {cfg.stall_misses}")
     if cfg.on_stall not in ("stop", "continue"):
         raise InputError(f"--on-stall: expected stop or continue, got {cfg.on_stall!r}")
-    n_ticks = int(round(duration / timing.servo_dt)) + 1
-    periods = -(-n_ticks // per_period)
-    robot = scen.build_robot()
-    n = robot.n
-    layout = make_layout(n, ring_rows=8192)
-    if out_csv is not None:
-        out_csv = check_output(out_csv, "--out", suffix=".csv")
+    return cfg
+
+
+def _check_outputs(plan: _Plan, stats_path, monitor: dict | None) -> Path | None:
+    """Every output, its size and the memory, and the monitor's port: before anything starts."""
     stats_path = check_output(stats_path, "--stats")
     record = monitor.get("record") if monitor else None
     if record is not None:
         check_output(record, "--record", suffix=".mcap")
-    check_log_size(scen, out_csv, "rt", duration_s=duration, record=record)
-    check_memory(4 + (monitor is not None), layout.nbytes)
+    check_log_size(plan.scen, plan.out_csv, "rt", duration_s=plan.duration, record=record)
+    check_memory(4 + (monitor is not None), plan.layout.nbytes)
     if monitor is not None and monitor.get("serve"):
         _check_port(int(monitor.get("port") or 0))
-    seg = Segments(layout, periods)
-    ctx = mp.get_context("spawn")
-    sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "joint", "done", "ready")}
-    results = ctx.Queue()
+    return stats_path
+
+
+def _check_port(port: int) -> None:
+    """A monitor port that is taken is bad input, found before anything starts."""
+    if not port:
+        return
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(("127.0.0.1", int(port)))
+    except OSError as exc:
+        raise InputError(f"--port {port}: cannot serve the monitor on 127.0.0.1:{port} "
+                         f"({exc.strerror or exc})") from None
+    finally:
+        sock.close()
+
+
+def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | None) -> dict:
+    """The settings every child process gets (picklable)."""
     ncpu = os.cpu_count() or 1
-    rt_cpu = (ncpu - 1) if ncpu > 1 else None
-    child_cfg = {
-        "layout": layout.__dict__, "bus_name": seg.bus_name, "stats_name": seg.stats_name,
-        "scenario_path": str(scen.path), "overrides": cfg.extra.get("overrides"),
-        "n_ticks": n_ticks, "ticks_per_period": per_period, "periods": periods,
+    return {
+        "layout": plan.layout.__dict__, "bus_name": seg.bus_name, "stats_name": seg.stats_name,
+        "scenario_path": str(plan.scen.path), "overrides": cfg.extra.get("overrides"),
+        "n_ticks": plan.n_ticks, "ticks_per_period": plan.per_period, "periods": plan.periods,
         "period_ns": int(round(1e9 / cfg.rate_hz)), "lockstep": cfg.lockstep,
         "warmup": 0 if cfg.lockstep else cfg.warmup, "realtime": cfg.realtime,
         # at most a tenth of the period: a longer spin would preempt the tasks' own work
         "spin_ns": int(min(cfg.spin_us * 1000, 0.1e9 / cfg.rate_hz)),
-        "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": timing.servo_dt,
-        "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70}, "cpu": rt_cpu,
+        "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": plan.timing.servo_dt,
+        "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70},
+        "cpu": (ncpu - 1) if ncpu > 1 else None,
         "parent_pid": os.getpid(), "stall_misses": int(cfg.stall_misses),
         "on_stall": cfg.on_stall, "defer_log": bool(cfg.defer_log),
     }
+
+
+def _start_tasks(ctx, child_cfg: dict, sems: dict, results, procs: dict,
+                 stop_signal: list[int]) -> None:
+    """Start the three task processes into ``procs`` and wait until all are built and
+    attached (before the first deadline)."""
+    for kind in TASK_NAMES:
+        p = ctx.Process(target=_task_main, args=(child_cfg, kind, sems, results),
+                        name=f"spacearm-{kind}", daemon=True)
+        p.start()
+        procs[kind] = p
+    ready = 0
+    t_wait = time.monotonic() + 120.0
+    while ready < 3:
+        if sems["ready"].acquire(timeout=0.1):
+            ready += 1
+        dead = [k for k, p in procs.items() if not p.is_alive()]
+        if dead:
+            raise RuntimeError(f"the {dead[0]} task process died during start-up "
+                               f"(exit code {procs[dead[0]].exitcode})")
+        if stop_signal:
+            raise Interrupted(f"stopped by {signal.Signals(stop_signal[0]).name}")
+        if time.monotonic() > t_wait:
+            raise RuntimeError("the task processes did not start within 120 s")
+
+
+class _Drain:
+    """The parent's reader of the bus's log rows: into the log writer (if any), counted."""
+
+    def __init__(self, bus: Bus, writer, progress, completer=None) -> None:
+        self.bus, self.writer, self.progress = bus, writer, progress
+        #: fills the log-only columns the joint task leaves to the logger (RowCompleter)
+        self.completer = completer
+        self.head = 0
+        self.rows = 0
+
+    def __call__(self, report: bool = True) -> None:
+        rows, self.head, _ = self.bus.rows_since(self.head)
+        if len(rows):
+            if self.completer is not None:
+                self.completer.fill(rows)
+            if self.writer is not None and self.writer.error is None:
+                self.writer.write_rows(rows)
+            self.rows += len(rows)
+            if report and self.progress is not None:
+                self.progress(rows[-1][0])
+
+
+def _supervise(bus: Bus, procs: dict, drain: _Drain, period_s: float,
+               stop_signal: list[int], mon, stall_misses: int, foreign: dict) -> tuple[str, str]:
+    """Drain the rows until the run finishes, faults, stalls, is stopped, loses a process or
+    its recording; returns (status, reason). Notes the other real-time processes seen."""
+    ours = {os.getpid(), *(p.pid for p in procs.values())}
+    if mon is not None:
+        ours.add(mon.proc.pid)
+    next_scan = 0.0
+    while True:
+        time.sleep(min(0.02, period_s))
+        if time.monotonic() >= next_scan:  # other real-time runs competing for the CPU
+            next_scan = time.monotonic() + 2.0
+            foreign.update(machine.foreign_rt_processes(ours))
+        drain()
+        if bus.control[FINISHED]:
+            return "completed", ""
+        if bus.control[STOP] and bus.control[FAULT]:
+            return "failed", fault_reason(bus, stall_misses)
+        if stop_signal:
+            return "interrupted", f"stopped by {signal.Signals(stop_signal[0]).name}"
+        if mon is not None:
+            err = mon.poll_error()
+            if err is not None:
+                return "failed", err
+        dead = [k for k, p in procs.items() if not p.is_alive() and p.exitcode != 0]
+        dead += [k for k, p in procs.items()
+                 if k != "clock" and not p.is_alive() and p.exitcode == 0
+                 and not bus.control[FINISHED]]
+        if dead:
+            code = procs[dead[0]].exitcode
+            bus.control[FAULT] = FAULT_DIED
+            bus.control[FAULT_TASK] = PROC_NAMES.index(dead[0])
+            return "failed", fault_reason(bus) + f" (exit code {code})"
+
+
+def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
+    """Raise the stop flag, wake every process, join them (terminate the late ones)."""
+    bus.control[STOP] = 1
+    for s in sems.values():  # wake everybody so they see the stop flag
+        for _ in range(4):
+            s.release()
+    t_end = time.monotonic() + max(2.0 / rate_hz, 0.2)
+    for p in procs.values():
+        p.join(max(0.0, t_end - time.monotonic()))
+    for p in procs.values():
+        if p.is_alive():
+            p.terminate()
+            p.join(1.0)
+        if p.is_alive():  # stopped (SIGSTOP) or stuck: SIGKILL works on those too
+            p.kill()
+            p.join(2.0)
+
+
+def _collect_stats(results) -> dict[str, Any]:
+    stats: dict[str, Any] = {}
+    while True:
+        try:
+            kind, out = results.get(timeout=0.2)
+        except Exception:
+            break
+        stats[kind] = out
+    return stats
+
+
+def _result(cfg: RtConfig, plan: _Plan, bus: Bus, child_cfg: dict, stats: dict, rows: int,
+            status: str, reason: str, qos_held: bool, machine_report: dict) -> dict[str, Any]:
+    """The run's statistics (the ``--stats`` file; the sidecar's ``summary.rt`` less
+    ``tasks``)."""
+    misses = int(bus.control[MISSES])
+    cycles = int(bus.control[PERIODS]) if not cfg.lockstep else \
+        -(-int(bus.control[TICKS]) // plan.per_period)
+    policies = {k: v.get("policy", "?") for k, v in stats.items()}
+    warnings = sorted({w for v in stats.values() for w in v.get("warnings", [])})
+    policy = "SCHED_FIFO" if policies and all(v == "SCHED_FIFO" for v in policies.values()) \
+        else ("mixed" if "SCHED_FIFO" in policies.values() else "SCHED_OTHER")
+    clock = stats.get("clock", {})
+    return {
+        "rate_hz": cfg.rate_hz, "cycles": cycles, "misses": misses, "policy": policy,
+        "lockstep": cfg.lockstep, "servo_rate_hz": plan.servo_hz,
+        "ticks_per_period": plan.per_period,
+        "ticks": int(bus.control[TICKS]), "warmup_cycles": child_cfg["warmup"],
+        "duration_s": plan.duration, "rows": rows, "status": status, "reason": reason,
+        "stall_misses": int(cfg.stall_misses), "on_stall": cfg.on_stall,
+        "stalls": int(clock.get("stalls", 0)), "stall_events": clock.get("stall_events", []),
+        "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
+            0 if qos_held else None),
+        "machine": machine_report,
+        "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
+    }
+
+
+def run_rt(
+    cfg: RtConfig,
+    out_csv: str | Path | None = None,
+    stats_path: str | Path | None = None,
+    *,
+    monitor: dict | None = None,
+    progress=None,
+) -> dict[str, Any]:
+    """Run the real-time simulation; returns the statistics (also written to ``stats_path``).
+
+    Raises :class:`spacearm.errors.InputError` for bad settings, found before anything
+    starts: the rates, the duration, the watchdog, the output paths, the size of the log
+    against the free disk, the memory, the monitor's port (and a monitor that cannot start).
+    The returned dict has ``status`` ("completed", "failed", "interrupted") and ``reason``; an
+    output that could not be written completely (the log, the statistics, the recording)
+    makes the run ``failed`` with the file and why.
+    """
+    plan = _plan(cfg, out_csv)
+    cfg = _check_watchdog(cfg, plan.scen)
+    stats_path = _check_outputs(plan, stats_path, monitor)
+    scen, timing, robot = plan.scen, plan.timing, plan.robot
+    seg = Segments(plan.layout)
+    ctx = mp.get_context("spawn")
+    sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "joint", "done", "ready")}
+    results = ctx.Queue()
+    child_cfg = _child_config(cfg, plan, seg, monitor)
     seg.bus.set_params(default_params(scen))
     bus = seg.bus
-    completer = RowCompleter(robot, scen) if cfg.defer_log else None
     writer = None
     status, reason = "completed", ""
     procs: dict[str, Any] = {}
@@ -514,48 +694,24 @@ def run_rt(
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     # no deep idle states while the run lasts (waking from them costs hundreds of us here)
     qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
-    head = 0
-    rows_written = 0
-    stats: dict[str, Any] = {}
+    drain = _Drain(bus, None, progress, RowCompleter(robot, scen) if cfg.defer_log else None)
     mon = None
     machine0 = machine.snapshot()
     foreign: dict[int, dict] = {}
     try:
         if monitor is not None:  # first: a port or a recording it cannot open stops us here
-            from ..monitor.bus_source import start_monitor_process
-
             mon = start_monitor_process(ctx, child_cfg, scen, monitor)
             msg = mon.wait_ready(60.0, lambda: bool(stop_signal))
             if msg is not None:
                 raise InputError(msg)
-        if out_csv is not None:
-            from spacearm.runners.plan import open_run_log
-
-            writer = open_run_log(
-                out_csv, robot, scen, dynamic=True,
+        if plan.out_csv is not None:
+            writer = drain.writer = open_run_log(
+                plan.out_csv, robot, scen, dynamic=True,
                 meta={"simulation": "rt-lockstep" if cfg.lockstep else "rt",
                       "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
                       "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt},
             )
-        for kind in TASK_NAMES:
-            p = ctx.Process(target=_task_main, args=(child_cfg, kind, sems, results),
-                            name=f"spacearm-{kind}", daemon=True)
-            p.start()
-            procs[kind] = p
-        # all three built and attached before the first deadline
-        ready = 0
-        t_wait = time.monotonic() + 120.0
-        while ready < 3:
-            if sems["ready"].acquire(timeout=0.1):
-                ready += 1
-            dead = [k for k, p in procs.items() if not p.is_alive()]
-            if dead:
-                raise RuntimeError(f"the {dead[0]} task process died during start-up "
-                                   f"(exit code {procs[dead[0]].exitcode})")
-            if stop_signal:
-                raise Interrupted(f"stopped by {signal.Signals(stop_signal[0]).name}")
-            if time.monotonic() > t_wait:
-                raise RuntimeError("the task processes did not start within 120 s")
+        _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
         if cfg.lockstep:
             sems["dyn"].release()
         else:
@@ -572,51 +728,8 @@ def run_rt(
                 **pids, "supervisor": os.getpid(),
                 "segments": [seg.bus_name, seg.stats_name],
                 "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
-        period_s = 1.0 / cfg.rate_hz
-        ours = {os.getpid(), *(p.pid for p in procs.values())}
-        if mon is not None:
-            ours.add(mon.proc.pid)
-        next_scan = 0.0
-        while True:
-            time.sleep(min(0.02, period_s))
-            if time.monotonic() >= next_scan:  # other real-time runs competing for the CPU
-                next_scan = time.monotonic() + 2.0
-                foreign.update(machine.foreign_rt_processes(ours))
-            rows, head, lost = bus.rows_since(head)
-            if len(rows):
-                if completer is not None:
-                    completer.fill(rows)
-                if writer is not None:
-                    writer.write_rows(rows)
-                rows_written += len(rows)
-                if progress is not None:
-                    progress(rows[-1][0])
-            if bus.control[FINISHED]:
-                break
-            if bus.control[STOP] and bus.control[FAULT]:
-                status = "failed"
-                reason = fault_reason(bus, cfg.stall_misses)
-                break
-            if stop_signal:
-                status = "interrupted"
-                reason = f"stopped by {signal.Signals(stop_signal[0]).name}"
-                break
-            if mon is not None:
-                err = mon.poll_error()
-                if err is not None:
-                    status, reason = "failed", err
-                    break
-            dead = [k for k, p in procs.items() if not p.is_alive() and p.exitcode != 0]
-            dead += [k for k, p in procs.items()
-                     if k != "clock" and not p.is_alive() and p.exitcode == 0
-                     and not bus.control[FINISHED]]
-            if dead:
-                status = "failed"
-                code = procs[dead[0]].exitcode
-                bus.control[FAULT] = FAULT_DIED
-                bus.control[FAULT_TASK] = PROC_NAMES.index(dead[0])
-                reason = fault_reason(bus) + f" (exit code {code})"
-                break
+        status, reason = _supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal, mon,
+                                    int(cfg.stall_misses), foreign)
     except Interrupted as exc:
         status, reason = "interrupted", str(exc)
     except RuntimeError as exc:
@@ -627,59 +740,15 @@ def run_rt(
     except OutputError as exc:  # the run log could not be written: stop now
         status, reason = "failed", str(exc)
     finally:
-        bus.control[STOP] = 1
-        for s in sems.values():  # wake everybody so they see the stop flag
-            for _ in range(4):
-                s.release()
-        t_end = time.monotonic() + max(2.0 / cfg.rate_hz, 0.2)
-        for p in procs.values():
-            p.join(max(0.0, t_end - time.monotonic()))
-        for p in procs.values():
-            if p.is_alive():
-                p.terminate()
-                p.join(1.0)
-            if p.is_alive():  # stopped (SIGSTOP) or stuck: SIGKILL works on those too
-                p.kill()
-                p.join(2.0)
-        rows, head, _ = bus.rows_since(head)
-        if len(rows):
-            if completer is not None:
-                completer.fill(rows)
-            if writer is not None and writer.error is None:
-                try:
-                    writer.write_rows(rows)
-                except OutputError:
-                    pass
-            rows_written += len(rows)
-        while True:
-            try:
-                kind, out = results.get(timeout=0.2)
-            except Exception:
-                break
-            stats[kind] = out
-        misses = int(bus.control[MISSES])
-        cycles = int(bus.control[PERIODS]) if not cfg.lockstep else \
-            -(-int(bus.control[TICKS]) // per_period)
-        policies = {k: v.get("policy", "?") for k, v in stats.items()}
-        warnings = sorted({w for v in stats.values() for w in v.get("warnings", [])})
-        policy = "SCHED_FIFO" if policies and all(v == "SCHED_FIFO" for v in policies.values()) \
-            else ("mixed" if "SCHED_FIFO" in policies.values() else "SCHED_OTHER")
-        clock = stats.get("clock", {})
-        result = {
-            "rate_hz": cfg.rate_hz, "cycles": cycles, "misses": misses, "policy": policy,
-            "lockstep": cfg.lockstep, "servo_rate_hz": servo_hz, "ticks_per_period": per_period,
-            "ticks": int(bus.control[TICKS]), "warmup_cycles": child_cfg["warmup"],
-            "duration_s": duration, "rows": rows_written, "status": status, "reason": reason,
-            "stall_misses": int(cfg.stall_misses), "on_stall": cfg.on_stall,
-            "stalls": int(clock.get("stalls", 0)),
-            "stall_events": clock.get("stall_events", []),
-            "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
-                0 if qos_fd is not None else None),
-            "machine": {**machine.report(machine0, machine.snapshot(), rt_cpu),
-                        "foreign_rt_processes": len(foreign),
-                        "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]},
-            "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
-        }
+        _stop_all(bus, sems, procs, cfg.rate_hz)
+        with contextlib.suppress(OutputError):
+            drain(report=False)
+        stats = _collect_stats(results)
+        mreport = {**machine.report(machine0, machine.snapshot(), child_cfg["cpu"]),
+                   "foreign_rt_processes": len(foreign),
+                   "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]}
+        result = _result(cfg, plan, bus, child_cfg, stats, drain.rows, status, reason,
+                         qos_fd is not None, mreport)
         out_errors: list[str] = []
         if writer is not None:
             if input_error is not None:  # nothing ran: no rows, so nothing is published
@@ -707,6 +776,7 @@ def run_rt(
                 result["status"] = "failed"
                 result["reason"] = (f"{result['reason']}; " if result["reason"] else "") + str(exc)
         del bus
+        drain.bus = None  # type: ignore[assignment]
         seg.bus = None  # type: ignore[assignment]
         seg.stats = None  # type: ignore[assignment]
         seg.close()

@@ -28,15 +28,18 @@ from spacearm.control.servo import JointServo
 from spacearm.model.robot import SpaceRobot, State
 from spacearm.native import kernels
 from spacearm.plant.dynamics_native import make_dynamics, servo_tick
-from spacearm.telemetry.bus import PARAM_NAMES, PROC_NAMES, Bus, BusLayout
-from spacearm.telemetry.runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
+from spacearm.telemetry import schema
+from spacearm.telemetry.bus import PARAM_NAMES, PROC_NAMES, Bus
 
 _sa_momentum_PL = getattr(kernels.lib, "sa_momentum_PL", None) if kernels.lib is not None else None
 
-#: The central controller's part of a log row: cmd(6), rate_scale, ee_ref(3), base_ref_q(4),
-#: R1(3), R2(3), sv_IM(3), sv_JM(3), sv_JMP(3), singularity, inverse_engaged, att_err_deg,
-#: ee_err_mm.
-CENTRAL_ROW = 33
+_ROW1 = schema.layout(1)
+#: the central block of a log row (the same slots for any n: it follows the state and ee)
+_C = _ROW1.central
+_HEAD = _ROW1.head
+#: slices of the central block's fields, relative to the block
+_CR = {f.name: slice(_ROW1[f.name].start - _C.start, _ROW1[f.name].stop - _C.start)
+       for f in schema.FIELDS if f.group == "central"}
 
 FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
 #: set by the real-time clock's watchdog and by the supervisor (``rt`` only)
@@ -68,10 +71,6 @@ def fault_reason(bus: Bus, stall_misses: int | None = None) -> str:
     return f"t={bus.dyn_t[0]:.3f} s: {task} task: {what}"
 
 
-def log_columns(n: int) -> list[str]:
-    return base_columns(n) + list(STANDARD_EXTRAS) + dynamic_columns(n)
-
-
 class Timing:
     """The rates of a dynamic run, from the scenario (SI)."""
 
@@ -95,11 +94,6 @@ def _ratio(a: float, b: float, what_a: str, what_b: str) -> int:
         raise InputError(f"the {what_a} ({a:g} s) must be a whole multiple of the {what_b} "
                          f"({b:g} s)")
     return r
-
-
-def make_layout(n: int, ring_rows: int = 4096) -> BusLayout:
-    return BusLayout(n=n, row_width=len(log_columns(n)), ring_rows=ring_rows,
-                     central_row=CENTRAL_ROW)
 
 
 def default_params(scenario: Scenario) -> dict[str, float]:
@@ -141,9 +135,8 @@ class DynamicsTask:
         return self._publish(bus)
 
     def _publish(self, bus: Bus) -> int:
-        eng = getattr(self.dyn, "_eng", None)
-        if eng is not None:  # C++: the conversion and checks that Engine.run_ticks applies
-            fault = eng.publish(self.dyn._q, self.dyn._v, bus.x, self.max_rate2, self.max_rate)
+        if self.dyn.fast:  # C++: the conversion and checks that Engine.run_ticks applies
+            fault = self.dyn.publish(bus.x, self.max_rate2, self.max_rate)
             bus.dyn_t[0] = self.tick * self.timing.servo_dt
             bus.dyn_tick[0] = self.tick
             return fault
@@ -184,7 +177,7 @@ class CentralTask:
         self.cycle = 0
         self.params_seq = 0.0
         self.params = default_params(scenario)
-        self.row = np.zeros(CENTRAL_ROW)
+        self.row = np.zeros(_C.stop - _C.start)
         self.tau_ff = np.zeros(n)
         #: the tick of the last successful plan: ``ctrl.ws`` then holds the momentum
         #: quantities at that tick's state (offline, the joint task's row reuses them)
@@ -233,17 +226,10 @@ class CentralTask:
             np.subtract(dq, self.dq_ref, out=self.ddq_ref)
             self.ddq_ref /= dt
         self.dq_ref[:] = dq
-        ct = self.ct
-        if ct.fast:  # C++: into tau_ff, with its all-finite check
-            ok = ct._eng.computed_torque(s.x, self.q_ref, self.dq_ref, self.ddq_ref, ct.kp,
-                                         ct.kd, self.tau_ff)
-            tau_ff = self.tau_ff
-        else:
-            tau_ff = ct.torque(s, self.q_ref, self.dq_ref, self.ddq_ref)
-            ok = bool(np.all(np.isfinite(tau_ff)))
+        ok = self.ct.torque_into(s, self.q_ref, self.dq_ref, self.ddq_ref, self.tau_ff)
         bus.q_ref[:] = self.q_ref
         bus.dq_ref[:] = self.dq_ref
-        bus.tau_ff[:] = tau_ff
+        bus.tau_ff[:] = self.tau_ff
         self._fill_row(ctrl)
         bus.central_row[:] = self.row
         bus.t_cycle[0] = t
@@ -252,19 +238,18 @@ class CentralTask:
         return FAULT_NONE if ok else FAULT_NONFINITE
 
     def _fill_row(self, ctrl) -> None:
+        """The central block of a log row (the schema's ``central`` group)."""
         r, res = self.row, ctrl.result
-        # cmd_v (3), cmd_w (3), rate_scale, ee_ref (3), q_ref (4): the controller keeps them
-        # in this order (CentralController.head)
-        r[0:14] = ctrl.head
-        r[14:17] = res.R1
-        r[17:20] = res.R2
-        r[20:23] = res.sv_I_M
-        r[23:26] = res.sv_J_M
-        r[26:29] = res.sv_J_M_P
-        r[29] = res.singularity
-        r[30] = 1.0 if res.inverse_engaged else 0.0
-        r[31] = math.degrees(ctrl.att_err_rad)
-        r[32] = ctrl.ee_err_m * 1e3
+        r[_HEAD] = ctrl.head  # cmd_v, cmd_w, rate_scale, ee_ref, base_ref_q
+        r[_CR["R1"]] = res.R1
+        r[_CR["R2"]] = res.R2
+        r[_CR["sv_IM"]] = res.sv_I_M
+        r[_CR["sv_JM"]] = res.sv_J_M
+        r[_CR["sv_JMP"]] = res.sv_J_M_P
+        r[_CR["singularity"]] = res.singularity
+        r[_CR["inverse_engaged"]] = 1.0 if res.inverse_engaged else 0.0
+        r[_CR["att_err_deg"]] = math.degrees(ctrl.att_err_rad)
+        r[_CR["ee_err_mm"]] = ctrl.ee_err_m * 1e3
 
 
 class JointTask:
@@ -290,7 +275,8 @@ class JointTask:
         self._q = self.state.q  # views of the measured state
         self._dq = self.state.dq
         self.q_cmd = np.zeros(robot.n)
-        self.row = np.zeros(len(log_columns(robot.n)))
+        self.layout = schema.layout(robot.n)
+        self.row = np.zeros(self.layout.width)
         self.log_every_step = log_every_step
         self.params_seq = 0.0
         #: offline only (set by the task set): the central task whose workspace, computed at
@@ -336,13 +322,13 @@ class JointTask:
 
     def assemble_row(self, t: float, s: State, bus: Bus, tick: int | None = None
                      ) -> np.ndarray:
-        """One log row (``log_columns(n)``) for the state at ``t`` (of ``tick``)."""
-        n, r = self.n, self.row
-        r[0] = t
-        i = 14 + 2 * n
-        s.x.take(self._row_take, out=r[1:i])
-        # cmd, rate_scale, ee_ref, base_ref_q, R1, R2, sv, singularity, engaged, errors
-        r[i + 3 : i + 36] = bus.central_row[0:33]
+        """One log row (``schema.columns(n)``) for the state at ``t`` (of ``tick``); with
+        ``defer_log`` without its log-only columns (:meth:`_log_only`, :class:`RowCompleter`)."""
+        r = self.row
+        L = self.layout
+        r[L["t"]] = t
+        s.x.take(self._row_take, out=r[1 : L["dq"].stop])  # base pose, twist, q, dq
+        r[L.central] = bus.central_row  # what the central task computed on the cycle
         if not self.defer_log:
             sh = self.shared
             if sh is not None and tick is not None and sh.ws_tick == tick:
@@ -351,34 +337,24 @@ class JointTask:
                 ws = self.ws
                 ws.compute(s)
             self._log_only(ws)
-        i += 42
-        r[i : i + n] = self.q_cmd  # the planned joint path at t (what the servo tracks)
-        r[i + n : i + 2 * n] = bus.dq_ref
-        r[i + 2 * n : i + 3 * n] = bus.tau
+        r[L["q_ref"]] = self.q_cmd  # the planned joint path at t (what the servo tracks)
+        r[L["dq_ref"]] = bus.dq_ref
+        r[L["tau"]] = bus.tau
         return r
 
     def _log_only(self, ws) -> None:
         """The columns nothing in the control chain reads: the end-effector position and the
         total momentum, from ``ws`` computed at the row's state."""
-        n, r = self.n, self.row
-        i = 14 + 2 * n
-        r[i : i + 3] = ws.p_ee_world
-        i += 36
-        # the total momentum P = M v_b + A_vw w_b + J_Tw dq, L = I_S w_b + I_M dq
+        r, L = self.row, self.layout
+        r[L["ee"]] = ws.p_ee_world
+        P, Lm = r[L["mom_P"]], r[L["mom_L"]]
         if _sa_momentum_PL is not None:  # in one kernel call, arguments bound once per workspace
             args = self._mom_args.get(id(ws))
             if args is None or args[0] is not ws.I_M:
-                args = self._bind_momentum(ws, r[i : i + 6])
+                args = self._bind_momentum(ws, r[L.group("momentum")])
             _sa_momentum_PL(*args[1])
         else:
-            w, dq, m = self._w_b, self._dq, self._m3
-            a = r[i : i + 3]
-            np.multiply(self.M, self._v_b, out=a)
-            a += np.matmul(ws.A_vw, w, out=m)
-            a += np.matmul(ws.J_Tw, dq, out=m)
-            b = r[i + 3 : i + 6]
-            np.matmul(ws.I_S, w, out=b)
-            b += np.matmul(ws.I_M, dq, out=m)
+            ws.momentum_into(self._v_b, self._w_b, self._dq, P, Lm, self._m3)
 
     def _bind_momentum(self, ws, out: np.ndarray) -> tuple:
         """The ``sa_momentum_PL`` arguments for ``ws`` (its arrays, the measured state's
@@ -401,23 +377,24 @@ class RowCompleter:
 
     def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
         self._jt = JointTask(robot, scenario)
-        n = robot.n
-        self._i = 14 + 2 * n
+        L = self._jt.layout
+        self._state = slice(1, L["dq"].stop)  # base pose, twist, q, dq: the State vector
+        self._cols = (L["ee"], L["mom_P"], L["mom_L"])
         self._take = self._jt._row_take
 
     def fill(self, rows: np.ndarray) -> np.ndarray:
         """Complete ``rows`` (k x log width) in place; returns them."""
         jt = self._jt
-        x, row, i = jt.state.x, jt.row, self._i
+        x, row = jt.state.x, jt.row
         for r in rows:
-            x[self._take] = r[1:i]
+            x[self._take] = r[self._state]
             jt.ws.compute(jt.state)
             row[:] = r
             jt._log_only(jt.ws)
-            r[i : i + 3] = row[i : i + 3]
-            r[i + 36 : i + 42] = row[i + 36 : i + 42]
+            for c in self._cols:
+                r[c] = row[c]
         return rows
 
 
-__all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "log_columns",
-           "make_layout", "Timing", "TASK_NAMES", "FAULT_TEXT", "RowCompleter", "fault_reason"]
+__all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "Timing", "TASK_NAMES",
+           "FAULT_TEXT", "RowCompleter", "fault_reason"]

@@ -14,8 +14,8 @@ import os
 from pathlib import Path
 
 from spacearm.errors import InputError
+from spacearm.telemetry import schema
 from spacearm.telemetry.outputs import check_space, fmt_bytes
-from spacearm.telemetry.runlog import STANDARD_EXTRAS, base_columns, dynamic_columns
 
 __all__ = ["BYTES_PER_VALUE", "RT_PROCESS_BYTES", "check_log_size", "check_memory",
            "log_rows", "log_bytes"]
@@ -45,8 +45,7 @@ def log_rows(scenario, kind: str, *, duration_s: float | None = None,
 
 
 def log_columns_count(n: int, kind: str) -> int:
-    cols = len(base_columns(n)) + len(STANDARD_EXTRAS)
-    return cols + (len(dynamic_columns(n)) if kind != "kinematic" else 0)
+    return len(schema.columns(n, dynamic=kind != "kinematic"))
 
 
 def log_bytes(scenario, kind: str, **kw) -> float:
