@@ -165,10 +165,10 @@ class McapRecorder:
         except OSError as exc:
             self._fail(exc)
         with self._guard():
-            self._start(columns, scenario, robot_meta, params, chunk_size, Writer,
-                        CompressionType)
+            self._start(columns, scenario, robot_meta, params, extra_channels, chunk_size,
+                        Writer, CompressionType)
 
-    def _start(self, columns, scenario, robot_meta, params, chunk_size, Writer,
+    def _start(self, columns, scenario, robot_meta, params, extra_channels, chunk_size, Writer,
                CompressionType) -> None:
         self._w = Writer(self._f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile=PROFILE, library=f"spacearm-monitor {_version}")
@@ -242,12 +242,12 @@ class McapRecorder:
         if rows.ndim != 2 or rows.shape[1] != len(self.columns):
             raise ValueError(f"rows must be k x {len(self.columns)}, got shape {rows.shape}")
         if len(rows):
-            if self._extra is not None:
-                self._extra.add_rows(rows)
             if not self._pending:
                 self._pending_since = time.monotonic()
             self._pending.append(rows)
-        with self._guard():
+        with self._guard():  # the extra channels write too: a full disk is an OutputError
+            if len(rows) and self._extra is not None:
+                self._extra.add_rows(rows)
             if self._pending and time.monotonic() - self._pending_since >= self.batch_seconds:
                 self._write_batch()
             self._maybe_flush()
