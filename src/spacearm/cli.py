@@ -100,10 +100,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     """plan / simulate [--dynamic]: run, write the log, print the one-line result."""
     from spacearm.config.scenario import load_scenario
+    from spacearm.telemetry.budget import check_log_size
 
+    _check_parquet(args)
     overrides = {"planner.algorithm": args.algorithm} if args.algorithm else None
     scen = load_scenario(args.scenario, overrides=overrides)
     _check_out(args.out)
+    check_log_size(scen, args.out, "dynamic" if dynamic else "kinematic",
+                   parquet=args.parquet, log_every_step=getattr(args, "log_every_step", False))
     if dynamic:
         from spacearm.runners.dynamic import simulate_dynamic
 
@@ -139,11 +143,15 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
 
 def _cmd_rt(args: argparse.Namespace) -> int:
     from spacearm.rt.executive import main_entry
+    from spacearm.telemetry.outputs import check_output
 
+    _check_parquet(args)
     if args.out is not None:
         _check_out(args.out)
     if args.record is not None and not args.record.endswith(".mcap"):
         raise InputError(f"{args.record}: --record must name a .mcap file")
+    check_output(args.record, "--record")
+    check_output(args.stats, "--stats")
     if args.port and not (0 < args.port < 65536):
         raise InputError(f"--port {args.port}: expected 1..65535")
     rc = main_entry(args)
@@ -152,18 +160,40 @@ def _cmd_rt(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from spacearm.telemetry.outputs import check_output
     from spacearm.telemetry.runlog import OptionalDependencyError
 
     try:
         from spacearm.telemetry.mcap import export_mcap
     except ImportError as exc:
         raise InputError(f"export needs the monitor's packages ({exc.name} is missing)") from None
+    if args.to == "parquet":
+        _check_parquet(args, "export --to parquet")
+    src = Path(args.recording)
+    if not src.is_file():
+        raise InputError(f"{src}: no such file")
+    dst = Path(args.out) if args.out is not None else src.with_suffix("." + args.to)
+    check_output(dst, "--out")
+    check_output(dst.with_name(dst.stem + "_params" + dst.suffix), "--out")
     try:
         paths = export_mcap(args.recording, to=args.to, out=args.out)
     except OptionalDependencyError as exc:
         raise InputError(f"{args.recording}: {exc}") from None
     for p in paths:
         print(p)
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    if args.port and not (0 < args.port < 65536):
+        raise InputError(f"--port {args.port}: expected 1..65535")
+    try:
+        from spacearm.monitor.replay import serve_view
+    except ImportError as exc:
+        raise InputError(f"view needs the monitor's packages ({exc.name} is missing)") from None
+    serve_view(args.runs, port=args.port)
     return 0
 
 
@@ -181,22 +211,42 @@ def _maybe_parquet(args: argparse.Namespace) -> None:
         print(f"parquet: {dest}")
 
 
-def _check_out(out: str) -> None:
-    from pathlib import Path
+def _check_parquet(args: argparse.Namespace, what: str = "--parquet") -> None:
+    """Before any work: an option that needs pyarrow fails at once without it."""
+    if what == "--parquet" and not getattr(args, "parquet", False):
+        return
+    if what == "--parquet" and not getattr(args, "out", None):
+        raise InputError("--parquet needs --out (the Parquet file is written beside the CSV)")
+    try:
+        import pyarrow  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        raise InputError(f"{what} needs the optional package 'pyarrow' "
+                         "(pip install pyarrow)") from None
 
-    p = Path(out)
-    if p.suffix != ".csv":
-        raise InputError(f"{out}: --out must name a .csv file")
-    if p.parent.exists() and not p.parent.is_dir():
-        raise InputError(f"{out}: {p.parent} is not a directory")
+
+def _check_out(out: str) -> None:
+    """The run log and everything written beside it, before the run (docs/cli.md, Outputs)."""
+    from spacearm.telemetry.outputs import check_output
+
+    p = check_output(out, "--out", suffix=".csv")
+    assert p is not None
+    for sib in (".json", ".urdf", ".parquet"):
+        q = p.with_suffix(sib)
+        if q.is_dir():
+            raise InputError(f"{out}: {q} is a directory (the log writes it beside the CSV)")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from spacearm.experiments.reproduce import format_table, reproduce
+    from spacearm.telemetry.outputs import check_output
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: --out must name a directory")
+    check_output(out / "summary.json", "--out")
     rows = reproduce(out, Path(args.scenarios) if args.scenarios else None,
                      figures=not args.no_figures)
     print(format_table(rows))
@@ -253,6 +303,12 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--record", help="record telemetry and parameter changes to FILE.mcap")
     rt.add_argument("--parquet", action="store_true",
                     help="also write the log as FILE.parquet (needs pyarrow)")
+    rt.add_argument("--stall-misses", type=int, metavar="K",
+                    help="the watchdog: K deadlines missed in a row is a stall "
+                         "(default: simulation.stall_misses, 10)")
+    rt.add_argument("--on-stall", choices=("stop", "continue"),
+                    help="stop: a stall fails the run; continue: count and report it "
+                         "(default: simulation.on_stall, stop)")
     rt.set_defaults(func=_cmd_rt)
 
     exp = sub.add_parser("export", help="turn an MCAP recording into tables")
@@ -260,6 +316,12 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--to", choices=("parquet", "csv"), required=True)
     exp.add_argument("--out", help="output file (default: the recording's name, new suffix)")
     exp.set_defaults(func=_cmd_export)
+
+    view = sub.add_parser("view", help="replay finished runs in the monitor page (3D + plots)")
+    view.add_argument("runs", nargs="+", metavar="RUN",
+                      help="run log .csv (with its .json/.urdf), .parquet export or .mcap")
+    view.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: any free)")
+    view.set_defaults(func=_cmd_view)
 
     rep = sub.add_parser("reproduce", help="the paper's three examples x algorithms")
     rep.add_argument("--out", default="results", help="output directory (default results/)")
@@ -270,9 +332,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C: runs keep their log (interrupted)."""
+
+
+def _on_sigterm(signum, frame) -> None:  # noqa: ARG001
+    raise Terminated("terminated by SIGTERM")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"spacearm: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import signal
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    old_show = warnings.showwarning
+    warnings.showwarning = _show_warning
+    old_term = None
+    if args.command in ("plan", "simulate", "reproduce"):  # rt handles SIGTERM itself
+        try:
+            old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        except ValueError:  # not the main thread
+            old_term = None
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
@@ -284,9 +369,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunFailure as exc:
         print(f"spacearm: run failed: {exc}", file=sys.stderr)
         return 1
+    except Terminated:
+        print("spacearm: terminated (SIGTERM); the log so far is kept", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("spacearm: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = old_show
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

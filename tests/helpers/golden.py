@@ -6,9 +6,10 @@ write, after removing only what legitimately differs between two runs or two mac
 
 * run-log sidecars (``*.json`` beside a ``*.csv``): the keys ``started_at`` and
   ``finished_at`` (wall clock) are dropped; in the real-time runs' ``summary.rt`` also
-  ``policy``, ``policies``, ``warnings`` and ``cpu_dma_latency_us`` (what the machine granted
-  the processes). Absolute paths are written relative: the repository root becomes
-  ``<repo>`` and the output directory ``<out>``. The rest is hashed as re-serialised JSON
+  ``policy``, ``policies``, ``warnings``, ``cpu_dma_latency_us`` (what the machine granted
+  the processes) and ``machine`` (what it took from them: steal time, throttling). Absolute
+  paths are written relative: the repository root becomes ``<repo>`` and the output
+  directory ``<out>``. The rest is hashed as re-serialised JSON
   (``json.dumps(obj, indent=1, sort_keys=True)``), so the values are compared, not the layout;
 * everything else (``*.csv``, ``*.urdf``, ``summary.json``, the figures' ``*.png``): the
   file's bytes as written.
@@ -36,7 +37,7 @@ MANIFEST = ROOT / "tests" / "integration" / "golden_hashes.json"
 EXAMPLES = ("paper-example1", "paper-example2", "paper-example3")
 #: Simulated seconds of the lock-step real-time run (Example 1): 200 control cycles.
 RT_DURATION_S = 2.0
-_RT_MACHINE_KEYS = ("policy", "policies", "warnings", "cpu_dma_latency_us")
+_RT_MACHINE_KEYS = ("policy", "policies", "warnings", "cpu_dma_latency_us", "machine")
 
 
 def algorithms() -> list[str]:

@@ -10,7 +10,10 @@ per-thread scratch lives in a :class:`Workspace` made by :meth:`SpaceRobot.works
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -216,10 +219,15 @@ class SpaceRobot:
         text, chain, arm_notes = select_arm(report, source, base_link, ee_link, locked_joints)
         if not chain:
             raise InputError(f"{source}: no moving joint between '{base_link}' and '{ee_link}'")
-        try:
-            model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
-        except Exception as exc:  # pinocchio's parser errors are RuntimeError/ValueError
-            raise InputError(f"{source}: Pinocchio cannot read the URDF ({exc})") from None
+        with _captured_stderr() as said:
+            try:
+                model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+            except Exception as exc:  # pinocchio's parser errors are RuntimeError/ValueError
+                model, err = None, exc
+        if model is None:
+            detail = said()  # urdfdom's own message (C++, to stderr), as one line
+            detail = f"{detail}; " if detail else ""
+            raise InputError(f"{source}: Pinocchio cannot read the URDF ({detail}{err})")
         n = len(chain)
         if model.nq != 7 + n or model.nv != 6 + n:
             raise InputError(f"{source}: unexpected joint coordinates (nq={model.nq})")
@@ -392,6 +400,33 @@ def joint_outside(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, names: An
             return (f"joint {k + 1} '{names[k]}' at {v:.6g} rad ({math.degrees(v):.4g} deg) is "
                     f"beyond its {side} limit {lim:.6g} rad ({math.degrees(lim):.4g} deg)")
     return ""
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Capture what C++ code writes to file descriptor 2 (urdfdom prints its parse errors
+    there); yields a function returning it as one line."""
+    import tempfile
+
+    saved: list[str] = []
+    try:
+        sys.stderr.flush()
+        fd = os.dup(2)
+    except (OSError, ValueError):
+        yield lambda: ""
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lambda: saved[0] if saved else ""
+        finally:
+            os.dup2(fd, 2)
+            os.close(fd)
+            tmp.seek(0)
+            text = tmp.read().decode("utf-8", "replace")
+            lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+            keep = [ln for ln in lines if not ln.startswith("at line ")]
+            saved.append(" ".join(keep).removeprefix("Error:").strip())
 
 
 def _rebuild(args: dict[str, Any]) -> SpaceRobot:

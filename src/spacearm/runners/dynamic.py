@@ -4,6 +4,7 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from spacearm.runners.tasks import (
     fault_detail,
 )
 from spacearm.telemetry.bus import Bus, BusLayout
+from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.summary import RunSummary
 
 #: a joint whose servo torque turns back (the sign of its row-to-row change flips) in more than
@@ -263,8 +265,8 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         elif unstable or watch.chatter():  # never a false success: a chattering servo fails
             status = "failed"
             reason = "servo chatter: " + unstable if unstable else watch.chatter_reason()
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the user"
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.Terminated)
+        status, reason = "interrupted", str(exc) or "interrupted by the user"
         raise
     finally:
         s = summ.to_dict()
@@ -272,6 +274,8 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm,
                  joint_limit_cycles=int(tasks.central.ctrl.limit_held_cycles))
         if writer is not None:
-            drain()
+            if writer.error is None:  # after a write error only close (it names the .part)
+                with contextlib.suppress(OutputError):
+                    drain()
             writer.close(status=status, reason=reason, summary=s)
     return RunResult(status, reason, s, None if out_csv is None else Path(out_csv), summ.rows)

@@ -171,8 +171,8 @@ def plan_scenario(
             max_rate=scenario.simulation.max_joint_rate_rad_s,
             stop_at_limit=scenario.robot.on_joint_limit == "stop",
         )
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the user"
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.Terminated)
+        status, reason = "interrupted", str(exc) or "interrupted by the user"
         raise
     finally:
         summary = stats.to_dict()
