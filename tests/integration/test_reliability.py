@@ -381,7 +381,9 @@ def test_duplicate_joint_urdf_is_one_line(tmp_path):
     assert r.stderr.count("\n") == 1 and "duplicate joint names ['joint1']" in r.stderr
 
 
-def test_two_branch_urdf_names_the_chains(tmp_path):
+def test_two_branch_urdf_locks_the_other_chain_with_a_note(tmp_path):
+    """A second chain on the base no longer stops the load (issue 10): the longest chain is
+    the arm, the other one's joint is locked at 0 and the note names it."""
     from helpers.robotgen import random_robot_urdf
 
     extra = ('<link name="b2"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" '
@@ -391,10 +393,9 @@ def test_two_branch_urdf_names_the_chains(tmp_path):
     u = tmp_path / "two.urdf"
     u.write_text(random_robot_urdf(1, 3).replace("</robot>", extra))
     r = run("robot", "info", "--urdf", u)
-    assert r.returncode == 2
-    line = one_line(r.stderr)
-    assert "branches at link 'base_link'" in line and "'b2'" in line and "'link1'" in line
-    assert "to 'base_link'" not in line
+    assert r.returncode == 0, r.stderr
+    assert "joint 'bj' (revolute) is off the arm's chain" in r.stdout and "dof             3" \
+        in r.stdout
 
 
 def test_few_joints_warn_with_the_rank(tmp_path):
@@ -466,7 +467,8 @@ def test_every_scenario_number_has_a_range():
                "simulation": S._SIM_KEYS, "servo": S._SERVO_KEYS}
     not_numbers = {"robot.builtin", "robot.urdf", "robot.base_link", "robot.ee_link",
                    "task.reactionless", "planner.algorithm", "planner.inverse",
-                   "simulation.integrator", "simulation.kinematic", "simulation.on_stall"}
+                   "simulation.integrator", "simulation.kinematic", "simulation.on_stall",
+                   "robot.on_joint_limit"}
     for table, keys in numeric.items():
         for k in keys:
             name = f"{table}.{k}"

@@ -20,6 +20,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "robot.ee_offset_m": (-100.0, 100.0, "m", "a point on the last link, within 100 m"),
     "robot.q0_deg": (-3600.0, 3600.0, "deg", "ten turns either way"),
     "robot.joint_rate_limit_rad_s": (0.0, 1e10, "rad/s", "1e10 is a URDF's 'unlimited'"),
+    "robot.locked_joints": (-3600.0, 1e5, "deg or mm", "a lock angle or a finger stroke"),
     "task.duration_s": (1e-3, 1e6, "s", "1 ms to 11.6 days of motion"),
     "task.ramp_s": (0.0, 5e5, "s", "at most half the longest motion"),
     "task.hold_s": (0.0, 1e6, "s", "up to 11.6 days"),
@@ -38,6 +39,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "planner.ctp_epsilon": (0.0, 1e6, "", "CTP damping region"),
     "planner.k_ee": (0.0, 1e4, "1/s", "feedback gain; above 1/dt_s it is unstable anyway"),
     "planner.k_att": (0.0, 1e4, "1/s", "feedback gain; above 1/dt_s it is unstable anyway"),
+    "planner.limit_avoidance": (0.0, 1e4, "1/s", "null-space pull towards mid-range"),
     "planner.dt_s": (1e-6, 10.0, "s", "control cycle from 1 us to 10 s"),
     "simulation.dynamics_dt_s": (1e-7, 1.0, "s", "integration step from 0.1 us to 1 s"),
     "simulation.max_joint_rate_rad_s": (0.0, 1e6, "rad/s", "blow-up bound"),
@@ -51,6 +53,8 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "servo.kd": (0.0, 1e8, "N m s/rad", "servo damping"),
     "servo.torque_limit_Nm": (0.0, 1e10, "N m", "1e10 is a URDF's 'unlimited'"),
     "servo.lag_s": (0.0, 10.0, "s", "actuator lag time constant"),
+    "servo.bandwidth_rad_s": (0.0, 1e6, "rad/s", "design bandwidth of the derived gains"),
+    "servo.damping_ratio": (0.0, 100.0, "", "damping ratio of the derived gains"),
 }
 
 
