@@ -199,6 +199,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .experiments.sweep.commands import sweep_command
+
+    return sweep_command(args)
+
+
+def _cmd_sweep_report(args: argparse.Namespace) -> int:
+    from .experiments.sweep.commands import sweep_report_command
+
+    return sweep_report_command(args)
+
+
 def _scenario_run_parser(sub, name: str, help_text: str) -> argparse.ArgumentParser:
     """The arguments plan and simulate share: SCENARIO --out [--algorithm] [--parquet]."""
     p = sub.add_parser(name, help=help_text)
@@ -261,6 +273,22 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.set_defaults(func=_cmd_reproduce)
+
+    swp = sub.add_parser("sweep", help="run a sweep file on Dask: Parquet results and maps")
+    swp.add_argument("sweep", help="sweep TOML file (docs/sweep.md)")
+    swp.add_argument("--out", required=True, help="output directory (results/, maps/, ...)")
+    swp.add_argument("--scheduler", help="an existing Dask scheduler, e.g. tcp://HOST:8786 "
+                                         "(default: a LocalCluster on this machine)")
+    swp.add_argument("--workers", type=int, help="LocalCluster worker processes (default 2)")
+    swp.add_argument("--limit", type=int, help="run only the first N runs of the set")
+    swp.add_argument("--resume", action="store_true",
+                     help="continue into a DIR with results (runs already there are skipped)")
+    swp.add_argument("--no-report", action="store_true", help="skip the maps and summary")
+    swp.set_defaults(func=_cmd_sweep)
+
+    srep = sub.add_parser("sweep-report", help="(re)write a sweep directory's maps and summary")
+    srep.add_argument("dir", help="directory written by spacearm sweep")
+    srep.set_defaults(func=_cmd_sweep_report)
 
     _extend_parser(sub)
     return p

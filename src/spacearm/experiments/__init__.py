@@ -1,0 +1,1 @@
+"""Experiments: studies and sweeps built on the runners (nothing below imports this layer)."""

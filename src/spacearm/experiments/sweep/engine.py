@@ -1,0 +1,234 @@
+"""Run a sweep on Dask: a ``distributed.LocalCluster`` of worker processes by default, or an
+existing cluster (``--scheduler tcp://HOST:8786``). Rows are written as runs finish.
+
+Each run is one task whose Dask key is the run's key: a worker that dies has its tasks re-run
+elsewhere by the scheduler, and the client takes each key's result once. A task that keeps
+killing its workers (Dask's ``allowed-failures``) becomes a row with status ``lost``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from ...errors import InputError, RunFailure
+from .spec import Run, SweepPlan
+from .store import ResultStore, schema
+from .worker import run_payload
+
+#: Statuses that are not a physics outcome (the run did not run to its end).
+BROKEN = ("error", "lost")
+
+
+class Progress:
+    """Runs done, failed, rate and ETA: a bar redrawn in place on a terminal, plain lines
+    (every 5 % or 10 s) otherwise."""
+
+    def __init__(self, total: int, stream: TextIO | None = None, *, label: str = "sweep",
+                 tty: bool | None = None) -> None:
+        self.total, self.label = total, label
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.done = self.failed = 0
+        self.t0 = time.monotonic()
+        self._last_line = -math.inf
+        self._last_pct = -1
+
+    def update(self, failed: bool) -> None:
+        self.done += 1
+        self.failed += int(failed)
+        now = time.monotonic()
+        pct = 100 * self.done // max(1, self.total)
+        if self.tty:
+            if now - self._last_line > 0.1 or self.done == self.total:
+                self._last_line = now
+                self.stream.write("\r" + self.line(now) + "\x1b[K")
+                self.stream.flush()
+        elif (pct // 5 > self._last_pct // 5 or now - self._last_line >= 10.0
+              or self.done == self.total):
+            self._last_line, self._last_pct = now, pct
+            print(self.line(now), file=self.stream, flush=True)
+
+    def line(self, now: float | None = None) -> str:
+        el = (now or time.monotonic()) - self.t0
+        rate = self.done / el if el > 0 else 0.0
+        left = self.total - self.done
+        eta = _hms(left / rate) if rate > 0 else "?"
+        frac = self.done / max(1, self.total)
+        bar = "#" * int(24 * frac) + "." * (24 - int(24 * frac))
+        return (f"[{self.label}] [{bar}] {self.done}/{self.total} runs, {self.failed} failed, "
+                f"{rate:.2f} runs/s, elapsed {_hms(el)}, ETA {eta}")
+
+    def close(self) -> None:
+        if self.tty and self.done:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _hms(s: float) -> str:
+    s = int(round(s))
+    if s >= 3600:
+        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+    return f"{s // 60}:{s % 60:02d}"
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did: runs in the set, skipped (already in DIR), run now, per status."""
+
+    total: int
+    skipped: int
+    ran: int
+    statuses: dict[str, int]
+    interrupted: bool = False
+
+
+def row_of(plan: SweepPlan, run: Run, result: dict[str, Any]) -> dict[str, Any]:
+    """The Parquet row of a run: inputs, scenario, the worker's result and the success flag."""
+    row: dict[str, Any] = {"key": run.key, "index": run.index, "stage": run.stage}
+    row.update(run.inputs)
+    row.update(mode=run.mode, planner=run.planner, robot=run.robot,
+               scenario_toml=run.scenario_toml)
+    row.update(result)
+    row["success"] = plan.tolerances.success(result["status"], result.get("final_att_err_deg"),
+                                             result.get("final_ee_err_mm"),
+                                             result.get("rate_limit_cycles"))
+    return row
+
+
+def prepare_out(plan: SweepPlan, out: Path, resume: bool) -> None:
+    """Check DIR, then write its sweep description and robot files (before any run)."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: --out must be a directory")
+    meta = out / "sweep.json"
+    has = (out / "results").is_dir() and any((out / "results").glob("*.parquet"))
+    if has and not resume:
+        raise InputError(f"{out}: already holds sweep results; pass --resume to continue "
+                         f"(runs already there are skipped) or choose another --out")
+    if out.is_dir() and any(out.iterdir()) and not meta.is_file() and not has:
+        raise InputError(f"{out}: not empty and not a sweep directory; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    for rel, text in plan.robot_texts.items():
+        f = out / rel
+        f.parent.mkdir(parents=True, exist_ok=True)
+        if not f.is_file():
+            f.write_text(text, encoding="utf-8")
+    doc = {
+        "name": plan.name, "description": plan.description, "source": str(plan.path),
+        "map": list(plan.map_axes) if plan.map_axes else None,
+        "columns": [{"name": c.name, "kind": c.kind, "label": c.label} for c in plan.columns],
+        "tolerances": {"attitude_tol_deg": plan.tolerances.attitude_tol_deg,
+                       "ee_tol_mm": plan.tolerances.ee_tol_mm,
+                       "allow_rate_limit": plan.tolerances.allow_rate_limit},
+        "claims": plan.claims, "product_size": plan.product_size,
+        "duplicates": plan.duplicates, "keys": [r.key for r in plan.runs],
+    }
+    tmp = out / ".sweep.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    os.replace(tmp, meta)
+    (out / "sweep.toml").write_text(plan.text, encoding="utf-8")
+
+
+def make_client(scheduler: str | None, workers: int | None):
+    """A Dask client: on ``scheduler`` if given, else on a new LocalCluster of processes."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"--scheduler {scheduler}: cannot connect "
+                             f"({' '.join(str(exc).split())[:200]})") from None
+    n = workers or min(2, os.cpu_count() or 1)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR,
+                           host="127.0.0.1")
+    return Client(cluster), cluster
+
+
+def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
+              workers: int | None = None, limit: int | None = None, resume: bool = False,
+              stream: TextIO | None = None, tty: bool | None = None) -> SweepOutcome:
+    """Run the plan's runs not yet in ``out``; rows stream to ``out/results``."""
+    out = Path(out)
+    runs = list(plan.runs[:limit] if limit is not None else plan.runs)
+    prepare_out(plan, out, resume)
+    store = ResultStore(out, schema(plan.columns))
+    done = store.keys()
+    todo = [r for r in runs if r.key not in done]
+    skipped = len(runs) - len(todo)
+    stream = stream or sys.stderr
+    statuses: dict[str, int] = {}
+    outcome = SweepOutcome(len(runs), skipped, 0, statuses)
+    if skipped:
+        print(f"[{plan.name}] {skipped} of {len(runs)} runs already in {out}: skipped",
+              file=stream)
+    if not todo:
+        return outcome
+    from distributed import as_completed
+    from distributed.client import FutureCancelledError
+
+    try:
+        from distributed.scheduler import KilledWorker
+    except ImportError:  # pragma: no cover
+        KilledWorker = RuntimeError  # noqa: N806
+
+    client, cluster = make_client(scheduler, workers)
+    prog = Progress(len(todo), stream, label=plan.name, tty=tty)
+    by_key = {f"spacearm-run-{r.key}": r for r in todo}
+    try:
+        futures = [client.submit(run_payload, plan.payload(r), key=k, pure=False)
+                   for k, r in by_key.items()]
+        for fut in as_completed(futures):
+            run = by_key[fut.key]
+            try:
+                result = fut.result()
+            except KilledWorker as exc:
+                result = _broken("lost", f"the workers running it died ({exc})")
+            except FutureCancelledError as exc:
+                raise RunFailure(f"the Dask scheduler cancelled run {run.key} ({exc}); "
+                                 f"{outcome.ran} rows written to {out}/results") from None
+            except Exception as exc:  # noqa: BLE001 (the worker function never raises)
+                result = _broken("error", f"{type(exc).__name__}: {exc}")
+            store.write(row_of(plan, run, result))
+            fut.release()
+            outcome.ran += 1
+            statuses[result["status"]] = statuses.get(result["status"], 0) + 1
+            prog.update(result["status"] != "completed")
+    except KeyboardInterrupt:
+        outcome.interrupted = True
+    finally:
+        prog.close()
+        _close(client, cluster)
+        store.compact()
+    return outcome
+
+
+def _broken(status: str, reason: str) -> dict[str, Any]:
+    from .worker import RESULT_FIELDS
+
+    r: dict[str, Any] = dict.fromkeys(RESULT_FIELDS)
+    r["status"], r["reason"] = status, " ".join(reason.split())[:500]
+    return r
+
+
+def _close(client, cluster) -> None:
+    try:
+        client.close(timeout=5)
+    except Exception:  # noqa: BLE001 (closing after an interrupt: best effort)
+        pass
+    if cluster is not None:
+        try:
+            cluster.close(timeout=10)
+        except Exception:  # noqa: BLE001
+            pass
+
+
+__all__ = ["BROKEN", "Progress", "SweepOutcome", "prepare_out", "row_of", "run_sweep"]

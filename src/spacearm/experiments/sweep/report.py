@@ -1,0 +1,266 @@
+"""Maps and summary of a sweep directory: ``maps/<planner>.png`` and ``summary.md``.
+
+A map shows, for one planner, the two axes the sweep file names in ``sweep.map``: each cell
+holds the runs with those two values (over every other axis); its colour is the worst final
+error of those runs (attitude on the left, end-effector on the right, log scale) and its text
+the successes over the runs. Success is the sweep's ``[success]`` criterion.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from ...errors import InputError
+from .spec import Tolerances
+from .store import read_results
+
+
+def load_dir(out: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The sweep description (``sweep.json``) and its rows (results of the current set)."""
+    out = Path(out)
+    meta_p = out / "sweep.json"
+    if not meta_p.is_file():
+        raise InputError(f"{out}: not a sweep directory (no sweep.json; run spacearm sweep)")
+    try:
+        meta = json.loads(meta_p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{meta_p}: unreadable sweep description ({exc})") from None
+    keys = set(meta["keys"])
+    rows = [r for r in read_results(out).to_pylist() if r.get("key") in keys]
+    return meta, rows
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def _sorted_values(rows: list[dict[str, Any]], col: str) -> list[Any]:
+    vals = {r[col] for r in rows if r.get(col) is not None}
+    try:
+        return sorted(vals)
+    except TypeError:
+        return sorted(vals, key=str)
+
+
+def _cells(rows, xa, ya):
+    cells: dict[tuple[Any, Any], list[dict[str, Any]]] = {}
+    for r in rows:
+        cells.setdefault((r.get(xa), r.get(ya)), []).append(r)
+    return cells
+
+
+def _worst(runs, col) -> float:
+    vals = [r[col] for r in runs if r.get(col) is not None and math.isfinite(r[col])]
+    return max(vals) if vals else math.nan
+
+
+def _cell_text(runs) -> str:
+    ok = sum(bool(r["success"]) for r in runs)
+    if len(runs) == 1:
+        r = runs[0]
+        if r["status"] in ("error", "lost"):
+            return "err"
+        return "ok" if ok else ("fail" if r["status"] == "completed" else "stop")
+    return f"{ok}/{len(runs)}"
+
+
+def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
+                dest: Path, norms: dict[str, tuple[float, float]]) -> Path:
+    """One planner's map (two panels: final attitude error, final EE error) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.colors import LogNorm
+
+    xa, ya = meta["map"]
+    labels = {c["name"]: c["label"] for c in meta["columns"]}
+    tol = Tolerances(**meta["tolerances"])
+    xs, ys = _sorted_values(rows, xa), _sorted_values(rows, ya)
+    cells = _cells(rows, xa, ya)
+    others = [c["name"] for c in meta["columns"]
+              if c["name"] not in (xa, ya, "planner") and len(_sorted_values(rows, c["name"])) > 1]
+    robots = sorted({r["robot"] for r in rows})
+    robot = robots[0] if len(robots) == 1 else f"{len(robots)} robot variants"
+    fig, axes = plt.subplots(1, 2, figsize=(max(9.0, 1.1 * len(xs) * 2 + 3),
+                                             max(4.2, 0.55 * len(ys) + 2.4)),
+                             constrained_layout=True)
+    panels = (("final_att_err_deg", "final attitude error (deg)", tol.attitude_tol_deg),
+              ("final_ee_err_mm", "final end-effector error (mm)", tol.ee_tol_mm))
+    for ax, (col, title, tv) in zip(axes, panels, strict=True):
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for (x, y), runs in cells.items():
+            if x in xs and y in ys:
+                grid[ys.index(y), xs.index(x)] = _worst(runs, col)
+        lo, hi = norms[col]
+        cmap = matplotlib.colormaps["viridis"].copy()
+        cmap.set_bad("#d9d9d9")
+        shown = np.where(np.isfinite(grid), np.clip(grid, lo, hi), np.nan)
+        im = ax.imshow(shown, origin="lower", aspect="auto", cmap=cmap,
+                       norm=LogNorm(vmin=lo, vmax=hi), interpolation="nearest")
+        for (x, y), runs in cells.items():
+            if x not in xs or y not in ys:
+                continue
+            i, j = ys.index(y), xs.index(x)
+            ok = all(r["success"] for r in runs)
+            v = grid[i, j]
+            light = (not math.isfinite(v)) or (math.log(max(v, lo)) - math.log(lo)
+                                               > 0.6 * (math.log(hi) - math.log(lo)))
+            ax.text(j, i, _cell_text(runs), ha="center", va="center", fontsize=8,
+                    color="black" if light else "white",
+                    fontweight="bold" if ok else "normal")
+            if ok:
+                ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False,
+                                           edgecolor="#e6194b", linewidth=1.6))
+        ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs], rotation=45 if len(xs) > 8 else 0)
+        ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys])
+        ax.set_xlabel(labels.get(xa, xa))
+        ax.set_ylabel(labels.get(ya, ya))
+        ax.set_title(f"{title}, worst of the cell's runs")
+        cb = fig.colorbar(im, ax=ax, shrink=0.9)
+        unit = title.rsplit("(", 1)[-1].rstrip(")")
+        cb.set_label(f"{unit} (red line: tolerance {tv:g} {unit})")
+        if lo <= tv <= hi:
+            cb.ax.axhline(tv, color="#e6194b", linewidth=2)
+    done = len(rows)
+    ok = sum(bool(r["success"]) for r in rows)
+    over = f"; a cell = the runs over {', '.join(others)}" if others else ""
+    fig.suptitle(
+        f"{meta['name']}: planner {planner} on {robot}: {ok}/{done} runs succeed\n"
+        f"success (red box, bold text) = {tol.text()}\n"
+        f"cell text: successes/runs{over}; one run: ok, fail, stop (run stopped early) "
+        f"or err; grey: not run", fontsize=9)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(dest, dpi=110)
+    plt.close(fig)
+    return dest
+
+
+def _norms(rows) -> dict[str, tuple[float, float]]:
+    out = {}
+    for col in ("final_att_err_deg", "final_ee_err_mm"):
+        vals = [r[col] for r in rows if r.get(col) is not None and math.isfinite(r[col])
+                and r[col] > 0]
+        if not vals:
+            out[col] = (1e-6, 1.0)
+            continue
+        hi = max(vals)
+        lo = max(min(vals), hi * 1e-9)
+        out[col] = (lo, hi if hi > lo else lo * 10)
+    return out
+
+
+def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], maps: dict[str, Path],
+             out: Path) -> str:
+    tol = Tolerances(**meta["tolerances"])
+    labels = {c["name"]: c["label"] for c in meta["columns"]}
+    planners = _sorted_values(rows, "planner")
+    robots = sorted({r["robot"] for r in rows})
+    total = len(meta["keys"])
+    by_status: dict[str, int] = {}
+    for r in rows:
+        by_status[r["status"]] = by_status.get(r["status"], 0) + 1
+    lines = [f"# Sweep `{meta['name']}`", ""]
+    if meta.get("description"):
+        lines += [meta["description"].strip(), ""]
+    lines += [
+        f"- runs: {len(rows)} of {total} done"
+        + (f" ({total - len(rows)} missing: re-run with `--resume`)" if len(rows) < total
+           else "")
+        + "; " + ", ".join(f"{v} {k}" for k, v in sorted(by_status.items())),
+        f"- robot: {', '.join(robots)}",
+        f"- success: {tol.text()}",
+        "- inputs: " + "; ".join(f"`{c['name']}` = {c['label']}" for c in meta["columns"]),
+        "",
+        "| planner | runs | succeed | completed | median final attitude error (deg) | "
+        "median final EE error (mm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for p in planners:
+        rs = [r for r in rows if r["planner"] == p]
+        lines.append(f"| {p} | {len(rs)} | {sum(bool(r['success']) for r in rs)} | "
+                     f"{sum(r['status'] == 'completed' for r in rs)} | "
+                     f"{_median(rs, 'final_att_err_deg'):.3g} | "
+                     f"{_median(rs, 'final_ee_err_mm'):.3g} |")
+    if meta.get("map"):
+        xa, ya = meta["map"]
+        lines += ["", f"Per planner: rows {labels.get(ya, ya)}, columns {labels.get(xa, xa)}; "
+                  "a cell: successes/runs, then the worst final attitude (deg) and EE (mm) "
+                  "errors of its runs.", ""]
+        for p in planners:
+            rs = [r for r in rows if r["planner"] == p]
+            xs, ys = _sorted_values(rs, xa), _sorted_values(rs, ya)
+            cells = _cells(rs, xa, ya)
+            lines += [f"## {p}", ""]
+            if p in maps:
+                lines += [f"![{p} map]({maps[p].relative_to(out).as_posix()})", ""]
+            lines += [f"| {ya} \\ {xa} | " + " | ".join(_fmt(x) for x in xs) + " |",
+                      "|---|" + "---|" * len(xs)]
+            for y in ys:
+                cols = []
+                for x in xs:
+                    c = cells.get((x, y))
+                    if not c:
+                        cols.append("-")
+                        continue
+                    ok = sum(bool(r["success"]) for r in c)
+                    cols.append(f"{ok}/{len(c)} ({_worst(c, 'final_att_err_deg'):.2g}, "
+                                f"{_worst(c, 'final_ee_err_mm'):.3g})")
+                lines.append(f"| {_fmt(y)} | " + " | ".join(cols) + " |")
+            lines.append("")
+    failed = [r for r in rows if r["status"] != "completed"]
+    if failed:
+        reasons: dict[str, int] = {}
+        for r in failed:
+            k = f"{r['status']}: {(r['reason'] or '').split(':')[-1].strip()[:80]}"
+            reasons[k] = reasons.get(k, 0) + 1
+        lines += ["## Runs that did not complete", ""]
+        lines += [f"- {n} x {k}" for k, n in sorted(reasons.items(), key=lambda kv: -kv[1])]
+        lines.append("")
+    lines += ["Re-run any row alone: write its `scenario_toml` to a file in this directory "
+              "(robot files are under `robots/`) and run `spacearm plan FILE --out run.csv` "
+              "(`spacearm simulate --dynamic` for mode dynamic).", ""]
+    return "\n".join(lines)
+
+
+def _median(rows, col) -> float:
+    vals = sorted(r[col] for r in rows if r.get(col) is not None and math.isfinite(r[col]))
+    if not vals:
+        return math.nan
+    m = len(vals) // 2
+    return vals[m] if len(vals) % 2 else 0.5 * (vals[m - 1] + vals[m])
+
+
+def write_report(out: str | Path) -> list[Path]:
+    """(Re)write ``maps/<planner>.png``, ``summary.md`` (and ``claims.md`` for the paper
+    study) from the directory's results; returns the paths written."""
+    out = Path(out)
+    meta, rows = load_dir(out)
+    written: list[Path] = []
+    maps: dict[str, Path] = {}
+    if meta.get("map") and rows:
+        norms = _norms(rows)
+        for p in _sorted_values(rows, "planner"):
+            rs = [r for r in rows if r["planner"] == p]
+            maps[p] = planner_map(meta, rs, p, out / "maps" / f"{p}.png", norms)
+            written.append(maps[p])
+    text = markdown(meta, rows, maps, out)
+    if meta.get("claims") == "zhou2017" and rows:
+        from .paper_claims import claims_markdown
+
+        claims = claims_markdown(rows, out)
+        (out / "claims.md").write_text(claims, encoding="utf-8")
+        written.append(out / "claims.md")
+        text += "\nThe paper's claims, evaluated on these rows: [claims.md](claims.md)\n"
+    (out / "summary.md").write_text(text, encoding="utf-8")
+    written.append(out / "summary.md")
+    return written
+
+
+__all__ = ["load_dir", "markdown", "planner_map", "write_report"]

@@ -1,0 +1,722 @@
+"""The sweep file: a base scenario and axes of inputs, expanded to the ordered list of runs.
+
+Schema: ``docs/sweep.md``. Every problem raises :class:`~spacearm.errors.InputError` with one
+line ``<file>: <where>: <what was expected>``; nothing is written.
+
+Each run is a resolved scenario written as canonical TOML (tables in schema order, keys
+sorted, numbers as floats, no comments) plus its mode (``kinematic`` = ``spacearm plan``,
+``dynamic`` = ``spacearm simulate --dynamic``). Its key is the first 16 hex digits of
+``sha256(mode + "\\n" + scenario_toml)``: equal inputs give equal keys, so runs are
+deduplicated and results reproducible. Robot variants (mass factors) and URDF bases are
+referenced as ``robots/<name>-<sha>.urdf``, relative to the sweep's output directory.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import tempfile
+import tomllib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from ...errors import InputError
+
+#: Modes: how a run is simulated (``spacearm plan`` or ``spacearm simulate --dynamic``).
+MODES: tuple[str, ...] = ("kinematic", "dynamic")
+#: Top-level tables of a sweep file.
+TABLES: tuple[str, ...] = ("sweep", "success", "axes", "stage")
+_SWEEP_KEYS = ("name", "description", "base", "map", "sample", "seed", "claims")
+_SUCCESS_KEYS = ("attitude_tol_deg", "ee_tol_mm", "allow_rate_limit")
+#: Scalar axes: name -> (unit, kind, label for a person).
+SCALAR_AXES: dict[str, tuple[str, str, str]] = {
+    "scenario": ("", "str", "base scenario"),
+    "planner": ("", "str", "planner"),
+    "mode": ("", "str", "simulation"),
+    "duration_s": ("s", "float", "duration T (s)"),
+    "gain": ("1/s", "float", "feedback gain k_ee = k_att (1/s)"),
+    "k_ee": ("1/s", "float", "end-effector gain k_ee (1/s)"),
+    "k_att": ("1/s", "float", "attitude gain k_att (1/s)"),
+    "link_mass_factor": ("", "float", "link masses and inertias (x shipped)"),
+    "base_mass_factor": ("", "float", "base mass and inertia (x shipped)"),
+}
+#: Grouped axes (sub-tables of [axes]): name -> allowed keys.
+GROUP_AXES: dict[str, tuple[str, ...]] = {
+    "attitude": ("axis", "angle_deg"),
+    "ee": ("direction", "distance_mm", "x_mm", "y_mm", "z_mm"),
+    "q0": ("deg", "random", "seed"),
+}
+#: Columns of the grouped axes: column -> (kind, label).
+GROUP_COLUMNS: dict[str, tuple[str, str]] = {
+    "attitude_axis": ("str", "base rotation axis"),
+    "attitude_angle_deg": ("float", "base attitude change (deg, rotation angle)"),
+    "ee_direction": ("str", "end-effector direction"),
+    "ee_distance_mm": ("float", "end-effector displacement (mm)"),
+    "ee_x_mm": ("float", "end-effector displacement x (mm, world)"),
+    "ee_y_mm": ("float", "end-effector displacement y (mm, world)"),
+    "ee_z_mm": ("float", "end-effector displacement z (mm, world)"),
+    "q0_index": ("int", "start pose (index)"),
+    "q0_deg": ("str", "start pose q0 (deg)"),
+}
+_NAMED_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+_SCEN_TABLES = ("robot", "task", "planner", "simulation", "servo")
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Success of a run: completed, final attitude error <= ``attitude_tol_deg``, final
+    end-effector error <= ``ee_tol_mm`` and (unless ``allow_rate_limit``) the joint-rate
+    limit never engaged."""
+
+    attitude_tol_deg: float = 0.1
+    ee_tol_mm: float = 5.0
+    allow_rate_limit: bool = False
+
+    def text(self) -> str:
+        rl = "" if self.allow_rate_limit else ", joint-rate limit never engaged"
+        return (f"final attitude error <= {self.attitude_tol_deg:g} deg, final EE error <= "
+                f"{self.ee_tol_mm:g} mm{rl}")
+
+    def success(self, status: str, att: float | None, ee: float | None,
+                limited: int | None) -> bool:
+        return (status == "completed" and att is not None and ee is not None
+                and att <= self.attitude_tol_deg and ee <= self.ee_tol_mm
+                and (self.allow_rate_limit or not limited))
+
+
+@dataclass(frozen=True)
+class Column:
+    """An input column of the results: name, kind (float, int, str) and a label with units."""
+
+    name: str
+    kind: str
+    label: str
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run: position in the fixed order, key, inputs (column -> value) and what the worker
+    needs (mode, scenario TOML, the robot files it names)."""
+
+    index: int
+    key: str
+    stage: str
+    mode: str
+    planner: str
+    robot: str
+    inputs: dict[str, Any]
+    scenario_toml: str
+    robot_files: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """A validated sweep: its runs in the fixed order (deduplicated, sampled)."""
+
+    path: Path
+    name: str
+    description: str
+    text: str
+    columns: tuple[Column, ...]
+    map_axes: tuple[str, str] | None
+    tolerances: Tolerances
+    runs: tuple[Run, ...]
+    robot_texts: dict[str, str] = field(repr=False)
+    claims: str | None = None
+    duplicates: int = 0
+    product_size: int = 0
+
+    def payload(self, run: Run) -> dict[str, Any]:
+        """What a worker needs to run ``run`` (picklable, self-contained)."""
+        return {"key": run.key, "mode": run.mode, "scenario_toml": run.scenario_toml,
+                "robots": {p: self.robot_texts[p] for p in run.robot_files}}
+
+
+# ------------------------------------------------------------------------------ reading
+
+
+def load_sweep(path: str | Path) -> SweepPlan:
+    """Read, validate and expand a sweep file (InputError with one line on any problem)."""
+    p = Path(path)
+    src = str(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"{src}: cannot read sweep file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{src}: not a UTF-8 text file") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{src}: TOML syntax error: {' '.join(str(exc).split())}") from None
+    return _Reader(src, p.resolve().parent, text).read(doc)
+
+
+def _fail(src: str, where: str, what: str) -> NoReturn:
+    raise InputError(" ".join(f"{src}: {where}: {what}".split()))
+
+
+def _hint(key: str, options) -> str:
+    close = difflib.get_close_matches(key, list(options), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _kind(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"boolean {str(v).lower()}"
+    if isinstance(v, str):
+        return f"string {v!r}"
+    if isinstance(v, int | float):
+        return f"number {v!r}"
+    if isinstance(v, list):
+        return f"an array of {len(v)}"
+    return "a table" if isinstance(v, dict) else type(v).__name__
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+class _Reader:
+    def __init__(self, src: str, base_dir: Path, text: str) -> None:
+        self.src, self.dir, self.text = src, base_dir, text
+
+    def fail(self, where: str, what: str) -> NoReturn:
+        _fail(self.src, where, what)
+
+    def keys(self, where: str, tab: Any, allowed) -> dict[str, Any]:
+        if not isinstance(tab, dict):
+            self.fail(where, f"expected a table, got {_kind(tab)}")
+        for k in tab:
+            if k not in allowed:
+                self.fail(f"{where}.{k}" if where else k,
+                          f"unknown key{_hint(k, allowed)} (expected one of: "
+                          f"{', '.join(allowed)})")
+        return tab
+
+    def num(self, where: str, v: Any, unit: str = "") -> float:
+        u = f" ({unit})" if unit else ""
+        if not _is_num(v):
+            self.fail(where, f"expected a number{u}, got {_kind(v)}")
+        x = float(v)
+        if not math.isfinite(x):
+            self.fail(where, f"expected a finite number{u}, got {v!r}")
+        return x
+
+    # -- the value of an axis: a list, a range or random samples -------------------------------
+    def values(self, where: str, v: Any, unit: str = "", *, minimum: float | None = None,
+               strict: bool = False) -> list[float]:
+        if _is_num(v):
+            vals = [self.num(where, v, unit)]
+        elif isinstance(v, list):
+            if not v:
+                self.fail(where, "empty axis (give at least one value)")
+            vals = [self.num(f"{where}[{i}]", x, unit) for i, x in enumerate(v)]
+        elif isinstance(v, dict):
+            vals = self.range(where, v, unit)
+        else:
+            self.fail(where, f"expected a number, a list, {{start, stop, num}}, "
+                             f"{{start, stop, step}} or {{random, low, high, seed}} ({unit}), "
+                             f"got {_kind(v)}")
+        for x in vals:
+            if minimum is not None and (x < minimum or (strict and x == minimum)):
+                rel = ">" if strict else ">="
+                self.fail(where, f"expected values {rel} {minimum:g} ({unit}), got {x:g}")
+        return vals
+
+    def range(self, where: str, v: dict[str, Any], unit: str) -> list[float]:
+        forms = ("start", "stop", "num", "step", "random", "low", "high", "seed")
+        self.keys(where, v, forms)
+        if "random" in v:
+            extra = set(v) - {"random", "low", "high", "seed"}
+            if extra or "low" not in v or "high" not in v:
+                self.fail(where, "random samples: expected {random = N, low, high, seed}")
+            n = self.count(f"{where}.random", v["random"])
+            lo, hi = self.num(f"{where}.low", v["low"], unit), self.num(f"{where}.high",
+                                                                         v["high"], unit)
+            if hi < lo:
+                self.fail(f"{where}.high", f"expected high >= low = {lo:g}, got {hi:g}")
+            seed = int(self.num(f"{where}.seed", v.get("seed", 0)))
+            return [float(x) for x in np.random.default_rng(seed).uniform(lo, hi, n)]
+        if "start" not in v or "stop" not in v or ("num" in v) == ("step" in v):
+            self.fail(where, "a range is {start, stop, num} or {start, stop, step}")
+        a, b = self.num(f"{where}.start", v["start"], unit), self.num(f"{where}.stop",
+                                                                       v["stop"], unit)
+        if b < a:
+            self.fail(f"{where}.stop", f"expected stop >= start = {a:g}, got {b:g}")
+        if "num" in v:
+            n = self.count(f"{where}.num", v["num"])
+            xs = np.linspace(a, b, n) if n > 1 else np.array([a])
+        else:
+            step = self.num(f"{where}.step", v["step"], unit)
+            if step <= 0:
+                self.fail(f"{where}.step", f"expected a step > 0, got {step:g}")
+            k = int(math.floor((b - a) / step + 1e-9))
+            if k > 100_000:
+                self.fail(f"{where}.step", f"{k + 1} values: too many for one axis")
+            xs = a + step * np.arange(k + 1)
+        return [float(round(x, 12)) for x in xs]
+
+    def count(self, where: str, v: Any) -> int:
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            self.fail(where, f"expected a whole number >= 1, got {_kind(v)}")
+        return v
+
+    def strings(self, where: str, v: Any, options: tuple[str, ...] | None = None) -> list[str]:
+        items = [v] if isinstance(v, str) else v
+        if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
+            self.fail(where, f"expected a string or a list of strings, got {_kind(v)}")
+        if not items:
+            self.fail(where, "empty axis (give at least one value)")
+        if options is not None:
+            for x in items:
+                if x not in options:
+                    self.fail(where, f"unknown value {x!r}{_hint(x, options)} (expected one "
+                                     f"of: {', '.join(options)})")
+        return list(dict.fromkeys(items))
+
+    def vectors(self, where: str, v: Any) -> list[tuple[str, tuple[float, float, float]]]:
+        """Directions: "x", "y", "z" or [ax, ay, az] (normalised); one or a list of them."""
+        items = v if isinstance(v, list) and (not v or not _is_num(v[0])) else [v]
+        if not items:
+            self.fail(where, "empty axis (give at least one direction)")
+        out = []
+        for i, d in enumerate(items):
+            w = f"{where}[{i}]"
+            if isinstance(d, str):
+                if d not in _NAMED_AXES:
+                    self.fail(w, f"expected \"x\", \"y\", \"z\" or [ax, ay, az], got {d!r}")
+                out.append((d, _NAMED_AXES[d]))
+                continue
+            if not isinstance(d, list) or len(d) != 3:
+                self.fail(w, f"expected \"x\", \"y\", \"z\" or 3 numbers, got {_kind(d)}")
+            vec = np.array([self.num(f"{w}[{j}]", x) for j, x in enumerate(d)])
+            norm = float(np.linalg.norm(vec))
+            if norm == 0.0:
+                self.fail(w, "expected a non-zero direction")
+            u = tuple(float(x) for x in vec / norm)
+            out.append(("[" + ", ".join(f"{x:g}" for x in d) + "]", u))
+        return out
+
+    # -- the file ------------------------------------------------------------------------------
+    def read(self, doc: dict[str, Any]) -> SweepPlan:
+        self.keys("", doc, TABLES)
+        sw = self.keys("sweep", doc.get("sweep", {}), _SWEEP_KEYS)
+        name = sw.get("name", Path(self.src).stem)
+        if not isinstance(name, str) or not name.strip():
+            self.fail("sweep.name", f"expected a non-empty string, got {_kind(name)}")
+        desc = sw.get("description", "")
+        if not isinstance(desc, str):
+            self.fail("sweep.description", f"expected a string, got {_kind(desc)}")
+        claims = sw.get("claims")
+        if claims is not None and claims != "zhou2017":
+            self.fail("sweep.claims", f"expected \"zhou2017\" (the paper's claims), "
+                                      f"got {_kind(claims)}")
+        tol = self.tolerances(doc.get("success", {}))
+        common = self.keys("axes", doc.get("axes", {}), (*SCALAR_AXES, *GROUP_AXES))
+        stages_raw = doc.get("stage", [{}])
+        if not isinstance(stages_raw, list) or not stages_raw:
+            self.fail("stage", "expected one or more [[stage]] tables")
+        bases = {}
+        if "base" in sw:
+            b = sw["base"]
+            if not isinstance(b, str) or not b.strip():
+                self.fail("sweep.base", f"expected a scenario file path, got {_kind(b)}")
+            bases["base"] = b
+        stages: list[tuple[str, dict[str, Any]]] = []
+        for i, st in enumerate(stages_raw):
+            where = f"stage[{i}]"
+            st = self.keys(where, st, ("name", *SCALAR_AXES, *GROUP_AXES))
+            sname = st.get("name", str(i + 1) if len(stages_raw) > 1 else "")
+            if not isinstance(sname, str):
+                self.fail(f"{where}.name", f"expected a string, got {_kind(sname)}")
+            axes = dict(common)
+            axes.update({k: v for k, v in st.items() if k != "name"})
+            stages.append((sname, axes))
+        return _Expander(self, name, desc, tol, claims, bases, stages, sw).expand()
+
+    def tolerances(self, tab: Any) -> Tolerances:
+        self.keys("success", tab, _SUCCESS_KEYS)
+        d = Tolerances()
+        att = self.num("success.attitude_tol_deg", tab.get("attitude_tol_deg",
+                                                          d.attitude_tol_deg), "deg")
+        ee = self.num("success.ee_tol_mm", tab.get("ee_tol_mm", d.ee_tol_mm), "mm")
+        for k, x in (("attitude_tol_deg", att), ("ee_tol_mm", ee)):
+            if x < 0:
+                self.fail(f"success.{k}", f"expected a tolerance >= 0, got {x:g}")
+        arl = tab.get("allow_rate_limit", False)
+        if not isinstance(arl, bool):
+            self.fail("success.allow_rate_limit", f"expected true or false, got {_kind(arl)}")
+        return Tolerances(att, ee, arl)
+
+
+# ------------------------------------------------------------------------------ expansion
+
+#: One setting of one axis: column values (public) and private keys (leading "_").
+Setting = dict[str, Any]
+
+
+class _Base:
+    """A base scenario: its TOML dict, its directory, and its robot (loaded once)."""
+
+    def __init__(self, reader: _Reader, where: str, path: str) -> None:
+        from ...scenario import load_scenario
+
+        p = Path(path).expanduser()
+        if not p.is_absolute():
+            p = reader.dir / p
+        if not p.is_file():
+            reader.fail(where, f"scenario file not found: {p}")
+        self.path = p.resolve()
+        self.stem = p.stem
+        scen = load_scenario(self.path)  # InputError names the scenario file and key
+        self.raw = copy.deepcopy(scen.raw)
+        self.spec = scen.robot
+        self.robot = scen.build_robot()
+        rob = self.raw.get("robot", {})
+        self.robot_name = rob.get("builtin") or Path(str(rob.get("urdf"))).stem
+        self.urdf_text = self.robot.urdf_text
+        self.n = self.robot.n
+
+
+class _Expander:
+    def __init__(self, reader: _Reader, name: str, desc: str, tol: Tolerances,
+                 claims: str | None, bases: dict[str, str],
+                 stages: list[tuple[str, dict[str, Any]]], sw: dict[str, Any]) -> None:
+        self.r, self.name, self.desc, self.tol, self.claims = reader, name, desc, tol, claims
+        self.stages, self.sw = stages, sw
+        self._bases: dict[str, _Base] = {}
+        self.default_base = bases.get("base")
+        if self.default_base is None and not any("scenario" in ax for _, ax in stages):
+            reader.fail("sweep.base", "missing (expected base = \"scenario.toml\" or an "
+                                      "axes.scenario axis)")
+        self.robot_texts: dict[str, str] = {}
+
+    def base(self, where: str, path: str) -> _Base:
+        key = str(path)
+        if key not in self._bases:
+            self._bases[key] = _Base(self.r, where, path)
+        return self._bases[key]
+
+    # -- axes -> settings --------------------------------------------------------------------
+    def settings(self, stage: str, axis: str, v: Any) -> list[Setting]:
+        r = self.r
+        w = f"{stage}{axis}"
+        if axis == "scenario":
+            paths = r.strings(w, v)
+            return [{"scenario": self.base(w, p).stem, "_base": p} for p in paths]
+        if axis == "planner":
+            names = _planner_names()
+            items = names if v == "all" else r.strings(w, v, names)
+            return [{"planner": a} for a in items]
+        if axis == "mode":
+            return [{"mode": m} for m in r.strings(w, v, MODES)]
+        if axis in ("duration_s",):
+            return [{axis: x} for x in r.values(w, v, "s", minimum=0.0, strict=True)]
+        if axis in ("gain", "k_ee", "k_att"):
+            return [{axis: x} for x in r.values(w, v, "1/s", minimum=0.0)]
+        if axis in ("link_mass_factor", "base_mass_factor"):
+            return [{axis: x} for x in r.values(w, v, "", minimum=0.0, strict=True)]
+        if axis == "attitude":
+            tab = r.keys(w, v, GROUP_AXES["attitude"])
+            if "axis" not in tab or "angle_deg" not in tab:
+                r.fail(w, "expected axis = [...] and angle_deg = ... (both)")
+            dirs = r.vectors(f"{w}.axis", tab["axis"])
+            angles = r.values(f"{w}.angle_deg", tab["angle_deg"], "deg")
+            return [{"attitude_axis": name, "attitude_angle_deg": a, "_att_axis": u}
+                    for (name, u), a in itertools.product(dirs, angles)]
+        if axis == "ee":
+            tab = r.keys(w, v, GROUP_AXES["ee"])
+            polar = "direction" in tab or "distance_mm" in tab
+            grid = [c for c in ("x_mm", "y_mm", "z_mm") if c in tab]
+            if polar and grid:
+                r.fail(w, "give either direction and distance_mm or x_mm/y_mm/z_mm, not both")
+            if polar:
+                if "direction" not in tab or "distance_mm" not in tab:
+                    r.fail(w, "expected direction = [...] and distance_mm = ... (both)")
+                dirs = r.vectors(f"{w}.direction", tab["direction"])
+                dist = r.values(f"{w}.distance_mm", tab["distance_mm"], "mm", minimum=0.0)
+                return [{"ee_direction": name, "ee_distance_mm": d, "_ee_dir": u}
+                        for (name, u), d in itertools.product(dirs, dist)]
+            if not grid:
+                r.fail(w, "expected direction and distance_mm, or x_mm/y_mm/z_mm")
+            comps = [r.values(f"{w}.{c}", tab[c], "mm") for c in grid]
+            return [{f"ee_{c}": x for c, x in zip(grid, xs, strict=True)}
+                    for xs in itertools.product(*comps)]
+        if axis == "q0":
+            tab = r.keys(w, v, GROUP_AXES["q0"])
+            if ("deg" in tab) == ("random" in tab):
+                r.fail(w, "expected deg = [[...], ...] or random = N (with seed)")
+            base = self.base(w, self.first_base())
+            if "deg" in tab:
+                poses = tab["deg"]
+                if not isinstance(poses, list) or not poses:
+                    r.fail(f"{w}.deg", "expected a non-empty list of joint-angle lists (deg)")
+                if _is_num(poses[0]):
+                    poses = [poses]
+                out = []
+                for i, q in enumerate(poses):
+                    if not isinstance(q, list) or len(q) != base.n:
+                        r.fail(f"{w}.deg[{i}]", f"expected {base.n} joint angles (deg), "
+                                                f"got {_kind(q)}")
+                    out.append([r.num(f"{w}.deg[{i}][{j}]", x, "deg") for j, x in enumerate(q)])
+            else:
+                if "seed" in tab and not isinstance(tab["seed"], int):
+                    r.fail(f"{w}.seed", f"expected a whole number, got {_kind(tab['seed'])}")
+                n = r.count(f"{w}.random", tab["random"])
+                lo = np.array([x if math.isfinite(x) else -math.pi
+                               for x in base.robot.lower_limits])
+                hi = np.array([x if math.isfinite(x) else math.pi
+                               for x in base.robot.upper_limits])
+                rng = np.random.default_rng(int(tab.get("seed", 0)))
+                out = [[float(round(math.degrees(x), 9)) for x in rng.uniform(lo, hi)]
+                       for _ in range(n)]
+            return [{"q0_index": i, "q0_deg": "[" + ", ".join(f"{x:g}" for x in q) + "]",
+                     "_q0": q} for i, q in enumerate(out)]
+        raise AssertionError(axis)  # pragma: no cover (keys() checked the names)
+
+    def first_base(self) -> str:
+        if self.default_base is not None:
+            return self.default_base
+        for _, axes in self.stages:
+            if "scenario" in axes:
+                v = axes["scenario"]
+                return v if isinstance(v, str) else v[0]
+        raise AssertionError  # pragma: no cover
+
+    # -- the runs ------------------------------------------------------------------------------
+    def expand(self) -> SweepPlan:
+        r = self.r
+        columns: list[str] | None = None
+        combos: list[tuple[str, Setting]] = []
+        for i, (sname, axes) in enumerate(self.stages):
+            prefix = f"stage[{i}]." if len(self.stages) > 1 or sname else "axes."
+            per_axis = [self.settings(prefix, a, v) for a, v in axes.items()]
+            cols = [c for s in per_axis for c in s[0] if not c.startswith("_")]
+            if columns is None:
+                columns = cols
+            elif sorted(cols) != sorted(columns):
+                miss = sorted(set(columns) ^ set(cols))
+                r.fail(f"stage[{i}]", f"every stage must set the same axes; this one differs "
+                                      f"in {', '.join(miss)} (give a one-value list)")
+            for combo in itertools.product(*per_axis):
+                merged: Setting = {}
+                for s in combo:
+                    merged.update(s)
+                combos.append((sname, merged))
+        assert columns is not None
+        product_size = len(combos)
+        runs: list[Run] = []
+        seen: set[str] = set()
+        tmp = Path(tempfile.mkdtemp(prefix="spacearm-sweep-check-"))
+        try:
+            for sname, setting in combos:
+                run = self.resolve(len(runs), sname, setting, columns, tmp)
+                if run.key in seen:
+                    continue
+                seen.add(run.key)
+                runs.append(run)
+        finally:
+            import shutil
+
+            shutil.rmtree(tmp, ignore_errors=True)
+        dup = product_size - len(runs)
+        if "sample" in self.sw:
+            n = r.count("sweep.sample", self.sw["sample"])
+            seed = self.sw.get("seed", 0)
+            if not isinstance(seed, int) or isinstance(seed, bool):
+                r.fail("sweep.seed", f"expected a whole number, got {_kind(seed)}")
+            if n < len(runs):
+                pick = sorted(np.random.default_rng(seed).choice(len(runs), n, replace=False))
+                runs = [runs[int(k)] for k in pick]
+        elif "seed" in self.sw:
+            r.fail("sweep.seed", "a seed needs sweep.sample = N (random subset of the runs)")
+        runs = [Run(i, *_fields(x)[1:]) for i, x in enumerate(runs)]
+        cols = tuple(Column(c, *self.column_meta(c)) for c in columns)
+        map_axes = self.map_axes(cols)
+        return SweepPlan(path=Path(r.src), name=self.name, description=self.desc,
+                         text=r.text, columns=cols, map_axes=map_axes, tolerances=self.tol,
+                         runs=tuple(runs), robot_texts=self.robot_texts, claims=self.claims,
+                         duplicates=dup, product_size=product_size)
+
+    def column_meta(self, c: str) -> tuple[str, str]:
+        if c in SCALAR_AXES:
+            return SCALAR_AXES[c][1], SCALAR_AXES[c][2]
+        return GROUP_COLUMNS[c]
+
+    def map_axes(self, cols: tuple[Column, ...]) -> tuple[str, str] | None:
+        names = [c.name for c in cols]
+        if "map" not in self.sw:
+            cand = [c for c in names if c not in ("planner", "mode", "scenario", "q0_deg")]
+            return (cand[0], cand[1]) if len(cand) >= 2 else None
+        m = self.sw["map"]
+        if (not isinstance(m, list) or len(m) != 2 or not all(isinstance(x, str) for x in m)
+                or m[0] == m[1]):
+            self.r.fail("sweep.map", f"expected two different axis columns [x, y], "
+                                     f"got {_kind(m)}")
+        for x in m:
+            if x == "planner":
+                self.r.fail("sweep.map", "planner cannot be a map axis (one map per planner)")
+            if x not in names:
+                self.r.fail("sweep.map", f"{x!r} is not an axis column of this sweep "
+                                         f"(columns: {', '.join(names)})")
+        return (m[0], m[1])
+
+    def resolve(self, index: int, stage: str, s: Setting, columns: list[str],
+                tmp: Path) -> Run:
+        """The run of one combination of settings: its scenario TOML and key."""
+        base = self.base("sweep.base", s.get("_base", self.default_base))
+        doc = copy.deepcopy(base.raw)
+        task = doc.setdefault("task", {})
+        plan = doc.setdefault("planner", {})
+        rob = doc.setdefault("robot", {})
+        if "planner" in s:
+            plan["algorithm"] = s["planner"]
+        if "duration_s" in s:
+            t0 = float(task.get("duration_s", 10.0))
+            ramp0 = float(task.get("ramp_s", 2.0))
+            task["duration_s"] = s["duration_s"]
+            task["ramp_s"] = float(round(ramp0 * s["duration_s"] / t0, 12))
+        if "gain" in s:
+            plan["k_ee"] = plan["k_att"] = s["gain"]
+        for k in ("k_ee", "k_att"):
+            if k in s:
+                plan[k] = s[k]
+        if "_att_axis" in s:
+            from ...attitude import euler_zyx_from_quat, quat_exp
+
+            rv = np.radians(s["attitude_angle_deg"]) * np.asarray(s["_att_axis"])
+            rpy = euler_zyx_from_quat(quat_exp(rv))
+            task["base_attitude_deg"] = [float(round(math.degrees(a), 12)) for a in rpy]
+            task.pop("reactionless", None)
+        if "_ee_dir" in s:
+            task["ee_displacement_mm"] = [float(round(s["ee_distance_mm"] * u, 12))
+                                          for u in s["_ee_dir"]]
+        for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
+            if f"ee_{c}" in s:
+                disp = list(task.get("ee_displacement_mm", [0.0, 0.0, 0.0]))
+                disp[i] = s[f"ee_{c}"]
+                task["ee_displacement_mm"] = disp
+        if "_q0" in s:
+            rob["q0_deg"] = list(s["_q0"])
+        lf = s.get("link_mass_factor", 1.0)
+        bf = s.get("base_mass_factor", 1.0)
+        files: tuple[str, ...] = ()
+        robot_label = base.robot_name
+        if lf != 1.0 or bf != 1.0 or "urdf" in rob:
+            text = base.urdf_text
+            if lf != 1.0 or bf != 1.0:
+                text = variant_urdf_text(text, base.spec.base_link, lf, bf, base.robot_name)
+                robot_label = f"{base.robot_name} m{lf:g}x-b{bf:g}x"
+            sha = hashlib.sha256(text.encode()).hexdigest()[:12]
+            tag = f"-m{lf:g}x-b{bf:g}x" if (lf != 1.0 or bf != 1.0) else ""
+            rel = f"robots/{base.robot_name}{tag}-{sha}.urdf"
+            self.robot_texts[rel] = text
+            rob.pop("builtin", None)
+            rob["urdf"] = rel
+            if "ee_link" not in rob:  # the base's resolved links: the variant is the same arm
+                rob["ee_link"] = base.spec.ee_link
+            if "base_link" not in rob:
+                rob["base_link"] = base.spec.base_link
+            files = (rel,)
+        toml = scenario_toml(doc)
+        mode = s.get("mode", "kinematic")
+        key = run_key(mode, toml)
+        # validate the resolved scenario as `spacearm plan` would read it
+        for rel in files:
+            f = tmp / rel
+            if not f.exists():
+                f.parent.mkdir(parents=True, exist_ok=True)
+                f.write_text(self.robot_texts[rel], encoding="utf-8")
+        desc = ", ".join(f"{c}={s[c]}" for c in columns if c in s)
+        try:
+            from ...scenario import parse_scenario
+
+            parse_scenario(tomllib.loads(toml), f"run {index} ({desc})", tmp)
+        except InputError as exc:
+            self.r.fail(f"run {index} ({desc})", str(exc).split(": ", 1)[-1])
+        inputs = {c: s.get(c) for c in columns}
+        planner = plan.get("algorithm", "")
+        return Run(index, key, stage, mode, planner, robot_label, inputs, toml, files)
+
+
+def _fields(run: Run) -> tuple:
+    return (run.index, run.key, run.stage, run.mode, run.planner, run.robot, run.inputs,
+            run.scenario_toml, run.robot_files)
+
+
+def _planner_names() -> tuple[str, ...]:
+    """Every planner the registry knows (new planners join ``planner = "all"`` sweeps)."""
+    from ...planners import PLANNERS
+
+    return tuple(PLANNERS)
+
+
+# ------------------------------------------------------------------------------ scenarios
+
+
+def run_key(mode: str, scenario_toml: str) -> str:
+    """The run's key: 16 hex digits of sha256(mode + "\\n" + scenario_toml)."""
+    return hashlib.sha256(f"{mode}\n{scenario_toml}".encode()).hexdigest()[:16]
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if _is_num(v):
+        return repr(float(v) + 0.0)  # + 0.0: -0.0 and 0.0 are one value
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def scenario_toml(doc: dict[str, dict[str, Any]]) -> str:
+    """Canonical TOML of a scenario dict: tables in schema order, keys sorted, floats."""
+    lines: list[str] = []
+    for table in _SCEN_TABLES:
+        if table not in doc:
+            continue
+        if lines:
+            lines.append("")
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {_toml_value(doc[table][k])}" for k in sorted(doc[table])]
+    return "\n".join(lines) + "\n"
+
+
+def variant_urdf_text(text: str, base_link: str, link_factor: float, base_factor: float,
+                      label: str = "robot") -> str:
+    """A URDF with every arm link's mass and inertia x ``link_factor`` and the base link's
+    x ``base_factor``. Geometry (joints, axes, CoM positions) is untouched."""
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    root = ET.fromstring(text, parser=parser)
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        f = base_factor if link.get("name") == base_link else link_factor
+        mass = inertial.find("mass")
+        if mass is not None:
+            mass.set("value", repr(float(mass.get("value")) * f))
+        inertia = inertial.find("inertia")
+        if inertia is not None:
+            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                if inertia.get(key) is not None:
+                    inertia.set(key, repr(float(inertia.get(key)) * f))
+    root.insert(0, ET.Comment(
+        f" spacearm sweep variant of {label}: link masses and inertias x {link_factor:g}, "
+        f"base ({base_link}) mass and inertia x {base_factor:g}; geometry unchanged "))
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+__all__ = ["MODES", "Column", "Run", "SweepPlan", "Tolerances", "load_sweep", "run_key",
+           "scenario_toml", "variant_urdf_text"]

@@ -1,0 +1,111 @@
+"""The sweep's results: a Parquet dataset in ``DIR/results/``, one row per run.
+
+Each finished run is written at once as ``run-<key>.parquet`` (written to a temporary name,
+then renamed: a crash or Ctrl-C leaves only whole files). At the end of a sweep the run files
+are compacted into one ``part-<n>.parquet``; the dataset is read deduplicated by key, so a
+crash during compaction loses nothing and counts nothing twice.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .spec import Column
+
+_TYPES = {"float": pa.float64(), "int": pa.int64(), "str": pa.string()}
+#: Columns every sweep has, before its input columns.
+HEAD: tuple[tuple[str, pa.DataType], ...] = (
+    ("key", pa.string()), ("index", pa.int64()), ("stage", pa.string()),
+)
+#: Columns every sweep has, after its input columns.
+TAIL: tuple[tuple[str, pa.DataType], ...] = (
+    ("mode", pa.string()), ("planner", pa.string()), ("robot", pa.string()),
+    ("scenario_toml", pa.string()), ("status", pa.string()), ("reason", pa.string()),
+    ("success", pa.bool_()),
+    ("final_att_err_deg", pa.float64()), ("final_ee_err_mm", pa.float64()),
+    ("max_att_err_deg", pa.float64()), ("max_ee_err_mm", pa.float64()),
+    ("peak_joint_rate_rad_s", pa.float64()), ("peak_joint_torque_Nm", pa.float64()),
+    ("singularity", pa.string()), ("rate_limit_cycles", pa.int64()),
+    ("min_sv_J_M_P", pa.float64()), ("wall_time_s", pa.float64()),
+)
+
+
+def schema(columns: tuple[Column, ...]) -> pa.Schema:
+    """The results' schema: key, index, stage, the input columns, then the fixed columns."""
+    fixed = {n for n, _ in HEAD + TAIL}
+    inputs = [(c.name, _TYPES[c.kind]) for c in columns if c.name not in fixed]
+    return pa.schema(list(HEAD) + inputs + list(TAIL))
+
+
+class ResultStore:
+    """Append rows to ``DIR/results`` as they come; read the dataset back."""
+
+    def __init__(self, out_dir: str | Path, sch: pa.Schema) -> None:
+        self.dir = Path(out_dir) / "results"
+        self.schema = sch
+
+    def files(self) -> list[Path]:
+        if not self.dir.is_dir():
+            return []
+        return sorted(p for p in self.dir.iterdir()
+                      if p.suffix == ".parquet" and not p.name.startswith("."))
+
+    def keys(self) -> set[str]:
+        """Keys of the runs already in the dataset."""
+        keys: set[str] = set()
+        for f in self.files():
+            keys.update(pq.read_table(f, columns=["key"]).column("key").to_pylist())
+        return keys
+
+    def write(self, row: dict[str, Any]) -> None:
+        """Write one run's row now (atomic: temporary file, then rename)."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        table = pa.Table.from_pylist([row], schema=self.schema)
+        dest = self.dir / f"run-{row['key']}.parquet"
+        tmp = self.dir / f".{dest.name}.{os.getpid()}.tmp"
+        pq.write_table(table, tmp)
+        os.replace(tmp, dest)
+
+    def compact(self) -> None:
+        """Merge the per-run files into one part file (then remove them)."""
+        runs = [f for f in self.files() if f.name.startswith("run-")]
+        if len(runs) < 2:
+            return
+        table = pa.concat_tables([pq.read_table(f, schema=self.schema) for f in runs])
+        dest = self.dir / f"part-{uuid.uuid4().hex[:12]}.parquet"
+        tmp = self.dir / f".{dest.name}.tmp"
+        pq.write_table(table, tmp)
+        os.replace(tmp, dest)
+        for f in runs:
+            f.unlink(missing_ok=True)
+
+    def read(self) -> pa.Table:
+        """Every row, one per key (first file wins), sorted by index."""
+        return read_results(self.dir.parent)
+
+
+def read_results(out_dir: str | Path) -> pa.Table:
+    """The results of a sweep directory as one table (one row per key, by index)."""
+    d = Path(out_dir) / "results"
+    files = sorted(p for p in d.iterdir() if p.suffix == ".parquet"
+                   and not p.name.startswith(".")) if d.is_dir() else []
+    if not files:
+        return pa.table({"key": pa.array([], pa.string())})
+    tables = [pq.read_table(f) for f in files]
+    table = pa.concat_tables(tables, promote_options="default")
+    keys = table.column("key").to_pylist()
+    first: dict[str, int] = {}
+    for i, k in enumerate(keys):
+        first.setdefault(k, i)
+    table = table.take(sorted(first.values()))
+    order = sorted(range(table.num_rows), key=table.column("index").to_pylist().__getitem__)
+    return table.take(order)
+
+
+__all__ = ["HEAD", "TAIL", "ResultStore", "read_results", "schema"]
