@@ -12,7 +12,7 @@ from ...errors import InputError
 def sweep_command(args: argparse.Namespace) -> int:
     """Run a sweep file; 0 when every run of the set has a row and none broke (status
     ``error``/``lost``), 1 otherwise, 130 when interrupted (rows so far are kept)."""
-    from .engine import BROKEN, run_sweep
+    from .engine import BROKEN, check_out, run_sweep
     from .spec import load_sweep
 
     for opt in ("workers", "limit"):
@@ -28,6 +28,7 @@ def sweep_command(args: argparse.Namespace) -> int:
                              f"tcp://HOST:8786")
     plan = load_sweep(args.sweep)
     out = Path(args.out)
+    check_out(out, args.resume)
     n = len(plan.runs) if args.limit is None else min(args.limit, len(plan.runs))
     engine = (f"scheduler {args.scheduler}" if args.scheduler
               else f"LocalCluster, {args.workers or 2} worker processes")

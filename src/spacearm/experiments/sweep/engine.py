@@ -103,8 +103,8 @@ def row_of(plan: SweepPlan, run: Run, result: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def prepare_out(plan: SweepPlan, out: Path, resume: bool) -> None:
-    """Check DIR, then write its sweep description and robot files (before any run)."""
+def check_out(out: Path, resume: bool) -> None:
+    """DIR is a directory to start a sweep in (or, with ``resume``, to continue one)."""
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: --out must be a directory")
     meta = out / "sweep.json"
@@ -114,6 +114,12 @@ def prepare_out(plan: SweepPlan, out: Path, resume: bool) -> None:
                          f"(runs already there are skipped) or choose another --out")
     if out.is_dir() and any(out.iterdir()) and not meta.is_file() and not has:
         raise InputError(f"{out}: not empty and not a sweep directory; choose another --out")
+
+
+def prepare_out(plan: SweepPlan, out: Path, resume: bool) -> None:
+    """Check DIR, then write its sweep description and robot files (before any run)."""
+    check_out(out, resume)
+    meta = out / "sweep.json"
     out.mkdir(parents=True, exist_ok=True)
     for rel, text in plan.robot_texts.items():
         f = out / rel
@@ -231,4 +237,4 @@ def _close(client, cluster) -> None:
             pass
 
 
-__all__ = ["BROKEN", "Progress", "SweepOutcome", "prepare_out", "row_of", "run_sweep"]
+__all__ = ["BROKEN", "Progress", "SweepOutcome", "check_out", "prepare_out", "row_of", "run_sweep"]
