@@ -1,9 +1,11 @@
-"""Smoke test of the parameter study (src/spacearm/study.py): variant URDFs keep the
-kinematics and scale the masses as intended; one tiny study cell runs and evaluates claims."""
+"""The parameter study as a sweep (sweeps/paper-study.toml, spacearm.study's criteria):
+variant URDFs keep the kinematics and scale the masses as intended; the shipped study file
+expands to the 616 runs; a tiny study runs and its claims come from the Parquet rows."""
 
 import json
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +13,11 @@ import pytest
 pytest.importorskip("pinocchio")
 
 from spacearm import study  # noqa: E402
+from spacearm.cli import main  # noqa: E402
+from spacearm.experiments.sweep.spec import load_sweep, variant_urdf_text  # noqa: E402
 from spacearm.model import SpaceRobot  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 ARM_MASS = 66.0  # shipped link masses 10 + 8 + 14 + 12 + 8 + 6 + 8 kg
 Q0 = tuple(math.radians(a) for a in (0, -90, 0, 0, 0, 0, 0))
 
@@ -23,51 +28,64 @@ def _ee_at_q0(robot: SpaceRobot) -> np.ndarray:
     return ws.p_ee_world.copy()
 
 
-@pytest.mark.parametrize("link_factor,base_mass", [(3.0, 300.0), (5.0, 150.0), (2.0, 600.0)])
-def test_variant_keeps_kinematics_and_scales_mass(tmp_path, link_factor, base_mass):
-    urdf = study.write_variant(tmp_path, link_factor, base_mass)
-    robot = SpaceRobot.from_urdf(urdf, ee_link="tcp", q0=Q0)
+@pytest.mark.parametrize("link_factor,base_factor", [(3.0, 1.0), (5.0, 0.5), (2.0, 2.0)])
+def test_variant_keeps_kinematics_and_scales_mass(tmp_path, link_factor, base_factor):
+    shipped = SpaceRobot.builtin("zhou2017")
+    f = tmp_path / "v.urdf"
+    f.write_text(variant_urdf_text(shipped.urdf_text, "base_link", link_factor, base_factor))
+    robot = SpaceRobot.from_urdf(f, ee_link="tcp", q0=Q0)
     assert robot.n == 7
     np.testing.assert_allclose(_ee_at_q0(robot), [0.985, 0.0, 1.65], atol=1e-6)
-    assert robot.total_mass == pytest.approx(base_mass + link_factor * ARM_MASS, rel=1e-12)
-    shipped = SpaceRobot.builtin("zhou2017")
+    assert robot.total_mass == pytest.approx(300 * base_factor + link_factor * ARM_MASS,
+                                             rel=1e-12)
     for k in range(1, shipped.model.njoints):  # inertias scale with the masses, CoMs unchanged
         a, b = shipped.model.inertias[k], robot.model.inertias[k]
-        f = (base_mass / 300.0) if k == 1 else link_factor
-        assert b.mass == pytest.approx(f * a.mass)
+        fac = base_factor if k == 1 else link_factor
+        assert b.mass == pytest.approx(fac * a.mass)
         np.testing.assert_allclose(b.lever, a.lever, atol=1e-12)
-        np.testing.assert_allclose(b.inertia, f * a.inertia, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(b.inertia, fac * a.inertia, rtol=1e-12, atol=1e-12)
 
 
-def test_scenario_file_references_variant(tmp_path):
-    urdf = study.write_variant(tmp_path, 2.0, 300.0)
-    case = next(p for e, r, p in study.find_cases(study.default_scenario_dir()) if e == 2)
-    p = study.write_scenario(urdf.parent, case, 20.0, 5.0)
-    doc = tomllib.loads(p.read_text())
-    src = tomllib.loads(case.read_text())
-    assert doc["robot"]["urdf"] == "../variant.urdf" and doc["robot"]["ee_link"] == "tcp"
-    assert doc["robot"]["joint_rate_limit_rad_s"] == 2.0
-    assert doc["task"]["ee_displacement_mm"] == src["task"]["ee_displacement_mm"]
-    assert doc["task"]["duration_s"] == 20.0 and doc["task"]["ramp_s"] == 4.0
-    assert doc["planner"]["k_ee"] == doc["planner"]["k_att"] == 5.0
-    assert doc["planner"]["sigma0"] == src["planner"]["sigma0"]
+def test_paper_study_file_is_the_616_run_grid():
+    plan = load_sweep(ROOT / "sweeps" / "paper-study.toml")
+    assert len(plan.runs) == 616 and plan.duplicates == 56 and plan.claims == "zhou2017"
+    robots = {(r.inputs["link_mass_factor"], r.inputs["base_mass_factor"]) for r in plan.runs}
+    assert len(robots) == 12
+    for r in plan.runs:  # ramps 0.2 T, k_ee = k_att, the shipped rate limit and start pose
+        doc = tomllib.loads(r.scenario_toml)
+        assert doc["task"]["ramp_s"] == pytest.approx(0.2 * doc["task"]["duration_s"])
+        assert doc["planner"]["k_ee"] == doc["planner"]["k_att"] == r.inputs["gain"]
+        assert doc["robot"]["q0_deg"] == [0.0, -90.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 
 
-def test_tiny_cell_runs_and_evaluates_claims(tmp_path):
-    scen = study.default_scenario_dir() / "paper-example2.toml"
-    cells = study.run_study(tmp_path, robots=[(3.0, 300.0)], configs=[(4.0, 1.0)],
-                            cases=[(2, "main", scen)], algorithms=("rns", "ej", "tprns"),
-                            jobs=1, progress=False)
-    assert len(cells) == 1
-    claims = cells[0]["claims"]
+def test_tiny_study_claims_from_parquet(tmp_path):
+    f = tmp_path / "tiny.toml"
+    f.write_text(f"""
+[sweep]
+name = "tiny-study"
+map = ["link_mass_factor", "gain"]
+claims = "zhou2017"
+[axes]
+scenario = ["{ROOT / 'scenarios' / 'paper-example2.toml'}"]
+planner = ["rns", "ej", "tprns"]
+link_mass_factor = [3]
+duration_s = [4]
+gain = [1]
+""")
+    out = tmp_path / "out"
+    assert main(["sweep", str(f), "--out", str(out), "--workers", "1"]) == 0
+    doc = json.loads((out / "claims.json").read_text())
+    (cell,) = doc["cells"]
+    claims = cell["claims"]
     for key in ("ex2_rns_fails", "ex2_ej_fails", "ex2_tprns_stable", "ex2_tprns_attitude",
                 "ex2_all"):
         assert isinstance(claims[key], bool)
     assert claims["ex2_all"] == (claims["ex2_rns_fails"] and claims["ex2_ej_fails"]
                                  and claims["ex2_tprns_stable"] and claims["ex2_tprns_attitude"])
-    doc = json.loads((tmp_path / "study.json").read_text())
-    assert doc["variants"][0]["robot"] == "m3x-b300" and doc["cells"][0]["claims"] == claims
-    assert (tmp_path / "study.md").read_text().startswith("# spacearm parameter study")
+    assert claims["ex2_rns_fails"] == (not study.performs(cell["runs"]["rns"]))
+    assert doc["variants"][0]["robot"] == "m3x-b300" and cell["duration_s"] == 4.0
+    assert (out / "claims.md").read_text().startswith("# spacearm parameter study")
+    assert "claims.md" in (out / "summary.md").read_text()
 
 
 def test_criteria_are_applied_as_stated():

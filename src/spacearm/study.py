@@ -6,60 +6,35 @@ What the text fixes is kept in every variant: 7 revolute joints, the geometry (T
 The unknowns are varied: link masses (inertias scaled with them), base mass (inertia scaled
 proportionally), the duration T, and the feedback gains k_ee = k_att = k.
 
-Each variant URDF is generated from ``models/zhou2017_7dof.urdf`` (masses and inertias only;
-every joint origin, axis and CoM position is untouched, so the kinematics are the shipped
-robot's). For each variant and (T, k) the paper's example scenarios (``scenarios/
-paper-example*.toml``: [task] and [planner] copied, T and k replaced, ramps 0.2 T) are written
-next to the URDF and run kinematically with :func:`spacearm.run.plan_scenario`.
+The study is the sweep ``sweeps/paper-study.toml`` (variants: link-mass and base-mass
+factors applied to ``models/zhou2017_7dof.urdf``, masses and inertias only, so every joint
+origin, axis and CoM position and hence the kinematics are the shipped robot's; the paper's
+example scenarios; T with ramps 0.2 T; gains k_ee = k_att = k), run by ``spacearm sweep``.
 
-Claims (``shared/paper/EXPERIMENTS.md``) are evaluated per variant and reading with the fixed
-criteria in :data:`CRITERIA` (chosen before any study result was seen, applied to every
+Claims (the project's paper notes, ``docs/`` and REPRODUCTION.md) are evaluated per variant and
+reading from the sweep's Parquet rows (:mod:`spacearm.experiments.sweep.paper_claims`) with the
+fixed criteria in :data:`CRITERIA` (chosen before any study result was seen, applied to every
 variant alike; see :func:`evaluate_claims`).
 
-``python -m spacearm.study --out DIR [--quick]`` writes ``DIR/study.json`` and
-``DIR/study.md``.
+``python -m spacearm.study --out DIR`` is an alias of
+``spacearm sweep sweeps/paper-study.toml --out DIR``.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
-import os
-import sys
-import time
-import tomllib
-import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .reproduce import default_scenario_dir, find_cases
+from .reproduce import default_scenario_dir
 
-# ----------------------------------------------------------------------------- the grid
-
-#: The shipped robot (kg): base 300, arm 66 (link masses 10, 8, 14, 12, 8, 6, 8).
-SHIPPED_BASE_MASS = 300.0
-#: Link-mass factors (link inertias scale with the same factor).
-LINK_FACTORS = (1.0, 2.0, 3.0, 5.0)
-#: Base masses (kg); the base inertia scales with base_mass / 300.
-BASE_MASSES = (150.0, 300.0, 600.0)
-#: Stage A: every robot at T = 10 s, open loop.
-STAGE_A_CONFIGS = ((10.0, 0.0),)
-#: Stage B: duration and gains, on two fixed robots (shipped, and link masses x3).
-STAGE_B_ROBOTS = ((1.0, 300.0), (3.0, 300.0))
-STAGE_B_CONFIGS = ((10.0, 1.0), (10.0, 5.0), (20.0, 0.0), (20.0, 1.0), (20.0, 5.0))
-#: Quick grid (smoke runs): two robots, open loop and k = 1, T = 10 s.
-QUICK_ROBOTS = ((1.0, 300.0), (3.0, 300.0))
-QUICK_CONFIGS = ((10.0, 0.0), (10.0, 1.0))
-#: Ramp time as a fraction of T (T = 10 s -> the scenarios' 2 s ramps).
-RAMP_FRACTION = 0.2
+#: The planners the claims compare (the paper's three and ours).
 ALGORITHMS = ("rns", "ej", "tprns", "ctp")
 PAPER_ALGS = ("rns", "ej", "tprns")
-JOINT_RATE_LIMIT = 2.0
-Q0_DEG = (0, -90, 0, 0, 0, 0, 0)
 
 # ----------------------------------------------------------------------------- criteria
 
@@ -168,105 +143,20 @@ def evaluate_claims(rows: list[dict[str, Any]]) -> dict[str, bool]:
     return out
 
 
-# ----------------------------------------------------------------------------- variants
+# ----------------------------------------------------------------------------- robots
 
-def shipped_urdf() -> Path:
-    return Path(__file__).resolve().parent / "models" / "zhou2017_7dof.urdf"
+#: The fixed start pose of every study run (deg).
+Q0_DEG = (0, -90, 0, 0, 0, 0, 0)
 
 
 def robot_id(link_factor: float, base_mass: float) -> str:
     return f"m{link_factor:g}x-b{base_mass:g}"
 
 
-def variant_urdf_text(link_factor: float, base_mass: float, source: Path | None = None) -> str:
-    """The shipped URDF with link masses/inertias x ``link_factor`` and the base mass set to
-    ``base_mass`` kg (its inertia x base_mass / 300). Geometry is untouched."""
-    src = Path(source or shipped_urdf())
-    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-    root = ET.fromstring(src.read_text(encoding="utf-8"), parser=parser)
-    base_name = None
-    children = {j.find("child").get("link") for j in root.iter("joint")}
-    for link in root.iter("link"):
-        if link.get("name") not in children:
-            base_name = link.get("name")
-    for link in root.iter("link"):
-        inertial = link.find("inertial")
-        if inertial is None:
-            continue
-        mass = inertial.find("mass")
-        m = float(mass.get("value"))
-        f = (base_mass / m) if link.get("name") == base_name else link_factor
-        mass.set("value", repr(m * f))
-        inertia = inertial.find("inertia")
-        for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-            if inertia.get(key) is not None:
-                inertia.set(key, repr(float(inertia.get(key)) * f))
-    note = ET.Comment(
-        f" spacearm.study variant {robot_id(link_factor, base_mass)}: generated from "
-        f"{src.name}; link masses and inertias x {link_factor:g}, base mass {base_mass:g} kg "
-        f"(inertia x {base_mass / SHIPPED_BASE_MASS:g}). Geometry unchanged. ")
-    root.insert(0, note)
-    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
-
-
-def write_variant(out_dir: Path, link_factor: float, base_mass: float) -> Path:
-    d = Path(out_dir) / "variants" / robot_id(link_factor, base_mass)
-    d.mkdir(parents=True, exist_ok=True)
-    p = d / "variant.urdf"
-    p.write_text(variant_urdf_text(link_factor, base_mass), encoding="utf-8")
-    return p
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as TOML")
-
-
-def _toml(doc: dict[str, dict[str, Any]], header: str) -> str:
-    lines = [f"# {h}" for h in header.splitlines()]
-    for table, keys in doc.items():
-        lines += ["", f"[{table}]"] + [f"{k} = {_toml_value(v)}" for k, v in keys.items()]
-    return "\n".join(lines) + "\n"
-
-
-def write_scenario(variant_dir: Path, case_path: Path, duration: float, gain: float) -> Path:
-    """A scenario for the variant in ``variant_dir``: [task] and [planner] of ``case_path``
-    with T = ``duration`` (ramps RAMP_FRACTION * T) and k_ee = k_att = ``gain``."""
-    src = tomllib.loads(case_path.read_text(encoding="utf-8"))
-    task = dict(src["task"])
-    task["duration_s"] = float(duration)
-    task["ramp_s"] = float(RAMP_FRACTION * duration)
-    planner = dict(src["planner"])
-    planner["k_ee"] = float(gain)
-    planner["k_att"] = float(gain)
-    doc = {
-        "robot": {"urdf": "../variant.urdf", "ee_link": "tcp", "q0_deg": list(Q0_DEG),
-                  "joint_rate_limit_rad_s": JOINT_RATE_LIMIT},
-        "task": task,
-        "planner": planner,
-    }
-    d = Path(variant_dir) / f"T{duration:g}-k{gain:g}"
-    d.mkdir(parents=True, exist_ok=True)
-    p = d / case_path.name
-    p.write_text(_toml(doc, f"spacearm.study: {case_path.name} ([task], [planner] copied) on "
-                            f"{Path(variant_dir).name}, T = {duration:g} s, k = {gain:g} /s"),
-                 encoding="utf-8")
-    return p
-
-
-def robot_properties(urdf: Path) -> dict[str, Any]:
+def robot_properties(robot) -> dict[str, Any]:
     """Mass, EE position and the q0 quantities that decide the outcome (I_M, J_M P, and the
-    eigenvalues of J_M P J_M^+, which set TP-RNS's end-effector residual, ERRATA 12)."""
-    from .model import SpaceRobot
-
-    robot = SpaceRobot.from_urdf(urdf, ee_link="tcp", q0=tuple(np.radians(Q0_DEG)))
+    eigenvalues of J_M P J_M^+, which set TP-RNS's end-effector residual, ERRATA 12), for a
+    :class:`~spacearm.model.SpaceRobot` at its ``q0``."""
     ws = robot.workspace()
     ws.compute(robot.state())
     I_M, J_M = ws.I_M.copy(), ws.J_M.copy()
@@ -280,95 +170,6 @@ def robot_properties(urdf: Path) -> dict[str, Any]:
         "sv_J_M_P": sv(J_M @ P),
         "eig_J_M_P_J_M_pinv": [float(v) for v in ev],
     }
-
-
-# ----------------------------------------------------------------------------- running
-
-_KEYS = ("status", "reason", "final_attitude_error_deg", "max_attitude_error_deg",
-         "final_ee_error_mm", "max_ee_error_mm", "peak_joint_rate_rad_s", "singularity",
-         "rate_limit_engaged_cycles", "min_sv_J_M_P")
-
-
-def _run_one(job: tuple[str, str]) -> dict[str, Any]:
-    from .run import plan_scenario
-    from .scenario import load_scenario
-
-    path, alg = job
-    res = plan_scenario(load_scenario(path), None, algorithm=alg)
-    row = {k: res.summary[k] for k in _KEYS if k in res.summary}
-    row["status"], row["reason"] = res.status, res.reason
-    return row
-
-
-def run_study(out_dir: str | Path, quick: bool = False, *, robots=None, configs=None,
-              cases=None, algorithms=ALGORITHMS, jobs: int | None = None,
-              progress: bool = True) -> list[dict[str, Any]]:
-    """Run the grid; write ``out_dir/study.json`` and ``out_dir/study.md``; return the cells.
-
-    A cell is one (robot, T, k, example, reading) with its per-algorithm summaries and the
-    claims booleans. ``robots``/``configs`` (lists of (link_factor, base_mass) and (T, k))
-    replace the default grid; ``cases`` is a list of (example, reading, scenario path)
-    (default: every ``scenarios/paper-example*.toml``).
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    cases = cases if cases is not None else find_cases(default_scenario_dir())
-    if robots is not None or configs is not None:
-        grid = [(r, c) for r in (robots or [(1.0, 300.0)]) for c in (configs or [(10.0, 0.0)])]
-    elif quick:
-        grid = [(r, c) for r in QUICK_ROBOTS for c in QUICK_CONFIGS]
-    else:
-        grid = [(r, c) for r in itertools.product(LINK_FACTORS, BASE_MASSES)
-                for c in STAGE_A_CONFIGS]
-        grid += [(r, c) for r in STAGE_B_ROBOTS for c in STAGE_B_CONFIGS]
-    props: dict[str, dict[str, Any]] = {}
-    cells: list[dict[str, Any]] = []
-    job_list: list[tuple[str, str]] = []
-    for (lf, bm), (T, k) in grid:
-        rid = robot_id(lf, bm)
-        urdf = Path(out) / "variants" / rid / "variant.urdf"
-        if rid not in props:
-            urdf = write_variant(out, lf, bm)
-            props[rid] = {"link_factor": lf, "base_mass_kg": bm, **robot_properties(urdf)}
-        for ex, reading, path in cases:
-            scen = write_scenario(urdf.parent, Path(path), T, k)
-            cells.append({"robot": rid, "link_factor": lf, "base_mass_kg": bm,
-                          "duration_s": T, "gain": k, "example": ex, "reading": reading,
-                          "scenario": str(scen.relative_to(out)), "runs": {}})
-            job_list += [(str(scen), a) for a in algorithms]
-    t0 = time.time()
-    jobs = jobs or min(2, os.cpu_count() or 1)
-    if jobs > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("fork").Pool(jobs) as pool:
-            results = []
-            for i, r in enumerate(pool.imap(_run_one, job_list, chunksize=4), 1):
-                results.append(r)
-                if progress and i % 28 == 0:
-                    print(f"[study] {i}/{len(job_list)} runs ({time.time() - t0:.0f} s)",
-                          file=sys.stderr)
-    else:
-        results = []
-        for i, j in enumerate(job_list, 1):
-            results.append(_run_one(j))
-            if progress and i % 28 == 0:
-                print(f"[study] {i}/{len(job_list)} runs ({time.time() - t0:.0f} s)",
-                      file=sys.stderr)
-    it = iter(results)
-    for cell in cells:
-        for a in algorithms:
-            cell["runs"][a] = next(it)
-        rows = [{"example": cell["example"], "algorithm": a, **r} for a, r in cell["runs"].items()]
-        cell["claims"] = evaluate_claims(rows)
-    variants = summarize(cells)
-    doc = {"criteria": CRITERIA, "robots": props, "variants": variants, "cells": cells,
-           "elapsed_s": time.time() - t0,
-           "grid": {"ramp_fraction": RAMP_FRACTION, "joint_rate_limit_rad_s": JOINT_RATE_LIMIT,
-                    "algorithms": list(algorithms)}}
-    (out / "study.json").write_text(json.dumps(doc, indent=1, default=_json_default))
-    (out / "study.md").write_text(format_markdown(variants, props))
-    return cells
 
 
 def _json_default(v: Any) -> Any:
@@ -449,15 +250,24 @@ def format_markdown(variants: list[dict[str, Any]], props: dict[str, dict[str, A
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m spacearm.study --out DIR``: an alias of
+    ``spacearm sweep sweeps/paper-study.toml --out DIR`` (then prints DIR/claims.md)."""
+    from .cli import main as cli_main
+
     ap = argparse.ArgumentParser(prog="python -m spacearm.study",
                                  description=__doc__.split("\n")[0])
-    ap.add_argument("--out", required=True, help="output directory (study.json, study.md)")
-    ap.add_argument("--quick", action="store_true", help="a small grid (2 robots x 2 configs)")
-    ap.add_argument("--jobs", type=int, default=None, help="worker processes (default <= 2)")
+    ap.add_argument("--out", required=True, help="output directory (the sweep's DIR)")
+    ap.add_argument("--resume", action="store_true", help="continue into DIR")
+    ap.add_argument("--workers", type=int, help="LocalCluster worker processes")
     a = ap.parse_args(argv)
-    run_study(a.out, quick=a.quick, jobs=a.jobs)
-    print((Path(a.out) / "study.md").read_text())
-    return 0
+    sweep = default_scenario_dir().parent / "sweeps" / "paper-study.toml"
+    args = ["sweep", str(sweep), "--out", a.out] + (["--resume"] if a.resume else [])
+    args += ["--workers", str(a.workers)] if a.workers else []
+    rc = cli_main(args)
+    claims = Path(a.out) / "claims.md"
+    if rc == 0 and claims.is_file():
+        print(claims.read_text())
+    return rc
 
 
 if __name__ == "__main__":

@@ -28,22 +28,23 @@ BROKEN = ("error", "lost")
 
 
 class Progress:
-    """Runs done, failed, rate and ETA: a bar redrawn in place on a terminal, plain lines
-    (every 5 % or 10 s) otherwise."""
+    """Runs done, succeeded (the sweep's [success]), failed (did not complete), rate and ETA:
+    a bar redrawn in place on a terminal, plain lines (every 5 % or 10 s) otherwise."""
 
     def __init__(self, total: int, stream: TextIO | None = None, *, label: str = "sweep",
                  tty: bool | None = None) -> None:
         self.total, self.label = total, label
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
-        self.done = self.failed = 0
+        self.done = self.failed = self.succeeded = 0
         self.t0 = time.monotonic()
         self._last_line = -math.inf
         self._last_pct = -1
 
-    def update(self, failed: bool) -> None:
+    def update(self, failed: bool, succeeded: bool = False) -> None:
         self.done += 1
         self.failed += int(failed)
+        self.succeeded += int(succeeded)
         now = time.monotonic()
         pct = 100 * self.done // max(1, self.total)
         if self.tty:
@@ -63,7 +64,8 @@ class Progress:
         eta = _hms(left / rate) if rate > 0 else "?"
         frac = self.done / max(1, self.total)
         bar = "#" * int(24 * frac) + "." * (24 - int(24 * frac))
-        return (f"[{self.label}] [{bar}] {self.done}/{self.total} runs, {self.failed} failed, "
+        return (f"[{self.label}] [{bar}] {self.done}/{self.total} runs, {self.succeeded} succeed, "
+                f"{self.failed} failed, "
                 f"{rate:.2f} runs/s, elapsed {_hms(el)}, ETA {eta}")
 
     def close(self) -> None:
@@ -203,11 +205,12 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
                                  f"{outcome.ran} rows written to {out}/results") from None
             except Exception as exc:  # noqa: BLE001 (the worker function never raises)
                 result = _broken("error", f"{type(exc).__name__}: {exc}")
-            store.write(row_of(plan, run, result))
+            row = row_of(plan, run, result)
+            store.write(row)
             fut.release()
             outcome.ran += 1
             statuses[result["status"]] = statuses.get(result["status"], 0) + 1
-            prog.update(result["status"] != "completed")
+            prog.update(result["status"] != "completed", row["success"])
     except KeyboardInterrupt:
         outcome.interrupted = True
     finally:
