@@ -99,8 +99,7 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
             if x in xs and y in ys:
                 grid[ys.index(y), xs.index(x)] = _worst(runs, col)
         lo, hi = norms[col]
-        cmap = matplotlib.colormaps["viridis"].copy()
-        cmap.set_bad("#d9d9d9")
+        cmap = matplotlib.colormaps["viridis"].with_extremes(bad="#d9d9d9")
         shown = np.where(np.isfinite(grid), np.clip(grid, lo, hi), np.nan)
         im = ax.imshow(shown, origin="lower", aspect="auto", cmap=cmap,
                        norm=LogNorm(vmin=lo, vmax=hi), interpolation="nearest")
@@ -115,9 +114,11 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
             ax.text(j, i, _cell_text(runs), ha="center", va="center", fontsize=8,
                     color="black" if light else "white",
                     fontweight="bold" if ok else "normal")
-            if ok:
-                ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False,
-                                           edgecolor="#e6194b", linewidth=1.6))
+            some = any(r["success"] for r in runs)
+            if some:  # all succeed: solid red box; some: dashed
+                ax.add_patch(plt.Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False,
+                                           edgecolor="#e6194b", linewidth=1.8,
+                                           linestyle="-" if ok else "--"))
         ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs], rotation=45 if len(xs) > 8 else 0)
         ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys])
         ax.set_xlabel(labels.get(xa, xa))
@@ -133,7 +134,8 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
     over = f"; a cell = the runs over {', '.join(others)}" if others else ""
     fig.suptitle(
         f"{meta['name']}: planner {planner} on {robot}: {ok}/{done} runs succeed\n"
-        f"success (red box, bold text) = {tol.text()}\n"
+        f"success = {tol.text()}\n"
+        f"red box, bold text: every run of the cell succeeds; dashed: some do\n"
         f"cell text: successes/runs{over}; one run: ok, fail, stop (run stopped early) "
         f"or err; grey: not run", fontsize=9)
     dest.parent.mkdir(parents=True, exist_ok=True)
