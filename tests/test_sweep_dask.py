@@ -232,3 +232,16 @@ def test_resume_after_ctrl_c(tmp_path):
         if r["key"] in old:
             assert r == old[r["key"]]
     assert (out / "summary.md").is_file()
+
+
+def test_limit_runs_the_first_n_and_report_rewrites(tmp_path):
+    f = tmp_path / "slow.toml"
+    f.write_text(SLOW)
+    out = tmp_path / "out"
+    r = _sweep([str(f), "--out", str(out), "--workers", "1", "--limit", "2"])
+    assert r.returncode == 0, r.stderr
+    keys = [x["key"] for x in read_results(out).to_pylist()]
+    assert keys == [x.key for x in load_sweep(f).runs[:2]]
+    (out / "summary.md").unlink()
+    assert main(["sweep-report", str(out)]) == 0
+    assert "2 of 2 done" in (out / "summary.md").read_text()

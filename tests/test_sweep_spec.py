@@ -198,3 +198,26 @@ def test_cli_bad_file_has_no_traceback(tmp_path):
                         str(tmp_path / "o")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip().count("\n") == 0
+
+
+def test_progress_plain_lines_and_terminal_bar():
+    import io
+
+    from spacearm.experiments.sweep.engine import Progress
+
+    s = io.StringIO()
+    p = Progress(40, s, label="t", tty=False)
+    for i in range(40):
+        p.update(failed=i % 10 == 0, succeeded=i % 2 == 0)
+    lines = s.getvalue().splitlines()
+    assert 2 <= len(lines) <= 21  # every 5 %, not every run
+    assert lines[-1].startswith("[t] [########################] 40/40 runs, 20 succeed, "
+                                "4 failed, ")
+    assert "runs/s" in lines[-1] and "ETA 0:00" in lines[-1]
+    t = io.StringIO()
+    p = Progress(3, t, label="t", tty=True)
+    for _ in range(3):
+        p.update(failed=False)
+    p.close()
+    assert t.getvalue().startswith("\r[t] [") and t.getvalue().endswith("\n")
+    assert "3/3 runs" in t.getvalue()

@@ -118,7 +118,8 @@ def check_out(out: Path, resume: bool) -> None:
         raise InputError(f"{out}: not empty and not a sweep directory; choose another --out")
 
 
-def prepare_out(plan: SweepPlan, out: Path, resume: bool) -> None:
+def prepare_out(plan: SweepPlan, out: Path, resume: bool, runs: list[Run] | None = None,
+                limit: int | None = None) -> None:
     """Check DIR, then write its sweep description and robot files (before any run)."""
     check_out(out, resume)
     meta = out / "sweep.json"
@@ -136,7 +137,8 @@ def prepare_out(plan: SweepPlan, out: Path, resume: bool) -> None:
                        "ee_tol_mm": plan.tolerances.ee_tol_mm,
                        "allow_rate_limit": plan.tolerances.allow_rate_limit},
         "claims": plan.claims, "product_size": plan.product_size,
-        "duplicates": plan.duplicates, "keys": [r.key for r in plan.runs],
+        "duplicates": plan.duplicates, "plan_size": len(plan.runs), "limit": limit,
+        "keys": [r.key for r in (plan.runs if runs is None else runs)],
     }
     tmp = out / ".sweep.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1), encoding="utf-8")
@@ -167,7 +169,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
     """Run the plan's runs not yet in ``out``; rows stream to ``out/results``."""
     out = Path(out)
     runs = list(plan.runs[:limit] if limit is not None else plan.runs)
-    prepare_out(plan, out, resume)
+    prepare_out(plan, out, resume, runs, limit)
     store = ResultStore(out, schema(plan.columns))
     done = store.keys()
     todo = [r for r in runs if r.key not in done]

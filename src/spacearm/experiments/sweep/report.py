@@ -173,6 +173,8 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], maps: dict[str, P
         lines += [meta["description"].strip(), ""]
     lines += [
         f"- runs: {len(rows)} of {total} done"
+        + (f" (`--limit {meta['limit']}` of the file's {meta['plan_size']} runs)"
+           if meta.get("limit") and meta.get("plan_size", 0) > total else "")
         + (f" ({total - len(rows)} missing: re-run with `--resume`)" if len(rows) < total
            else "")
         + "; " + ", ".join(f"{v} {k}" for k, v in sorted(by_status.items())),
