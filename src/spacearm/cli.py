@@ -279,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--out", required=True, help="output directory (results/, maps/, ...)")
     swp.add_argument("--scheduler", help="an existing Dask scheduler, e.g. tcp://HOST:8786 "
                                          "(default: a LocalCluster on this machine)")
-    swp.add_argument("--workers", type=int, help="LocalCluster worker processes (default 2)")
+    swp.add_argument("--workers", type=int,
+                     help="LocalCluster worker processes (default: one per core)")
     swp.add_argument("--limit", type=int, help="run only the first N runs of the set")
     swp.add_argument("--resume", action="store_true",
                      help="continue into a DIR with results (runs already there are skipped)")

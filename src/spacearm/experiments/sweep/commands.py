@@ -12,7 +12,7 @@ from ...errors import InputError
 def sweep_command(args: argparse.Namespace) -> int:
     """Run a sweep file; 0 when every run of the set has a row and none broke (status
     ``error``/``lost``), 1 otherwise, 130 when interrupted (rows so far are kept)."""
-    from .engine import BROKEN, check_out, run_sweep
+    from .engine import BROKEN, check_out, default_workers, run_sweep
     from .spec import load_sweep
 
     for opt in ("workers", "limit"):
@@ -31,7 +31,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     check_out(out, args.resume)
     n = len(plan.runs) if args.limit is None else min(args.limit, len(plan.runs))
     engine = (f"scheduler {args.scheduler}" if args.scheduler
-              else f"LocalCluster, {args.workers or 2} worker processes")
+              else f"LocalCluster, {args.workers or default_workers()} worker processes")
     print(f"{plan.name}: {n} runs"
           + (f" (first {n} of {len(plan.runs)})" if n < len(plan.runs) else "")
           + f" [{plan.product_size} combinations, {plan.duplicates} duplicates removed]"

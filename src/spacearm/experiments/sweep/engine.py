@@ -146,6 +146,12 @@ def prepare_out(plan: SweepPlan, out: Path, resume: bool, runs: list[Run] | None
     (out / "sweep.toml").write_text(plan.text, encoding="utf-8")
 
 
+def default_workers() -> int:
+    """LocalCluster size by default: one worker process per core."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+
+
 def make_client(scheduler: str | None, workers: int | None):
     """A Dask client: on ``scheduler`` if given, else on a new LocalCluster of processes."""
     from distributed import Client, LocalCluster
@@ -156,7 +162,7 @@ def make_client(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError) as exc:
             raise InputError(f"--scheduler {scheduler}: cannot connect "
                              f"({' '.join(str(exc).split())[:200]})") from None
-    n = workers or min(2, os.cpu_count() or 1)
+    n = workers or default_workers()
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.ERROR,
                            host="127.0.0.1")
