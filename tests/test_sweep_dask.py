@@ -245,3 +245,14 @@ def test_limit_runs_the_first_n_and_report_rewrites(tmp_path):
     (out / "summary.md").unlink()
     assert main(["sweep-report", str(out)]) == 0
     assert "2 of 2 done" in (out / "summary.md").read_text()
+
+
+def test_unreachable_scheduler_one_line_nothing_written(tmp_path, capsys):
+    f = tmp_path / "small.toml"
+    f.write_text(SMALL)
+    out = tmp_path / "out"
+    rc = main(["sweep", str(f), "--out", str(out), "--scheduler",
+               f"tcp://127.0.0.1:{_free_port()}"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot connect" in err.splitlines()[-1]
+    assert not out.exists()

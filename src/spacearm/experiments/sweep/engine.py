@@ -175,7 +175,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
     """Run the plan's runs not yet in ``out``; rows stream to ``out/results``."""
     out = Path(out)
     runs = list(plan.runs[:limit] if limit is not None else plan.runs)
-    prepare_out(plan, out, resume, runs, limit)
+    check_out(out, resume)
     store = ResultStore(out, schema(plan.columns))
     done = store.keys()
     todo = [r for r in runs if r.key not in done]
@@ -187,6 +187,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
         print(f"[{plan.name}] {skipped} of {len(runs)} runs already in {out}: skipped",
               file=stream)
     if not todo:
+        prepare_out(plan, out, resume, runs, limit)
         return outcome
     from distributed import as_completed
     from distributed.client import FutureCancelledError
@@ -196,10 +197,11 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
     except ImportError:  # pragma: no cover
         KilledWorker = RuntimeError  # noqa: N806
 
-    client, cluster = make_client(scheduler, workers)
-    prog = Progress(len(todo), stream, label=plan.name, tty=tty)
+    client, cluster = make_client(scheduler, workers)  # before writing: a bad address
+    prog = Progress(len(todo), stream, label=plan.name, tty=tty)  # leaves DIR untouched
     by_key = {f"spacearm-run-{r.key}": r for r in todo}
     try:
+        prepare_out(plan, out, resume, runs, limit)
         futures = [client.submit(run_payload, plan.payload(r), key=k, pure=False)
                    for k, r in by_key.items()]
         for fut in as_completed(futures):
