@@ -54,6 +54,9 @@ distance_mm = {start = 0, stop = 100, num = 3}
     assert [r.index for r in plan.runs] == list(range(18))
     assert plan.runs[0].inputs["planner"] == "tprns" and plan.runs[-1].inputs["planner"] == "ctp"
     assert plan.map_axes == ("attitude_angle_deg", "ee_distance_mm")
+    # the removed duplicates are kept as aliases (for faceted maps): angle 0 about z
+    assert len(plan.aliases) == 6 and {a[1]["attitude_axis"] for a in plan.aliases} == {"z"}
+    assert {a[0] for a in plan.aliases} <= set(keys)
 
 
 @pytest.mark.parametrize("axis", [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 2, -2]])
@@ -161,6 +164,7 @@ BAD = [
     ("[axes.q0]\ndeg = [[0, 1]]\n", "expected 7 joint angles"),
     ("[sweepy]\n", "sweepy: unknown key (did you mean 'sweep'?)"),
     ("[success]\nee_tol_mm = inf\n", "success.ee_tol_mm: expected a finite number"),
+    ("[axes]\ngain = [1, 2]\nk_ee = [1]\n[sweep.facet]\n", "sweep.facet: expected an axis"),
     ("[axes]\nduration_s = [1]\n[sweep.x]\n", ""),  # TOML error (table defined twice)
     ("[axes]\ngain = [1]\n", ""),  # map needs two axes: no map, valid -> checked below
 ]

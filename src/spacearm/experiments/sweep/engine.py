@@ -131,7 +131,7 @@ def prepare_out(plan: SweepPlan, out: Path, resume: bool, runs: list[Run] | None
             f.write_text(text, encoding="utf-8")
     doc = {
         "name": plan.name, "description": plan.description, "source": str(plan.path),
-        "map": list(plan.map_axes) if plan.map_axes else None,
+        "map": list(plan.map_axes) if plan.map_axes else None, "facet": plan.facet,
         "columns": [{"name": c.name, "kind": c.kind, "label": c.label} for c in plan.columns],
         "tolerances": {"attitude_tol_deg": plan.tolerances.attitude_tol_deg,
                        "ee_tol_mm": plan.tolerances.ee_tol_mm,
@@ -139,6 +139,7 @@ def prepare_out(plan: SweepPlan, out: Path, resume: bool, runs: list[Run] | None
         "claims": plan.claims, "product_size": plan.product_size,
         "duplicates": plan.duplicates, "plan_size": len(plan.runs), "limit": limit,
         "keys": [r.key for r in (plan.runs if runs is None else runs)],
+        "aliases": [{"key": k, "inputs": inp} for k, inp in plan.aliases],
     }
     tmp = out / ".sweep.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1), encoding="utf-8")

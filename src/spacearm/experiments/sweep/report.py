@@ -69,28 +69,67 @@ def _cell_text(runs) -> str:
     return f"{ok}/{len(runs)}"
 
 
+def _with_aliases(meta: dict[str, Any], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows plus, for every combination removed as a duplicate, a copy of the run it equals
+    under its own inputs (so a faceted map shows e.g. angle 0 under every rotation axis)."""
+    by_key = {r["key"]: r for r in rows}
+    extra = [{**by_key[a["key"]], **a["inputs"]} for a in meta.get("aliases", [])
+             if a["key"] in by_key]
+    return rows + extra
+
+
 def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
                 dest: Path, norms: dict[str, tuple[float, float]]) -> Path:
-    """One planner's map (two panels: final attitude error, final EE error) as a PNG."""
+    """One planner's map as a PNG: two panels (final attitude error, final EE error), one
+    row of them per value of the sweep's ``facet`` column (if any)."""
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xa, ya = meta["map"]
+    facet = meta.get("facet")
+    tol = Tolerances(**meta["tolerances"])
+    shown_rows = _with_aliases(meta, rows) if facet else rows
+    xs, ys = _sorted_values(shown_rows, xa), _sorted_values(shown_rows, ya)
+    fvals = _sorted_values(shown_rows, facet) if facet else [None]
+    others = [c["name"] for c in meta["columns"]
+              if c["name"] not in (xa, ya, facet, "planner")
+              and len(_sorted_values(rows, c["name"])) > 1]
+    robots = sorted({r["robot"] for r in rows})
+    robot = robots[0] if len(robots) == 1 else f"{len(robots)} robot variants"
+    fig, axes = plt.subplots(len(fvals), 2, squeeze=False,
+                             figsize=(max(9.0, 1.1 * len(xs) * 2 + 3),
+                                      len(fvals) * max(3.4, 0.5 * len(ys) + 1.6) + 1.2),
+                             constrained_layout=True)
+    for k, fv in enumerate(fvals):
+        sub = [r for r in shown_rows if facet is None or r.get(facet) == fv]
+        _panels(fig, axes[k], meta, sub, xs, ys, norms, tol,
+                None if facet is None else f"{facet} = {_fmt(fv)}")
+    done = len(rows)
+    ok = sum(bool(r["success"]) for r in rows)
+    over = f"; a cell = the runs over {', '.join(others)}" if others else ""
+    fig.suptitle(
+        f"{meta['name']}: planner {planner} on {robot}: {ok}/{done} runs succeed\n"
+        f"success = {tol.text()}\n"
+        f"red box, bold text: every run of the cell succeeds; dashed: some do\n"
+        f"cell text: successes/runs{over}; one run: ok, fail, stop (run stopped early) "
+        f"or err; grey: not run", fontsize=9)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(dest, dpi=110)
+    plt.close(fig)
+    return dest
+
+
+def _panels(fig, axes, meta, rows, xs, ys, norms, tol: Tolerances, facet: str | None) -> None:
+    import matplotlib
     import matplotlib.pyplot as plt
     import numpy as np
     from matplotlib.colors import LogNorm
 
     xa, ya = meta["map"]
     labels = {c["name"]: c["label"] for c in meta["columns"]}
-    tol = Tolerances(**meta["tolerances"])
-    xs, ys = _sorted_values(rows, xa), _sorted_values(rows, ya)
     cells = _cells(rows, xa, ya)
-    others = [c["name"] for c in meta["columns"]
-              if c["name"] not in (xa, ya, "planner") and len(_sorted_values(rows, c["name"])) > 1]
-    robots = sorted({r["robot"] for r in rows})
-    robot = robots[0] if len(robots) == 1 else f"{len(robots)} robot variants"
-    fig, axes = plt.subplots(1, 2, figsize=(max(9.0, 1.1 * len(xs) * 2 + 3),
-                                             max(4.2, 0.55 * len(ys) + 2.4)),
-                             constrained_layout=True)
     panels = (("final_att_err_deg", "final attitude error (deg)", tol.attitude_tol_deg),
               ("final_ee_err_mm", "final end-effector error (mm)", tol.ee_tol_mm))
     for ax, (col, title, tv) in zip(axes, panels, strict=True):
@@ -114,8 +153,7 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
             ax.text(j, i, _cell_text(runs), ha="center", va="center", fontsize=8,
                     color="black" if light else "white",
                     fontweight="bold" if ok else "normal")
-            some = any(r["success"] for r in runs)
-            if some:  # all succeed: solid red box; some: dashed
+            if any(r["success"] for r in runs):  # all succeed: solid red box; some: dashed
                 ax.add_patch(plt.Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False,
                                            edgecolor="#e6194b", linewidth=1.8,
                                            linestyle="-" if ok else "--"))
@@ -123,25 +161,13 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
         ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys])
         ax.set_xlabel(labels.get(xa, xa))
         ax.set_ylabel(labels.get(ya, ya))
-        ax.set_title(f"{title}, worst of the cell's runs")
+        ax.set_title(f"{title}, worst of the cell's runs" + (f"; {facet}" if facet else ""),
+                     fontsize=10)
         cb = fig.colorbar(im, ax=ax, shrink=0.9)
         unit = title.rsplit("(", 1)[-1].rstrip(")")
         cb.set_label(f"{unit} (red line: tolerance {tv:g} {unit})")
         if lo <= tv <= hi:
             cb.ax.axhline(tv, color="#e6194b", linewidth=2)
-    done = len(rows)
-    ok = sum(bool(r["success"]) for r in rows)
-    over = f"; a cell = the runs over {', '.join(others)}" if others else ""
-    fig.suptitle(
-        f"{meta['name']}: planner {planner} on {robot}: {ok}/{done} runs succeed\n"
-        f"success = {tol.text()}\n"
-        f"red box, bold text: every run of the cell succeeds; dashed: some do\n"
-        f"cell text: successes/runs{over}; one run: ok, fail, stop (run stopped early) "
-        f"or err; grey: not run", fontsize=9)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(dest, dpi=110)
-    plt.close(fig)
-    return dest
 
 
 def _norms(rows) -> dict[str, tuple[float, float]]:

@@ -34,7 +34,7 @@ from ...errors import InputError
 MODES: tuple[str, ...] = ("kinematic", "dynamic")
 #: Top-level tables of a sweep file.
 TABLES: tuple[str, ...] = ("sweep", "success", "axes", "stage")
-_SWEEP_KEYS = ("name", "description", "base", "map", "sample", "seed", "claims")
+_SWEEP_KEYS = ("name", "description", "base", "map", "facet", "sample", "seed", "claims")
 _SUCCESS_KEYS = ("attitude_tol_deg", "ee_tol_mm", "allow_rate_limit")
 #: Scalar axes: name -> (unit, kind, label for a person).
 SCALAR_AXES: dict[str, tuple[str, str, str]] = {
@@ -133,6 +133,10 @@ class SweepPlan:
     claims: str | None = None
     duplicates: int = 0
     product_size: int = 0
+    #: maps: one row of panels per value of this input column (optional)
+    facet: str | None = None
+    #: the combinations removed as duplicates: (key of the run they equal, their inputs)
+    aliases: tuple[tuple[str, dict[str, Any]], ...] = ()
 
     def payload(self, run: Run) -> dict[str, Any]:
         """What a worker needs to run ``run`` (picklable, self-contained)."""
@@ -516,11 +520,13 @@ class _Expander:
         product_size = len(combos)
         runs: list[Run] = []
         seen: set[str] = set()
+        aliases: list[tuple[str, dict[str, Any]]] = []
         tmp = Path(tempfile.mkdtemp(prefix="spacearm-sweep-check-"))
         try:
             for sname, setting in combos:
                 run = self.resolve(len(runs), sname, setting, columns, tmp)
                 if run.key in seen:
+                    aliases.append((run.key, run.inputs))
                     continue
                 seen.add(run.key)
                 runs.append(run)
@@ -542,10 +548,18 @@ class _Expander:
         runs = [Run(i, *_fields(x)[1:]) for i, x in enumerate(runs)]
         cols = tuple(Column(c, *self.column_meta(c)) for c in columns)
         map_axes = self.map_axes(cols)
+        facet = self.sw.get("facet")
+        if facet is not None and (facet not in columns or facet == "planner"
+                                  or (map_axes and facet in map_axes)):
+            r.fail("sweep.facet", f"expected an axis column other than planner and the map "
+                                  f"axes (columns: {', '.join(columns)}), got {_kind(facet)}")
+        keep = {x.key for x in runs}
+        aliases = [(k, inp) for k, inp in aliases if k in keep]
         return SweepPlan(path=Path(r.src), name=self.name, description=self.desc,
                          text=r.text, columns=cols, map_axes=map_axes, tolerances=self.tol,
                          runs=tuple(runs), robot_texts=self.robot_texts, claims=self.claims,
-                         duplicates=dup, product_size=product_size)
+                         duplicates=dup, product_size=product_size, facet=facet,
+                         aliases=tuple(aliases))
 
     def column_meta(self, c: str) -> tuple[str, str]:
         if c in SCALAR_AXES:
