@@ -51,7 +51,7 @@ def timed_cluster(payloads, workers: int):
 
     t0 = time.perf_counter()
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
                            host="127.0.0.1")
     client = Client(cluster)
     # warm-up: every worker imports spacearm and runs one task (not timed)

@@ -30,8 +30,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out(out, args.resume)
     n = len(plan.runs) if args.limit is None else min(args.limit, len(plan.runs))
+    nw = args.workers or default_workers()
     engine = (f"scheduler {args.scheduler}" if args.scheduler
-              else f"LocalCluster, {args.workers or default_workers()} worker processes")
+              else f"LocalCluster, {nw} worker process{'es' if nw > 1 else ''}")
     print(f"{plan.name}: {n} runs"
           + (f" (first {n} of {len(plan.runs)})" if n < len(plan.runs) else "")
           + f" [{plan.product_size} combinations, {plan.duplicates} duplicates removed]"

@@ -165,7 +165,7 @@ def make_client(scheduler: str | None, workers: int | None):
                              f"({' '.join(str(exc).split())[:200]})") from None
     n = workers or default_workers()
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
                            host="127.0.0.1")
     return Client(cluster), cluster
 
