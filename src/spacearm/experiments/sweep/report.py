@@ -164,6 +164,7 @@ def _panels(fig, axes, meta, rows, xs, ys, norms, tol: Tolerances, facet: str | 
         ax.set_title(f"{title}, worst of the cell's runs" + (f"; {facet}" if facet else ""),
                      fontsize=10)
         cb = fig.colorbar(im, ax=ax, shrink=0.9)
+        cb.ax.minorticks_off()  # decades only (drawing minor log ticks is slow)
         unit = title.rsplit("(", 1)[-1].rstrip(")")
         cb.set_label(f"{unit} (red line: tolerance {tv:g} {unit})")
         if lo <= tv <= hi:
