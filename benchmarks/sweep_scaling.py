@@ -5,8 +5,9 @@ end-effector moved 0-230 mm along x), planners ctp and rns alternating. Printed:
 
 - runs/s of the serial loop (``run_payload`` in this process, no Dask), of a LocalCluster with
   1 and with 2 worker processes (one thread each; cluster start-up and the workers' first
-  import are excluded and printed apart), and of ``run_sweep`` itself on 2 workers (Parquet
-  rows written as runs finish, start-up included);
+  import are excluded and printed apart), measured in interleaved rounds (best of each kept,
+  as the machine is shared), and of ``run_sweep`` itself on 2 workers once (Parquet rows
+  written as runs finish, start-up included);
 - the ratios 2 workers / serial (target >= 1.7 on 2 cores) and 1 worker / serial;
 - Dask's overhead per run: (1-worker wall time - sum of the runs' own times) / runs, as a
   fraction of the mean run time (target <= 5 % of a 10 s kinematic run).
@@ -44,35 +45,48 @@ planner = ["ctp", "rns"]
     return f
 
 
-def timed_cluster(payloads, workers: int):
-    from distributed import Client, LocalCluster
+class Cluster:
+    """A LocalCluster of ``workers`` processes, warmed up (every worker imported spacearm and
+    ran one task)."""
 
-    from spacearm.experiments.sweep.worker import run_payload
+    def __init__(self, payload, workers: int) -> None:
+        from distributed import Client, LocalCluster
 
-    t0 = time.perf_counter()
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
-                           host="127.0.0.1")
-    client = Client(cluster)
-    # warm-up: every worker imports spacearm and runs one task (not timed)
-    warm = [client.submit(run_payload, payloads[0], pure=False, workers=[w])
-            for w in client.scheduler_info()["workers"]]
-    client.gather(warm)
-    startup = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    futs = [client.submit(run_payload, p, key=f"bench-{workers}-{i}", pure=False)
-            for i, p in enumerate(payloads)]
-    res = client.gather(futs)
-    wall = time.perf_counter() - t1
-    client.close()
-    cluster.close()
-    return wall, startup, res
+        from spacearm.experiments.sweep.worker import run_payload
+
+        self.run_payload = run_payload
+        t0 = time.perf_counter()
+        self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                    dashboard_address="127.0.0.1:0",
+                                    silence_logs=logging.ERROR, host="127.0.0.1")
+        self.client = Client(self.cluster)
+        warm = [self.client.submit(run_payload, payload, pure=False, workers=[w])
+                for w in self.client.scheduler_info()["workers"]]
+        self.client.gather(warm)
+        self.startup = time.perf_counter() - t0
+        self.batches = 0
+
+    def batch(self, payloads):
+        """Wall time of one batch (all submitted at once) and the results."""
+        self.batches += 1
+        t0 = time.perf_counter()
+        futs = [self.client.submit(self.run_payload, p, key=f"bench-{self.batches}-{i}",
+                                   pure=False) for i, p in enumerate(payloads)]
+        res = self.client.gather(futs)
+        return time.perf_counter() - t0, res
+
+    def close(self) -> None:
+        self.client.close()
+        self.cluster.close()
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=24)
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="rounds of serial / 1 worker / 2 workers, interleaved; best kept")
     a = ap.parse_args()
+    logging.getLogger("distributed").setLevel(logging.ERROR)
     from spacearm.experiments.sweep.engine import run_sweep
     from spacearm.experiments.sweep.spec import load_sweep
     from spacearm.experiments.sweep.worker import run_payload
@@ -81,36 +95,51 @@ def main() -> int:
         plan = load_sweep(sweep_file(Path(td), a.runs))
         payloads = [plan.payload(r) for r in plan.runs]
         n = len(payloads)
-        print(f"{n} runs (10 s kinematic tasks, ctp/rns); cores {os.cpu_count()}, "
-              f"load average {os.getloadavg()[0]:.2f} (machine shared with other work)")
+        load0 = os.getloadavg()[0]
         run_payload(payloads[0])  # warm-up (imports, caches)
+        c1, c2 = Cluster(payloads[0], 1), Cluster(payloads[0], 2)
+        best = {"serial": float("inf"), "1": float("inf"), "2": float("inf")}
+        overhead = float("inf")
+        inside_best = float("inf")
+        try:
+            for _ in range(a.rounds):
+                t0 = time.perf_counter()
+                serial = [run_payload(p) for p in payloads]
+                best["serial"] = min(best["serial"], time.perf_counter() - t0)
+                assert all(r["status"] == "completed" for r in serial)
+                w1, r1 = c1.batch(payloads)
+                best["1"] = min(best["1"], w1)
+                inside = sum(r["wall_time_s"] for r in r1)
+                if (w1 - inside) / n < overhead:
+                    overhead, inside_best = (w1 - inside) / n, inside / n
+                w2, r2 = c2.batch(payloads)
+                best["2"] = min(best["2"], w2)
+                for ra, rb in zip(serial, r2, strict=True):  # same runs, same numbers
+                    assert ra["final_ee_err_mm"] == rb["final_ee_err_mm"]
+        finally:
+            c1.close()
+            c2.close()
         t0 = time.perf_counter()
-        serial = [run_payload(p) for p in payloads]
-        t_serial = time.perf_counter() - t0
-        assert all(r["status"] == "completed" for r in serial)
-        own = sum(r["wall_time_s"] for r in serial) / n
-        print(f"serial loop (this process)   {n / t_serial:6.2f} runs/s  ({t_serial:.1f} s, "
-              f"mean run {own:.3f} s)")
-        w1, s1, r1 = timed_cluster(payloads, 1)
-        print(f"LocalCluster, 1 worker       {n / w1:6.2f} runs/s  ({w1:.1f} s; start-up "
-              f"{s1:.1f} s not counted)")
-        w2, s2, r2 = timed_cluster(payloads, 2)
-        print(f"LocalCluster, 2 workers      {n / w2:6.2f} runs/s  ({w2:.1f} s; start-up "
-              f"{s2:.1f} s not counted)")
-        for ra, rb in zip(serial, r2, strict=True):  # same runs, same numbers
-            assert ra["final_ee_err_mm"] == rb["final_ee_err_mm"]
-        t0 = time.perf_counter()
-        outcome = run_sweep(plan, Path(td) / "out", workers=2, stream=open(os.devnull, "w"))
+        with open(os.devnull, "w") as quiet:
+            outcome = run_sweep(plan, Path(td) / "out", workers=2, stream=quiet)
         t_sweep = time.perf_counter() - t0
         assert outcome.ran == n
-        print(f"run_sweep, 2 workers         {n / t_sweep:6.2f} runs/s  ({t_sweep:.1f} s, "
+        load1 = os.getloadavg()[0]
+        print(f"{n} runs (10 s kinematic tasks, ctp/rns), best of {a.rounds} interleaved "
+              f"rounds; {os.cpu_count()} cores, load average {load0:.1f} -> {load1:.1f} "
+              f"(machine shared with other work)")
+        ts = best["serial"]
+        print(f"serial loop (this process)   {n / ts:6.2f} runs/s  ({ts:.1f} s)")
+        print(f"LocalCluster, 1 worker       {n / best['1']:6.2f} runs/s  ({best['1']:.1f} s; "
+              f"start-up {c1.startup:.1f} s not counted)")
+        print(f"LocalCluster, 2 workers      {n / best['2']:6.2f} runs/s  ({best['2']:.1f} s; "
+              f"start-up {c2.startup:.1f} s not counted)")
+        print(f"run_sweep, 2 workers, once   {n / t_sweep:6.2f} runs/s  ({t_sweep:.1f} s, "
               f"start-up and Parquet rows included)")
-        inside = sum(r["wall_time_s"] for r in r1)
-        overhead = (w1 - inside) / n
-        print(f"ratio 2 workers / serial     {t_serial / w2:6.2f} x  (target >= 1.7)")
-        print(f"ratio 1 worker / serial      {t_serial / w1:6.2f} x")
+        print(f"ratio 2 workers / serial     {ts / best['2']:6.2f} x  (target >= 1.7)")
+        print(f"ratio 1 worker / serial      {ts / best['1']:6.2f} x")
         print(f"Dask overhead per run        {overhead * 1e3:6.1f} ms = "
-              f"{100 * overhead / (inside / n):.1f} % of a mean run of {inside / n:.3f} s "
+              f"{100 * overhead / inside_best:.1f} % of a mean run of {inside_best:.3f} s "
               f"(target <= 5 %)")
     return 0
 
