@@ -1,1 +1,2 @@
-"""Experiments: studies and sweeps built on the runners (nothing below imports this layer)."""
+"""The paper's experiments: ``spacearm reproduce`` (:mod:`.reproduce`), the parameter study
+(:mod:`.study`), the figures (:mod:`.figures`) and sweeps on Dask (:mod:`.sweep`)."""

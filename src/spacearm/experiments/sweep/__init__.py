@@ -6,6 +6,6 @@ of its resolved scenario); ``worker`` runs one of them; ``store`` streams rows t
 maps and the Markdown summary. Schema and usage: ``docs/sweep.md``.
 """
 
-from .spec import Run, SweepPlan, load_sweep
+from spacearm.experiments.sweep.spec import Run, SweepPlan, load_sweep
 
 __all__ = ["Run", "SweepPlan", "load_sweep"]

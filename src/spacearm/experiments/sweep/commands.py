@@ -6,14 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from ...errors import InputError
+from spacearm.errors import InputError
 
 
 def sweep_command(args: argparse.Namespace) -> int:
     """Run a sweep file; 0 when every run of the set has a row and none broke (status
     ``error``/``lost``), 1 otherwise, 130 when interrupted (rows so far are kept)."""
-    from .engine import BROKEN, check_out, default_workers, run_sweep
-    from .spec import load_sweep
+    from spacearm.experiments.sweep.engine import BROKEN, check_out, default_workers, run_sweep
+    from spacearm.experiments.sweep.spec import load_sweep
 
     for opt in ("workers", "limit"):
         v = getattr(args, opt)
@@ -45,7 +45,7 @@ def sweep_command(args: argparse.Namespace) -> int:
               f"({outcome.skipped} were there); continue with --resume", file=sys.stderr)
         return 130
     if not args.no_report:
-        from .report import write_report
+        from spacearm.experiments.sweep.report import write_report
 
         for p in write_report(out):
             print(p)
@@ -60,7 +60,7 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 
 def sweep_report_command(args: argparse.Namespace) -> int:
-    from .report import write_report
+    from spacearm.experiments.sweep.report import write_report
 
     out = Path(args.dir)
     if not out.is_dir():

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from ...errors import InputError, RunFailure
-from .spec import Run, SweepPlan
-from .store import ResultStore, schema
-from .worker import run_payload
+from spacearm.errors import InputError, RunFailure
+from spacearm.experiments.sweep.spec import Run, SweepPlan
+from spacearm.experiments.sweep.store import ResultStore, schema
+from spacearm.experiments.sweep.worker import run_payload
 
 #: Statuses that are not a physics outcome (the run did not run to its end).
 BROKEN = ("error", "lost")
@@ -232,7 +232,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
 
 
 def _broken(status: str, reason: str) -> dict[str, Any]:
-    from .worker import RESULT_FIELDS
+    from spacearm.experiments.sweep.worker import RESULT_FIELDS
 
     r: dict[str, Any] = dict.fromkeys(RESULT_FIELDS)
     r["status"], r["reason"] = status, " ".join(reason.split())[:500]

@@ -1,10 +1,12 @@
 """The paper's claims evaluated on a sweep's rows (``[sweep] claims = "zhou2017"``).
 
 Rows are grouped into the study's cells, one per (robot variant, T, k, example, reading); each
-cell's rows (one per planner) go through :func:`spacearm.study.evaluate_claims`, the variants
-through :func:`spacearm.study.summarize`, and the tables are :func:`spacearm.study.
-format_markdown`'s. Example and reading come from the scenario's file name
-(``paper-exampleN[-READING].toml``). Writes ``claims.json`` beside ``claims.md``.
+cell's rows (one per planner) go through
+:func:`~spacearm.experiments.study.evaluate_claims`, the variants through
+:func:`~spacearm.experiments.study.summarize`, and the tables are
+:func:`~spacearm.experiments.study.format_markdown`'s. Example and reading come from the
+scenario's file name (``paper-exampleN[-READING].toml``). Writes ``claims.json`` beside
+``claims.md``.
 """
 
 from __future__ import annotations
@@ -31,14 +33,14 @@ def claim_row(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def _robot_of(r: dict[str, Any], out: Path):
-    from ...scenario import parse_scenario
+    from spacearm.config.scenario import parse_scenario
 
     return parse_scenario(tomllib.loads(r["scenario_toml"]), "claims.toml", out).build_robot()
 
 
 def evaluate(rows: list[dict[str, Any]], out: Path) -> dict[str, Any]:
     """Cells, variants and robot properties of the study, from the sweep rows."""
-    from ... import study
+    from spacearm.experiments import study
 
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in rows:
@@ -84,7 +86,7 @@ def evaluate(rows: list[dict[str, Any]], out: Path) -> dict[str, Any]:
 
 def claims_markdown(rows: list[dict[str, Any]], out: Path) -> str:
     """``claims.md`` text (and ``claims.json`` written) for the rows of a sweep directory."""
-    from ... import study
+    from spacearm.experiments import study
 
     doc = evaluate(rows, out)
     (out / "claims.json").write_text(json.dumps(doc, indent=1, default=study._json_default),

@@ -13,9 +13,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ...errors import InputError
-from .spec import Tolerances
-from .store import read_results
+from spacearm.errors import InputError
+from spacearm.experiments.sweep.spec import Tolerances
+from spacearm.experiments.sweep.store import read_results
 
 
 def load_dir(out: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -283,7 +283,7 @@ def write_report(out: str | Path) -> list[Path]:
             written.append(maps[p])
     text = markdown(meta, rows, maps, out)
     if meta.get("claims") == "zhou2017" and rows:
-        from .paper_claims import claims_markdown
+        from spacearm.experiments.sweep.paper_claims import claims_markdown
 
         claims = claims_markdown(rows, out)
         (out / "claims.md").write_text(claims, encoding="utf-8")

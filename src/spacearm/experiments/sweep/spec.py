@@ -28,7 +28,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ...errors import InputError
+from spacearm.errors import InputError
 
 #: Modes: how a run is simulated (``spacearm plan`` or ``spacearm simulate --dynamic``).
 MODES: tuple[str, ...] = ("kinematic", "dynamic")
@@ -372,7 +372,7 @@ class _Base:
     """A base scenario: its TOML dict, its directory, and its robot (loaded once)."""
 
     def __init__(self, reader: _Reader, where: str, path: str) -> None:
-        from ...scenario import load_scenario
+        from spacearm.config.scenario import load_scenario
 
         p = Path(path).expanduser()
         if not p.is_absolute():
@@ -605,7 +605,7 @@ class _Expander:
             if k in s:
                 plan[k] = s[k]
         if "_att_axis" in s:
-            from ...attitude import euler_zyx_from_quat, quat_exp
+            from spacearm.maths.attitude import euler_zyx_from_quat, quat_exp
 
             rv = np.radians(s["attitude_angle_deg"]) * np.asarray(s["_att_axis"])
             rpy = euler_zyx_from_quat(quat_exp(rv))
@@ -652,7 +652,7 @@ class _Expander:
                 f.write_text(self.robot_texts[rel], encoding="utf-8")
         desc = ", ".join(f"{c}={s[c]}" for c in columns if c in s)
         try:
-            from ...scenario import parse_scenario
+            from spacearm.config.scenario import parse_scenario
 
             parse_scenario(tomllib.loads(toml), f"run {index} ({desc})", tmp)
         except InputError as exc:
@@ -669,9 +669,9 @@ def _fields(run: Run) -> tuple:
 
 def _planner_names() -> tuple[str, ...]:
     """Every planner the registry knows (new planners join ``planner = "all"`` sweeps)."""
-    from ...planners import PLANNERS
+    from spacearm.planners.registry import ALGORITHMS
 
-    return tuple(PLANNERS)
+    return ALGORITHMS
 
 
 # ------------------------------------------------------------------------------ scenarios

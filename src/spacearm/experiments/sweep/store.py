@@ -16,7 +16,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .spec import Column
+from spacearm.experiments.sweep.spec import Column
 
 _TYPES = {"float": pa.float64(), "int": pa.int64(), "str": pa.string()}
 #: Columns every sweep has, before its input columns.

@@ -59,14 +59,14 @@ def summary_fields(summary: dict[str, Any]) -> dict[str, Any]:
 
 def run_scenario_text(mode: str, toml: str, base_dir: Path, source: str = "run"):
     """Parse and run a scenario TOML text; returns the runner's result (status, summary)."""
-    from ...scenario import parse_scenario
+    from spacearm.config.scenario import parse_scenario
 
     scen = parse_scenario(tomllib.loads(toml), f"{source}.toml", base_dir)
     if mode == "dynamic":
-        from ...sim.dynamic import simulate_dynamic
+        from spacearm.runners.dynamic import simulate_dynamic
 
         return simulate_dynamic(scen, None)
-    from ...run import plan_scenario
+    from spacearm.runners.plan import plan_scenario
 
     return plan_scenario(scen, None)
 
