@@ -69,6 +69,14 @@ def _cell_text(runs) -> str:
     return f"{ok}/{len(runs)}"
 
 
+def _planner_label(name: str) -> str:
+    """``name`` with the registry's label (its equation), e.g. ``tprns: TP-RNS (41)``."""
+    from spacearm.planners.registry import ENTRIES
+
+    e = ENTRIES.get(name)
+    return f"{name} ({e.label})" if e is not None and e.label != name else name
+
+
 def _with_aliases(meta: dict[str, Any], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Rows plus, for every combination removed as a duplicate, a copy of the run it equals
     under its own inputs (so a faceted map shows e.g. angle 0 under every rotation axis)."""
@@ -110,7 +118,8 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
     ok = sum(bool(r["success"]) for r in rows)
     over = f"; a cell = the runs over {', '.join(others)}" if others else ""
     fig.suptitle(
-        f"{meta['name']}: planner {planner} on {robot}: {ok}/{done} runs succeed\n"
+        f"{meta['name']}: planner {_planner_label(planner)} on {robot}: {ok}/{done} runs "
+        f"succeed\n"
         f"success = {tol.text()}\n"
         f"red box, bold text: every run of the cell succeeds; dashed: some do\n"
         f"cell text: successes/runs{over}; one run: ok, fail, stop (run stopped early) "
@@ -228,7 +237,7 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], maps: dict[str, P
             rs = [r for r in rows if r["planner"] == p]
             xs, ys = _sorted_values(rs, xa), _sorted_values(rs, ya)
             cells = _cells(rs, xa, ya)
-            lines += [f"## {p}", ""]
+            lines += [f"## {_planner_label(p)}", ""]
             if p in maps:
                 lines += [f"![{p} map]({maps[p].relative_to(out).as_posix()})", ""]
             lines += [f"| {ya} \\ {xa} | " + " | ".join(_fmt(x) for x in xs) + " |",
