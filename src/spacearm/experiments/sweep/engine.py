@@ -178,6 +178,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, scheduler: str | None = None,
     runs = list(plan.runs[:limit] if limit is not None else plan.runs)
     check_out(out, resume)
     store = ResultStore(out, schema(plan.columns))
+    store.clean()
     done = store.keys()
     todo = [r for r in runs if r.key not in done]
     skipped = len(runs) - len(todo)

@@ -56,6 +56,12 @@ class ResultStore:
         return sorted(p for p in self.dir.iterdir()
                       if p.suffix == ".parquet" and not p.name.startswith("."))
 
+    def clean(self) -> None:
+        """Remove temporary files a killed sweep left (never a finished row)."""
+        if self.dir.is_dir():
+            for p in self.dir.glob(".*.tmp"):
+                p.unlink(missing_ok=True)
+
     def keys(self) -> set[str]:
         """Keys of the runs already in the dataset."""
         keys: set[str] = set()
@@ -77,7 +83,7 @@ class ResultStore:
         runs = [f for f in self.files() if f.name.startswith("run-")]
         if len(runs) < 2:
             return
-        table = pa.concat_tables([pq.read_table(f, schema=self.schema) for f in runs])
+        table = pa.concat_tables([pq.read_table(f) for f in runs], promote_options="default")
         dest = self.dir / f"part-{uuid.uuid4().hex[:12]}.parquet"
         tmp = self.dir / f".{dest.name}.tmp"
         pq.write_table(table, tmp)
