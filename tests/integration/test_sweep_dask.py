@@ -256,3 +256,36 @@ def test_unreachable_scheduler_one_line_nothing_written(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "cannot connect" in err.splitlines()[-1]
     assert not out.exists()
+
+
+def test_crash_keeps_finished_rows(tmp_path):
+    """SIGKILL of the sweep process (no clean-up at all): every finished run is a whole row."""
+    f = tmp_path / "slow.toml"
+    f.write_text(SLOW)
+    out = tmp_path / "out"
+    p = subprocess.Popen(SPACEARM + ["sweep", str(f), "--out", str(out), "--workers", "1",
+                                     "--no-report"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children = []
+    try:
+        _wait_rows(out, 2, p)
+        children = psutil.Process(p.pid).children(recursive=True)
+        p.kill()
+        p.wait(timeout=30)
+    finally:
+        for c in children:  # the orphaned LocalCluster processes
+            try:
+                c.kill()
+            except psutil.NoSuchProcess:
+                pass
+        psutil.wait_procs(children, timeout=30)
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    rows = read_results(out).to_pylist()
+    assert len(rows) >= 2 and all(r["status"] == "completed" for r in rows)
+    res = _sweep([str(f), "--out", str(out), "--resume", "--workers", "1", "--no-report"])
+    assert res.returncode == 0, res.stderr
+    assert f"{len(rows)} of 16 runs already in" in res.stderr
+    assert len(read_results(out).to_pylist()) == 16
+    assert not list((out / "results").glob(".*"))  # no temporary files left
