@@ -225,3 +225,41 @@ def test_progress_plain_lines_and_terminal_bar():
     p.close()
     assert t.getvalue().startswith("\r[t] [") and t.getvalue().endswith("\n")
     assert "3/3 runs" in t.getvalue()
+
+
+def test_report_from_rows_counts_cells_and_facets(tmp_path):
+    """Maps and summary from a directory's rows (no cluster): per-cell successes, faceted maps
+    showing a deduplicated run under every combination it stands for."""
+    from spacearm.experiments.sweep.engine import prepare_out, row_of
+    from spacearm.experiments.sweep.report import write_report
+    from spacearm.experiments.sweep.store import ResultStore, schema
+
+    p = _write(tmp_path, """
+map = ["attitude_angle_deg", "ee_distance_mm"]
+facet = "attitude_axis"
+[axes]
+planner = ["ctp"]
+[axes.attitude]
+axis = ["x", "y"]
+angle_deg = [0, 2]
+[axes.ee]
+direction = "x"
+distance_mm = [0, 50]
+""")
+    plan = load_sweep(p)
+    assert len(plan.runs) == 6 and len(plan.aliases) == 2
+    out = tmp_path / "out"
+    prepare_out(plan, out, resume=False)
+    store = ResultStore(out, schema(plan.columns))
+    for r in plan.runs:  # made-up results: success iff the angle is 0
+        ok = r.inputs["attitude_angle_deg"] == 0
+        store.write(row_of(plan, r, {
+            "status": "completed", "reason": "", "final_att_err_deg": 0.0 if ok else 1.0,
+            "final_ee_err_mm": 1.0, "max_att_err_deg": 1.0, "max_ee_err_mm": 1.0,
+            "peak_joint_rate_rad_s": 0.1, "peak_joint_torque_Nm": None, "singularity": "none",
+            "rate_limit_cycles": 0, "min_sv_J_M_P": 0.1, "wall_time_s": 0.1}))
+    paths = write_report(out)
+    assert (out / "maps" / "ctp.png") in paths and (out / "maps" / "ctp.png").stat().st_size
+    text = (out / "summary.md").read_text()
+    assert "| ctp | 6 | 2 | 6 |" in text  # 6 runs, 2 succeed (angle 0), 6 completed
+    assert "| 0 | 1/1 (0, 1) | 0/2 (1, 1) |" in text  # angle 0: one run; angle 2: x and y
