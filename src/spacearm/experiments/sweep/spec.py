@@ -22,7 +22,7 @@ import math
 import tempfile
 import tomllib
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -545,7 +545,7 @@ class _Expander:
                 runs = [runs[int(k)] for k in pick]
         elif "seed" in self.sw:
             r.fail("sweep.seed", "a seed needs sweep.sample = N (random subset of the runs)")
-        runs = [Run(i, *_fields(x)[1:]) for i, x in enumerate(runs)]
+        runs = [replace(x, index=i) for i, x in enumerate(runs)]
         cols = tuple(Column(c, *self.column_meta(c)) for c in columns)
         map_axes = self.map_axes(cols)
         facet = self.sw.get("facet")
@@ -660,11 +660,6 @@ class _Expander:
         inputs = {c: s.get(c) for c in columns}
         planner = plan.get("algorithm", "")
         return Run(index, key, stage, mode, planner, robot_label, inputs, toml, files)
-
-
-def _fields(run: Run) -> tuple:
-    return (run.index, run.key, run.stage, run.mode, run.planner, run.robot, run.inputs,
-            run.scenario_toml, run.robot_files)
 
 
 def _planner_names() -> tuple[str, ...]:
