@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -291,16 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     srep.add_argument("dir", help="directory written by spacearm sweep")
     srep.set_defaults(func=_cmd_sweep_report)
 
-    _extend_parser(sub)
     return p
-
-
-_EXTENSIONS: list[Callable[[argparse._SubParsersAction], None]] = []
-
-
-def _extend_parser(sub: argparse._SubParsersAction) -> None:
-    for ext in _EXTENSIONS:
-        ext(sub)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
