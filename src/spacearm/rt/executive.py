@@ -604,7 +604,9 @@ def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
     for s in sems.values():  # wake everybody so they see the stop flag
         for _ in range(4):
             s.release()
-    t_end = time.monotonic() + max(2.0 / rate_hz, 0.2)
+    # a cooperative stop: each process finishes its period and hands in its statistics; give a
+    # loaded machine time for that before terminating (a terminated task reports nothing)
+    t_end = time.monotonic() + max(2.0 / rate_hz, 2.0)
     for p in procs.values():
         p.join(max(0.0, t_end - time.monotonic()))
     for p in procs.values():
@@ -616,11 +618,17 @@ def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
             p.join(2.0)
 
 
-def _collect_stats(results) -> dict[str, Any]:
+def _collect_stats(results, procs: dict) -> dict[str, Any]:
+    """Each process's statistics: wait for every process that ended normally (it put its
+    result before exiting), then take whatever else is there."""
     stats: dict[str, Any] = {}
+    expected = {k for k, p in procs.items() if p.exitcode == 0}
+    t_end = time.monotonic() + 5.0
     while True:
+        waiting = expected - stats.keys()
+        timeout = max(0.0, t_end - time.monotonic()) if waiting else 0.05
         try:
-            kind, out = results.get(timeout=0.2)
+            kind, out = results.get(timeout=timeout)
         except Exception:
             break
         stats[kind] = out
@@ -743,7 +751,7 @@ def run_rt(
         _stop_all(bus, sems, procs, cfg.rate_hz)
         with contextlib.suppress(OutputError):
             drain(report=False)
-        stats = _collect_stats(results)
+        stats = _collect_stats(results, procs)
         mreport = {**machine.report(machine0, machine.snapshot(), child_cfg["cpu"]),
                    "foreign_rt_processes": len(foreign),
                    "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]}
