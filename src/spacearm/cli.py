@@ -30,11 +30,13 @@ def _load_robot(args: argparse.Namespace):
 
 def robot_info(robot) -> dict:
     """The description printed by ``spacearm robot info`` (SI except the *_mm, *_deg keys)."""
+    from spacearm.planners.base import exact_projector
+
     ws = robot.workspace()
     s = robot.state()
     ws.compute(s)
     I_M, J_M = ws.I_M.copy(), ws.J_M.copy()
-    P = np.eye(robot.n) - np.linalg.pinv(I_M) @ I_M
+    _, P = exact_projector(I_M, np.eye(robot.n))  # the planners' exact projector
     sv = lambda A: [float(v) for v in np.linalg.svd(A, compute_uv=False)]  # noqa: E731
     return {
         "name": robot.name,

@@ -86,6 +86,16 @@ class PlanResult:
         return SINGULARITY_NAMES[self.singularity]
 
 
+def exact_projector(I_M: np.ndarray, eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The singular values of ``I_M`` and the exact projector onto its null space,
+    ``P = I - V_r V_r^T`` from its SVD (rank ``r``: singular values above 1e-12 of the
+    largest), as opposed to the filtered ``I - I_M^# I_M`` (notes E16-E17). ``eye`` is the
+    n x n identity. The one Python computation of P; its C twin is in ``sa_tprns_svf``."""
+    _, s, Vt = np.linalg.svd(I_M, full_matrices=False)
+    r = int(np.sum(s > 1e-12 * max(s[0], 1e-300)))
+    return s, eye - Vt[:r].T @ Vt[:r]
+
+
 def classify(sv_I: np.ndarray, sv_J: np.ndarray, sv_JP: np.ndarray, rank_tol: float) -> int:
     """notes E7: dynamic if I_M or J_M loses rank, else algorithmic if J_M P does."""
     if sv_I[-1] <= rank_tol * sv_I[0] or sv_J[-1] <= rank_tol * sv_J[0]:
@@ -141,10 +151,8 @@ class Planner:
         dq = res.dq
         res.R1[:] = ws.I_S @ w_b - L0 + ws.I_M @ dq
         res.R2[:] = x_dot - ws.J_S @ w_b - ws.J_M @ dq - x0_dot
-        _, sI, VtI = np.linalg.svd(ws.I_M, full_matrices=False)
+        sI, P = exact_projector(ws.I_M, self._eye)
         sJ = np.linalg.svd(ws.J_M, compute_uv=False)
-        r = int(np.sum(sI > 1e-12 * max(sI[0], 1e-300)))
-        P = self._eye - VtI[:r].T @ VtI[:r]
         sJP = np.linalg.svd(ws.J_M @ P, compute_uv=False)
         res.sv_I_M[:] = sI
         res.sv_J_M[:] = sJ

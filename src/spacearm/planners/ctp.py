@@ -20,10 +20,8 @@ TP-RNS, which has no algorithmic singularity.
 
 from __future__ import annotations
 
-import numpy as np
-
 from spacearm.maths.inverse import InverseSpec, RobustInverse
-from spacearm.planners.base import Planner, PlannerParams
+from spacearm.planners.base import Planner, PlannerParams, exact_projector
 
 
 class CTP(Planner):
@@ -41,9 +39,7 @@ class CTP(Planner):
     def solve(self, ws, w_b, x_dot, L0, x0_dot):
         X_I, e1 = self.inv_I(ws.I_M)
         X_J, e2 = self.inv_J(ws.J_M)
-        _, s, Vt = np.linalg.svd(ws.I_M, full_matrices=False)
-        r = int(np.sum(s > 1e-12 * max(s[0], 1e-300)))
-        P = self._eye - Vt[:r].T @ Vt[:r]
+        _, P = exact_projector(ws.I_M, self._eye)
         x_C = x_dot - x0_dot - ws.J_S @ w_b
         dq = X_I @ (L0 - ws.I_S @ w_b) + P @ (X_J @ x_C)
         X_JP, e3 = self.inv_JP(ws.J_M @ P)
