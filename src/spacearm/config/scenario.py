@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
+from spacearm.config.ranges import RANGES
 from spacearm.errors import InputError
 from spacearm.maths.inverse import METHODS
 from spacearm.model.robot import BUILTIN_ROBOTS, SpaceRobot
@@ -160,6 +161,10 @@ class SimulationSpec:
     kd: tuple[float, ...] = ()
     base_force_N: Vec3 = (0.0, 0.0, 0.0)
     base_torque_Nm: Vec3 = (0.0, 0.0, 0.0)
+    #: ``spacearm rt``'s watchdog: ``stall_misses`` deadlines missed in a row is a stall;
+    #: ``on_stall``: "stop" (the run fails) or "continue" (counted and reported)
+    stall_misses: int = 10
+    on_stall: str = "stop"
 
 
 @dataclass(frozen=True)
@@ -287,6 +292,7 @@ def parse_scenario(
     planner = _parse_planner(t_plan, task)
     robot_spec, robot = _parse_robot(t_rob, base_dir)
     n = robot.n
+    _warn_rank(source, robot, task)
     simulation = _parse_simulation(t_sim, task, n)
     servo = _parse_servo(t_servo, n, robot)
     p = Path(source)
@@ -313,7 +319,7 @@ _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", 
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
                  "k_ee", "k_att", "dt_s")
 _SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
-             "base_force_N", "base_torque_Nm")
+             "base_force_N", "base_torque_Nm", "stall_misses", "on_stall")
 _SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
 
 
@@ -460,6 +466,8 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
         kd=t.per_joint("kd", n, "1/s", default=40.0),
         base_force_N=_vec3(t.vector("base_force_N", 3, "N") or (0.0, 0.0, 0.0)),
         base_torque_Nm=_vec3(t.vector("base_torque_Nm", 3, "N m") or (0.0, 0.0, 0.0)),
+        stall_misses=t.whole("stall_misses", 10, "deadlines"),
+        on_stall=t.choice("on_stall", ("stop", "continue"), "stall action", default="stop"),
     )
 
 
@@ -478,6 +486,27 @@ def _parse_servo(t: _Table, n: int, robot: SpaceRobot) -> ServoSpec:
 
 
 # ------------------------------------------------------------------------------ helpers
+
+
+#: Task-space dimensions the two tasks ask for: end-effector position (3) + base attitude (3,
+#: or the reactionless w_b = 0).
+TASK_DIM = 6
+
+
+def _warn_rank(source: str, robot: SpaceRobot, task: TaskSpec) -> None:
+    """Fewer joints than the two tasks need: both cannot be met; say so (a warning: the
+    planners still run, which is what a study of such an arm wants)."""
+    if robot.n >= TASK_DIM:
+        return
+    import warnings
+
+    base = "w_b = 0 (reactionless)" if task.reactionless else "3 base attitude"
+    warnings.warn(
+        f"{source}: the arm has {robot.n} joint(s), fewer than the {TASK_DIM} the two tasks "
+        f"need (3 end-effector position + {base}): the stacked task Jacobian has rank at "
+        f"most {robot.n} < {TASK_DIM}, so the tasks cannot both be tracked",
+        UserWarning, stacklevel=3)
+
 
 
 def _vec3(v: Any) -> Vec3:
@@ -571,6 +600,15 @@ class _Table:
             self.fail(key, f"expected a finite number{u}{where}, got {v!r}")
         return x
 
+    def _in_range(self, key: str, x: float, v: Any, where: str = "") -> float:
+        """``x`` if within the key's physical range (:data:`spacearm.config.ranges.RANGES`)."""
+        r = RANGES.get(f"{self.name}.{key}")
+        if r is not None and not (r[0] <= x <= r[1]):
+            ru = f" {r[2]}" if r[2] else ""
+            self.fail(key, f"{v!r}{where} is outside the physical range [{r[0]:g}, {r[1]:g}]"
+                           f"{ru} (docs/scenario.md, Physical ranges)")
+        return x
+
     def number(self, key: str, default: float, unit: str = "", *, minimum: float | None = None,
                strict: bool = False) -> float:
         if key not in self.data:
@@ -580,7 +618,14 @@ class _Table:
             rel = ">" if strict else ">="
             u = f" ({unit})" if unit else ""
             self.fail(key, f"expected a number {rel} {minimum:g}{u}, got {self.data[key]!r}")
-        return x
+        return self._in_range(key, x, self.data[key])
+
+    def whole(self, key: str, default: int, unit: str = "") -> int:
+        """A whole number (within its range in :mod:`spacearm.config.ranges`)."""
+        x = self.number(key, default, unit)
+        if x != int(x):
+            self.fail(key, f"expected a whole number, got {self.data[key]!r}")
+        return int(x)
 
     def numbers(self, key: str, unit: str) -> tuple[float, ...] | None:
         if key not in self.data:
@@ -588,7 +633,8 @@ class _Table:
         v = self.data[key]
         if not isinstance(v, list):
             self.fail(key, f"expected an array of numbers ({unit}), got {_kind(v)}")
-        return tuple(self._float(key, x, unit, f" at index {i}") for i, x in enumerate(v))
+        return tuple(self._in_range(key, self._float(key, x, unit, f" at index {i}"), x,
+                                    f" at index {i}") for i, x in enumerate(v))
 
     def vector(self, key: str, size: int, unit: str, *,
                required: bool = False) -> tuple[float, ...] | None:
@@ -621,4 +667,6 @@ class _Table:
         for x in vals:
             if x < 0 or (positive and x == 0):
                 self.fail(key, f"expected {what}, got {v!r}")
+        for x in vals:
+            self._in_range(key, x, x)
         return vals

@@ -30,6 +30,7 @@ from typing import Any
 from aiohttp import WSMsgType, web
 
 from spacearm.monitor.fanout import Client
+from spacearm.monitor.foxglove import foxglove_channels
 from spacearm.monitor.security import (
     CSP,
     LOCAL_HOSTS,
@@ -40,6 +41,7 @@ from spacearm.monitor.security import (
 )
 from spacearm.monitor.source import MonitorSource
 from spacearm.telemetry.mcap import McapRecorder, dumps, dumps_clean, rows_to_lists
+from spacearm.telemetry.outputs import OutputError
 
 __all__ = ["Limits", "MonitorServer", "run_monitor", "validate_changes"]
 
@@ -82,7 +84,7 @@ class MonitorServer:
                  token: str | None = None, record: str | os.PathLike[str] | None = None, *,
                  allow_remote: bool = False, robot_meta: dict | None = None,
                  limits: Limits | None = None,
-                 extra_allowed_hosts: tuple[str, ...] = ()) -> None:
+                 extra_allowed_hosts: tuple[str, ...] = (), view: Any = None) -> None:
         if host == "localhost":
             host = "127.0.0.1"
         if host != "127.0.0.1" and not allow_remote:
@@ -98,12 +100,16 @@ class MonitorServer:
         self.token = token or secrets.token_urlsafe(24)
         self.record_path = Path(record) if record is not None else None
         self.robot_meta = robot_meta
+        self.view = view   # a ViewApi (view_api.py): the 3D view's routes, behind the guards
         self.limits = limits or Limits()
         self.allow_remote = allow_remote
         self.extra_allowed_hosts = tuple(extra_allowed_hosts)
         self.allowed_hosts: frozenset[str] = frozenset()
         self.allowed_origins: frozenset[str] = frozenset()
         self.recorder: McapRecorder | None = None
+        #: the recording's failure (one line), and who to tell (e.g. the rt supervisor)
+        self.record_error: str | None = None
+        self.on_record_error: Callable[[str], None] | None = None
         self.columns = list(source.columns)
         self._t_index = self.columns.index("t") if "t" in self.columns else None
         self._static = _load_static()
@@ -163,7 +169,9 @@ class MonitorServer:
             params = self._safe(self.source.params, {})
             self.recorder = McapRecorder(self.record_path, self.columns,
                                          self._safe(self.source.scenario, {}), self.robot_meta,
-                                         params=params)
+                                         params=params,
+                                         extra_channels=foxglove_channels(self.view.robots[0])
+                                         if self.view and self.view.robots else None)
         app = web.Application(middlewares=[self._headers_mw, self._guard_mw],
                               client_max_size=self.limits.max_body)
         app.router.add_get("/", self._page)
@@ -173,6 +181,10 @@ class MonitorServer:
         app.router.add_post("/api/params", self._post_params)
         app.router.add_get("/api/status", self._get_status)
         app.router.add_get("/ws", self._ws)
+        from spacearm.monitor.view_api import (
+            ViewApi,  # the 3D view's routes (an empty scene without a robot)
+        )
+        (self.view if self.view is not None else ViewApi([])).add_routes(app.router)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
                                      shutdown_timeout=1.0)
         await self._runner.setup()
@@ -270,6 +282,8 @@ class MonitorServer:
             self._safe(self.source.status, {"state": "unknown"}))
         st["recording"] = str(self.record_path) if self.record_path else None
         st["recording_closed"] = bool(self.recorder is None or self.recorder.closed)
+        if self.record_error:
+            st["recording_error"] = self.record_error
         st["clients"] = len(self._clients)
         return st
 
@@ -277,8 +291,19 @@ class MonitorServer:
         if self.recorder is not None and not self.recorder.closed:
             try:
                 self.recorder.close()
+            except OutputError as e:
+                self._record_failed(e)
             except Exception:
                 log.exception("monitor: closing the recording failed")
+
+    def _record_failed(self, exc: OutputError) -> None:
+        """The recording cannot go on (disk full): say so once, in the status and upwards."""
+        if self.record_error is None:
+            self.record_error = str(exc)
+            if self.on_record_error is not None:  # the rt supervisor says it, in one line
+                self.on_record_error(str(exc))
+            else:
+                log.error("monitor: %s", exc)
 
     def _broadcast(self, msg: str) -> None:
         for c in list(self._clients):
@@ -377,6 +402,9 @@ class MonitorServer:
             return _error(413, f"body larger than {self.limits.max_body} bytes", json_body=True)
         try:
             changes = strict_json(body)
+        except RecursionError:  # e.g. 10 000 nested arrays: not a parameter object anyway
+            return _error(400, "body is not a flat JSON object (nested too deeply)",
+                          json_body=True)
         except (ValueError, UnicodeDecodeError) as e:
             return _error(400, f"body is not valid JSON: {e}", json_body=True)
         if not isinstance(changes, dict):
@@ -393,6 +421,10 @@ class MonitorServer:
         if errors:
             return _json({"ok": False, "error": "; ".join(errors.values()), "errors": errors},
                          status=422)
+        check = getattr(self.source, "check_params", None)  # combinations with a known bound
+        why = self._safe(lambda: check(accepted), None) if check is not None else None
+        if why:
+            return _json({"ok": False, "error": why, "errors": {"": why}}, status=422)
         try:
             self.source.apply_params(accepted)
         except Exception as e:
@@ -407,6 +439,8 @@ class MonitorServer:
         if self.recorder is not None:
             try:
                 self.recorder.add_params(t, accepted, values, wall_time=wall)
+            except OutputError as e:
+                self._record_failed(e)
             except Exception:
                 log.exception("monitor: recording a parameter change failed")
         table = self._safe(self.source.params, table)
@@ -468,6 +502,8 @@ class MonitorServer:
         if self.recorder is not None and not self.recorder.closed:
             try:
                 self.recorder.add_rows(rows)
+            except OutputError as e:
+                self._record_failed(e)
             except Exception:
                 log.exception("monitor: recording telemetry failed")
         # downsample for the clients: at most max_rows_per_s rows per second of sim time
@@ -496,8 +532,12 @@ class MonitorServer:
         with contextlib.suppress(Exception):
             self._ingest()
         if self.recorder is not None and not self.recorder.closed:
-            with contextlib.suppress(Exception):
+            try:
                 self.recorder.add_status(self._safe(self.source.status, {}))
+            except OutputError as e:
+                self._record_failed(e)
+            except Exception:
+                pass
 
     async def _poll(self) -> None:
         lim = self.limits
@@ -515,8 +555,12 @@ class MonitorServer:
                 if self.recorder is not None and not self.recorder.closed and (
                         now >= next_record or state != "running"):
                     next_record = now + lim.record_status_s
-                    with contextlib.suppress(Exception):
+                    try:
                         self.recorder.add_status(self._last_status)
+                    except OutputError as e:
+                        self._record_failed(e)
+                    except Exception:
+                        pass
                 if state in ("finished", "failed") and not self._run_over:
                     self._run_over = True
                     self._drain_final()     # the last rows and status, then a complete file
@@ -550,7 +594,9 @@ def run_monitor(source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
                 token: str | None = None, record: Path | None = None,
                 on_ready: Callable[[str], None] | None = None, *, allow_remote: bool = False,
                 stop_event: threading.Event | None = None, robot_meta: dict | None = None,
-                limits: Limits | None = None, handle_signals: bool | None = None) -> None:
+                limits: Limits | None = None, handle_signals: bool | None = None,
+                view: Any = None,
+                on_record_error: Callable[[str], None] | None = None) -> None:
     """Serve ``source`` until stopped; blocks. Prints ``monitor: URL`` and calls ``on_ready(URL)``.
 
     Stops on SIGTERM/SIGINT (when called from the main thread) or when ``stop_event`` (a
@@ -558,7 +604,8 @@ def run_monitor(source: MonitorSource, host: str = "127.0.0.1", port: int = 0,
     finished, showing the final state, until stopped.
     """
     server = MonitorServer(source, host, port, token, record, allow_remote=allow_remote,
-                           robot_meta=robot_meta, limits=limits)
+                           robot_meta=robot_meta, limits=limits, view=view)
+    server.on_record_error = on_record_error
     if handle_signals is None:
         handle_signals = threading.current_thread() is threading.main_thread()
 

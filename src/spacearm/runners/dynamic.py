@@ -4,6 +4,7 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from spacearm.config.scenario import Scenario
@@ -19,6 +20,7 @@ from spacearm.runners.tasks import (
     default_params,
 )
 from spacearm.telemetry.bus import Bus, BusLayout
+from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.summary import RunSummary
 
 
@@ -179,13 +181,15 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         if fault:
             status = "failed"
             reason = f"t={k * timing.servo_dt:.3f} s: {task} task: {FAULT_TEXT[fault]}"
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the user"
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.Terminated)
+        status, reason = "interrupted", str(exc) or "interrupted by the user"
         raise
     finally:
         s = summ.to_dict()
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
         if writer is not None:
-            drain()
+            if writer.error is None:  # after a write error only close (it names the .part)
+                with contextlib.suppress(OutputError):
+                    drain()
             writer.close(status=status, reason=reason, summary=s)
     return RunResult(status, reason, s, None if out_csv is None else Path(out_csv), summ.rows)
