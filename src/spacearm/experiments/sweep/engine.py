@@ -22,6 +22,7 @@ from spacearm.errors import InputError, RunFailure
 from spacearm.experiments.sweep.spec import Run, SweepPlan
 from spacearm.experiments.sweep.store import ResultStore, schema
 from spacearm.experiments.sweep.worker import run_payload
+from spacearm.telemetry.outputs import write_text
 
 #: Statuses that are not a physics outcome (the run did not run to its end).
 BROKEN = ("error", "lost")
@@ -116,6 +117,11 @@ def check_out(out: Path, resume: bool) -> None:
                          f"(runs already there are skipped) or choose another --out")
     if out.is_dir() and any(out.iterdir()) and not meta.is_file() and not has:
         raise InputError(f"{out}: not empty and not a sweep directory; choose another --out")
+    anc = out
+    while not anc.exists() and anc.parent != anc:
+        anc = anc.parent
+    if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
+        raise InputError(f"{out}: --out: {anc} is not a writable directory")
 
 
 def prepare_out(plan: SweepPlan, out: Path, resume: bool, runs: list[Run] | None = None,
@@ -128,7 +134,7 @@ def prepare_out(plan: SweepPlan, out: Path, resume: bool, runs: list[Run] | None
         f = out / rel
         f.parent.mkdir(parents=True, exist_ok=True)
         if not f.is_file():
-            f.write_text(text, encoding="utf-8")
+            write_text(f, text, "a robot file")
     doc = {
         "name": plan.name, "description": plan.description, "source": str(plan.path),
         "map": list(plan.map_axes) if plan.map_axes else None, "facet": plan.facet,
@@ -141,10 +147,8 @@ def prepare_out(plan: SweepPlan, out: Path, resume: bool, runs: list[Run] | None
         "keys": [r.key for r in (plan.runs if runs is None else runs)],
         "aliases": [{"key": k, "inputs": inp} for k, inp in plan.aliases],
     }
-    tmp = out / ".sweep.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1), encoding="utf-8")
-    os.replace(tmp, meta)
-    (out / "sweep.toml").write_text(plan.text, encoding="utf-8")
+    write_text(meta, json.dumps(doc, indent=1), "the sweep description")
+    write_text(out / "sweep.toml", plan.text, "the sweep file")
 
 
 def default_workers() -> int:

@@ -89,8 +89,10 @@ def claims_markdown(rows: list[dict[str, Any]], out: Path) -> str:
     from spacearm.experiments import study
 
     doc = evaluate(rows, out)
-    (out / "claims.json").write_text(json.dumps(doc, indent=1, default=study._json_default),
-                                     encoding="utf-8")
+    from spacearm.telemetry.outputs import write_text
+
+    write_text(out / "claims.json", json.dumps(doc, indent=1, default=study._json_default),
+               "the claims")
     return study.format_markdown(doc["variants"], doc["robots"])
 
 

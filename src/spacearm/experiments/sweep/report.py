@@ -16,6 +16,7 @@ from typing import Any
 from spacearm.errors import InputError
 from spacearm.experiments.sweep.spec import Tolerances
 from spacearm.experiments.sweep.store import read_results
+from spacearm.telemetry.outputs import atomic_path, write_text
 
 
 def load_dir(out: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -125,8 +126,11 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
         f"cell text: successes/runs{over}; one run: ok, fail, stop (run stopped early) "
         f"or err; grey: not run", fontsize=9)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(dest, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(dest, "the map") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return dest
 
 
@@ -295,10 +299,10 @@ def write_report(out: str | Path) -> list[Path]:
         from spacearm.experiments.sweep.paper_claims import claims_markdown
 
         claims = claims_markdown(rows, out)
-        (out / "claims.md").write_text(claims, encoding="utf-8")
+        write_text(out / "claims.md", claims, "the claims")
         written.append(out / "claims.md")
         text += "\nThe paper's claims, evaluated on these rows: [claims.md](claims.md)\n"
-    (out / "summary.md").write_text(text, encoding="utf-8")
+    write_text(out / "summary.md", text, "the sweep summary")
     written.append(out / "summary.md")
     return written
 

@@ -17,6 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from spacearm.experiments.sweep.spec import Column
+from spacearm.telemetry.outputs import output_failure
 
 _TYPES = {"float": pa.float64(), "int": pa.int64(), "str": pa.string()}
 #: Columns every sweep has, before its input columns.
@@ -75,8 +76,12 @@ class ResultStore:
         table = pa.Table.from_pylist([row], schema=self.schema)
         dest = self.dir / f"run-{row['key']}.parquet"
         tmp = self.dir / f".{dest.name}.{os.getpid()}.tmp"
-        pq.write_table(table, tmp)
-        os.replace(tmp, dest)
+        try:
+            pq.write_table(table, tmp)
+            os.replace(tmp, dest)
+        except OSError as exc:  # a full disk: the rows so far stay, the sweep stops (exit 1)
+            tmp.unlink(missing_ok=True)
+            raise output_failure(dest, "a sweep row", exc) from None
 
     def compact(self) -> None:
         """Merge the per-run files into one part file (then remove them)."""
@@ -86,8 +91,12 @@ class ResultStore:
         table = pa.concat_tables([pq.read_table(f) for f in runs], promote_options="default")
         dest = self.dir / f"part-{uuid.uuid4().hex[:12]}.parquet"
         tmp = self.dir / f".{dest.name}.tmp"
-        pq.write_table(table, tmp)
-        os.replace(tmp, dest)
+        try:
+            pq.write_table(table, tmp)
+            os.replace(tmp, dest)
+        except OSError as exc:  # the run files stay: nothing is lost, the next run compacts
+            tmp.unlink(missing_ok=True)
+            raise output_failure(dest, "the compacted sweep rows", exc) from None
         for f in runs:
             f.unlink(missing_ok=True)
 
