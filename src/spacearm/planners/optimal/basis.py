@@ -1,0 +1,57 @@
+"""The joint path of the global planner: smooth polynomials with rest at both ends.
+
+Over the task duration ``T`` with ``s = t / T``, joint ``j`` follows
+
+``q_j(t) = q0_j + a_j h(s) + s^3 (1 - s)^3 sum_k b_jk P_k(2 s - 1)``,
+
+``h(s) = 10 s^3 - 15 s^4 + 6 s^5`` (the quintic rest-to-rest blend) and ``P_k`` the Legendre
+polynomials. Every basis function has zero first and second derivative at ``s = 0`` and
+``s = 1``: the path starts and ends at rest with zero acceleration, and ``a_j`` is the net
+joint displacement. The coefficients are a ``(m, n)`` matrix ``C`` (row 0: ``a``, rows 1..K:
+``b_k``), ``m = 1 + K``; the path is linear in ``C``: ``q(t) = q0 + phi(s) C``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.polynomial import legendre as L
+from numpy.polynomial import polynomial as P
+
+__all__ = ["PathBasis"]
+
+
+class PathBasis:
+    """``1 + shape_terms`` polynomial basis functions on ``s`` in [0, 1] (see module doc)."""
+
+    def __init__(self, shape_terms: int = 4) -> None:
+        if shape_terms < 0:
+            raise ValueError("shape_terms must be >= 0")
+        self.K = int(shape_terms)
+        self.m = 1 + self.K
+        polys = [np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])]
+        bubble = P.polypow([0.0, 1.0], 3)  # s^3
+        bubble = P.polymul(bubble, P.polypow([1.0, -1.0], 3))  # s^3 (1 - s)^3
+        for k in range(self.K):
+            leg = L.leg2poly(np.eye(k + 1)[k])  # P_k(x) in powers of x
+            # P_k(2 s - 1) in powers of s
+            pk = np.zeros(1)
+            for i, c in enumerate(leg):
+                pk = P.polyadd(pk, c * P.polypow([-1.0, 2.0], i))
+            polys.append(P.polymul(bubble, pk))
+        self._p = [np.asarray(p, dtype=float) for p in polys]
+        self._d1 = [P.polyder(p) for p in self._p]
+        self._d2 = [P.polyder(p, 2) for p in self._p]
+        self._d3 = [P.polyder(p, 3) for p in self._p]
+
+    def values(self, s: np.ndarray, order: int = 0) -> np.ndarray:
+        """Basis values (``order`` = 0) or their ``order``-th derivative in ``s``: (len(s), m)."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        polys = (self._p, self._d1, self._d2, self._d3)[order]
+        return np.stack([P.polyval(s, p) for p in polys], axis=1)
+
+    def smoothness_hessian(self) -> np.ndarray:
+        """``H`` (m x m) with ``int_0^1 |d^2 q / ds^2|^2 ds = sum_j C[:, j]^T H C[:, j]``."""
+        x, w = L.leggauss(12)  # exact for the degree of the products
+        s = 0.5 * (x + 1.0)
+        B2 = self.values(s, 2)
+        return (B2 * (0.5 * w)[:, None]).T @ B2
