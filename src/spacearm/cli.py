@@ -121,6 +121,9 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
         if s["rate_limit_engaged_cycles"]:
             tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_cycles']} cycles "
                      f"(min scale {s['min_rate_scale']:.3f})")
+    if "target_attitude_error_deg" in s:  # the global planner: its references are its path
+        tail += (f"; from the targets: attitude {s['target_attitude_error_deg']:.5f} deg, ee "
+                 f"{s['target_ee_error_mm']:.4f} mm; solved in {s['solve_time_s']:.2f} s")
     print(
         f"{scen.name}: {'dynamic ' if dynamic else ''}{s['algorithm']} {res.status}"
         + (f" ({res.reason})" if res.reason else "")

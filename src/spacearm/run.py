@@ -53,14 +53,58 @@ def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController
     )
     p = scenario.planner
     limit = scenario.robot.joint_rate_limit_rad_s
-    return CentralController(
+    gains = ControlGains(k_ee=p.k_ee, k_att=p.k_att)
+    if p.algorithm == "optimal":  # the drift feedback on the errors from the optimised path
+        gains = ControlGains(k_ee=p.k_ee + p.drift_gain_1_s, k_att=p.k_att + p.drift_gain_1_s)
+    ctrl = CentralController(
         robot,
         p.algorithm,
         tc,
         params=p.params(),
-        gains=ControlGains(k_ee=p.k_ee, k_att=p.k_att),
+        gains=gains,
         rate_limit=None if limit is None else np.array(limit, dtype=float),
     )
+    if p.algorithm == "optimal":
+        attach_optimal(ctrl, scenario, robot)
+    return ctrl
+
+
+def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobot) -> None:
+    """Solve the scenario's task with the global planner and give the path to ``ctrl``."""
+    from .planners.optimal import OptimalOptions, solve_task
+
+    task, p = scenario.task, scenario.planner
+    opts = OptimalOptions(attitude_tolerance_rad=p.attitude_tolerance_rad,
+                          ee_tolerance_m=p.ee_tolerance_m, path_tolerance_m=p.ee_path_tolerance_m,
+                          shape_terms=p.shape_terms)
+    problem, sol, traj = solve_task(
+        robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
+        reactionless=task.reactionless, duration_s=task.duration_s,
+        rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s)
+    ctrl.planner.attach(problem, sol, traj)
+
+
+def optimal_record(ctrl: CentralController) -> dict[str, Any] | None:
+    """The global planner's solve record for the sidecar (None for the other planners)."""
+    sol = getattr(ctrl.planner, "solution", None)
+    if sol is None:
+        return None
+    return sol.record(ctrl.planner.problem.opt)
+
+
+def target_errors(robot: SpaceRobot, scenario: Scenario, state: State, ws) -> dict[str, float]:
+    """Distance of ``state`` from the task's targets: the base attitude target (deg) and the
+    end-effector target (mm), world frame (the run started at rest at ``robot.state()``)."""
+    from .attitude import attitude_error, quat_from_euler_zyx
+
+    s0 = robot.state()
+    ws.compute(s0)
+    p_target = ws.p_ee_world + np.array(scenario.task.ee_displacement_m)
+    q_target = quat_from_euler_zyx(*scenario.task.base_attitude_target_rad)
+    ws.compute(state)
+    _, ang = attitude_error(q_target, state.base_quat_wxyz)
+    return {"target_attitude_error_deg": math.degrees(float(ang)),
+            "target_ee_error_mm": float(np.linalg.norm(ws.p_ee_world - p_target)) * 1e3}
 
 
 class RowBuilder:
@@ -173,13 +217,14 @@ def plan_scenario(
     rows = RowBuilder(robot)
     stats = Stats()
     writer = None
+    record = optimal_record(ctrl)
     if out_csv is not None:
         out_csv = Path(out_csv)
-        writer = open_run_log(
-            out_csv, robot, scenario, dynamic=False,
-            meta={"simulation": "kinematic", "kinematic_mode": scenario.simulation.kinematic,
-                  "dt_s": scenario.planner.dt_s},
-        )
+        meta = {"simulation": "kinematic", "kinematic_mode": scenario.simulation.kinematic,
+                "dt_s": scenario.planner.dt_s}
+        if record is not None:
+            meta["optimal"] = record
+        writer = open_run_log(out_csv, robot, scenario, dynamic=False, meta=meta)
 
     def on_row(t: float, st: State, c: CentralController) -> None:
         stats.update(t, st, c)
@@ -197,6 +242,11 @@ def plan_scenario(
         raise
     finally:
         summary = stats.summary()
+        if record is not None:
+            summary.update(target_errors(robot, scenario, state, ctrl.ws))
+            summary["solve_time_s"] = record["solve_time_s"]
+            if status == "completed" and not record["success"]:
+                status, reason = "failed", f"optimal planner: {record['reason']}"
         summary.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
         if writer is not None:
             writer.close(status=status, reason=reason, summary=summary)

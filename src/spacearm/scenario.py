@@ -41,7 +41,7 @@ __all__ = [
 #: Planner algorithms: RNS (eq. 39), EJ (eq. 40), TP-RNS (eq. 41), TP-RNS with the priorities
 #: swapped (ERRATA 11), and ``ctp``, our classical task priority (exact projector, damped
 #: projected inverse).
-ALGORITHMS: tuple[str, ...] = ("rns", "ej", "tprns", "tprns_swapped", "ctp")
+ALGORITHMS: tuple[str, ...] = ("rns", "ej", "tprns", "tprns_swapped", "ctp", "optimal")
 #: Integrators accepted by ``[simulation] integrator``.
 INTEGRATORS: tuple[str, ...] = ("rk4",)
 #: Kinematic integration modes of ``[simulation] kinematic``.
@@ -137,6 +137,12 @@ class PlannerSpec:
     k_ee: float = 0.0
     k_att: float = 0.0
     dt_s: float = 0.01
+    # the global planner (algorithm "optimal"; docs/optimal.md)
+    attitude_tolerance_rad: float = math.radians(0.01)
+    ee_tolerance_m: float = 1e-4
+    ee_path_tolerance_m: float | None = None
+    drift_gain_1_s: float = 1.0
+    shape_terms: int = 4
 
     def params(self) -> PlannerParams:
         """The :class:`PlannerParams` for the planner."""
@@ -312,7 +318,8 @@ _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_atti
               "reactionless")
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
-                 "k_ee", "k_att", "dt_s")
+                 "k_ee", "k_att", "dt_s", "attitude_tolerance_deg", "ee_tolerance_mm",
+                 "ee_path_tolerance_mm", "drift_gain_1_s", "shape_terms")
 _SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
              "base_force_N", "base_torque_Nm")
 _SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
@@ -441,8 +448,19 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     dt = t.number("dt_s", 0.01, "s", minimum=0.0, strict=True)
     if dt > task.duration_s:
         t.fail("dt_s", f"expected dt_s <= task.duration_s = {task.duration_s:g} s, got {dt:g}")
+    att_tol = t.number("attitude_tolerance_deg", 0.01, "deg", minimum=0.0, strict=True)
+    ee_tol = t.number("ee_tolerance_mm", 0.1, "mm", minimum=0.0, strict=True)
+    tube = None
+    if t.get("ee_path_tolerance_mm") is not None:
+        tube = t.number("ee_path_tolerance_mm", 0.0, "mm", minimum=0.0, strict=True) / 1000.0
+    drift = t.number("drift_gain_1_s", 1.0, "1/s", minimum=0.0)
+    terms = t.number("shape_terms", 4, minimum=0.0)
+    if terms != int(terms) or terms > 12:
+        t.fail("shape_terms", f"expected a whole number from 0 to 12, got {t.get('shape_terms')!r}")
     return PlannerSpec(algorithm=algorithm, inverse=inverse, sigma0=sigma0, sigma0_J=sigma0_J,
-                       k_ee=k_ee, k_att=k_att, dt_s=dt, **vals)
+                       k_ee=k_ee, k_att=k_att, dt_s=dt, attitude_tolerance_rad=math.radians(
+                           att_tol), ee_tolerance_m=ee_tol / 1000.0, ee_path_tolerance_m=tube,
+                       drift_gain_1_s=drift, shape_terms=int(terms), **vals)
 
 
 def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:

@@ -10,6 +10,7 @@ from .base import (
 )
 from .ctp import CTP
 from .ej import EJ
+from .optimal import OptimalPlanner
 from .rns import RNS
 from .tprns import TPRNS
 from .tprns_swapped import TPRNSSwapped
@@ -20,6 +21,7 @@ PLANNERS: dict[str, type[Planner]] = {
     "tprns": TPRNS,
     "tprns_swapped": TPRNSSwapped,
     "ctp": CTP,
+    "optimal": OptimalPlanner,
 }
 #: The algorithms compared in every reproduction (the paper's three and ours).
 COMPARED = ("rns", "ej", "tprns", "ctp")
@@ -27,7 +29,8 @@ COMPARED = ("rns", "ej", "tprns", "ctp")
 
 def make_planner(name: str, n: int, params: PlannerParams | None = None, *,
                  reactionless: bool = False) -> Planner:
-    """A planner by name (``rns``, ``ej``, ``tprns``, ``tprns_swapped``, ``ctp``)."""
+    """A planner by name (``rns``, ``ej``, ``tprns``, ``tprns_swapped``, ``ctp``, ``optimal``:
+    the global planner, which then needs its path attached)."""
     try:
         cls = PLANNERS[name]
     except KeyError:

@@ -151,12 +151,18 @@ class CentralController:
 
             target = quat_mul(quat_from_euler_zyx(*self.task.base_attitude_rad), q0)
             self.att_path = SlerpAttitudePath(q0, target, self.profile)
+        paths = getattr(self.planner, "reference_paths", None)
+        if paths is not None:  # a planner with its own task trajectories (the global one)
+            self.ee_path, self.att_path = paths()
 
     def set_params(self, params: PlannerParams, gains: ControlGains | None = None) -> None:
         """Change the planner parameters (and gains) at a cycle boundary."""
         self.params = params
-        self.planner = make_planner(self.algorithm, self.robot.n, params,
-                                    reactionless=self.task.reactionless)
+        if getattr(self.planner, "keeps_on_params", False):
+            self.planner.params = params
+        else:
+            self.planner = make_planner(self.algorithm, self.robot.n, params,
+                                        reactionless=self.task.reactionless)
         if gains is not None:
             self.gains = gains
 
@@ -247,6 +253,9 @@ class CentralController:
         ws = self.ws
         ws.compute(state)
         impl = self.impl
+        set_time = getattr(self.planner, "set_time", None)
+        if set_time is not None:
+            set_time(t)
         if impl == "c" and self._bind_c():
             # steps 1-2 (as _references_f), the planner, steps 3-4 (as below) in two calls
             g, par = self.gains, self._c_par

@@ -1,0 +1,72 @@
+"""The global planner in the control loop: follow the optimised path, correct the drift.
+
+Per control cycle, with the path's joint rates ``dq*(t)`` and task rates ``w*(t)`` (base,
+world, rad/s) and ``v*(t)`` (end-effector, world, m/s), and the central controller's command
+``(w_b, x_dot)`` (the path's task rates plus the feedback on the attitude and end-effector
+errors from the path, sec. "Execution" of docs/optimal.md):
+
+``dq = dq*(t) + G^# [w_b - w*(t); x_dot - v*(t)]``,
+
+``G = [-I_S^-1 I_M; J_G]`` (world; eqs. 6-7 at zero momentum) with a damped least-squares
+inverse ``G^#`` (attitude rows scaled by the arm's length so both rows are in m/s). On the
+path and without feedback the bracket is zero and ``dq = dq*(t)`` exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import Planner, PlannerParams
+
+__all__ = ["OptimalPlanner"]
+
+
+class OptimalPlanner(Planner):
+    name = "optimal"
+    equation = "whole-horizon optimisation (docs/optimal.md), followed with a drift feedback"
+    #: the controller keeps this planner (and its path) when the tunable parameters change
+    keeps_on_params = True
+
+    def __init__(self, n: int, params: PlannerParams | None = None, *,
+                 reactionless: bool = False) -> None:
+        super().__init__(n, params, reactionless=reactionless)
+        self.trajectory = None
+        self.solution = None
+        self.problem = None
+        self.t = 0.0
+        self.length_m = 1.0
+        self.rel_damping = 1e-3
+        self._G = np.zeros((6, n))
+        self._d = np.zeros(6)
+
+    def attach(self, problem, solution, trajectory) -> None:
+        """The path to follow (from :func:`spacearm.planners.optimal.solve_task`)."""
+        self.problem, self.solution, self.trajectory = problem, solution, trajectory
+        self.length_m = problem.L
+
+    def set_time(self, t: float) -> None:
+        self.t = float(t)
+
+    def reference_paths(self):
+        """(end-effector path, attitude path) of the run: the optimised trajectory's."""
+        return self.trajectory, self.trajectory
+
+    def solve(self, ws, w_b, x_dot, L0, x0_dot):
+        tr, t = self.trajectory, self.t
+        if tr is None:
+            raise RuntimeError("the optimal planner has no path (attach one first)")
+        dq = tr.dq(t)
+        d = self._d
+        L = self.length_m
+        d[0:3] = (w_b - tr.omega(t)) * L
+        d[3:6] = x_dot - tr.velocity(t)
+        if not d.any():
+            return dq, False
+        G = self._G
+        np.matmul(ws.I_S_inv, ws.I_M, out=G[0:3])
+        G[0:3] *= -L
+        G[3:6] = ws.J_G
+        GG = G @ G.T
+        lam2 = (self.rel_damping**2) * float(np.trace(GG)) / 6.0
+        GG[np.diag_indices(6)] += lam2
+        return dq + G.T @ np.linalg.solve(GG, d), False
