@@ -202,15 +202,18 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     bus = Bus(make_layout(n, ring_rows=512))  # drained by halves: the summary every 256 rows
     tasks = TaskSet(robot, scenario, bus, log_every_step)
     writer = None
+    from ..run import optimal_record
+
+    record = optimal_record(tasks.central.ctrl)
     if out_csv is not None:
         from ..run import open_run_log
 
-        writer = open_run_log(
-            out_csv, robot, scenario, dynamic=True,
-            meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
-                  "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
-                  "log_every_step": log_every_step},
-        )
+        meta = {"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
+                "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
+                "log_every_step": log_every_step}
+        if record is not None:
+            meta["optimal"] = record
+        writer = open_run_log(out_csv, robot, scenario, dynamic=True, meta=meta)
     summ = DynamicSummary(n)
     head = 0
     status, reason = "completed", ""
@@ -248,6 +251,15 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         raise
     finally:
         s = summ.summary()
+        if record is not None:
+            from ..model import State
+            from ..run import target_errors
+
+            final = State(n, bus.x.copy())
+            s.update(target_errors(robot, scenario, final, robot.workspace()))
+            s["solve_time_s"] = record["solve_time_s"]
+            if status == "completed" and not record["success"]:
+                status, reason = "failed", f"optimal planner: {record['reason']}"
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
         if writer is not None:
             drain()
