@@ -242,6 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--rate", type=float, default=100.0,
                     help="clock rate in Hz (default 100; servo.rate_hz must be a multiple)")
     rt.add_argument("--duration", type=float, help="simulated seconds (default: the task's)")
+    rt.add_argument("--algorithm", help="override planner.algorithm")
     rt.add_argument("--stats", help="write the timing statistics as JSON")
     rt.add_argument("--out", help="run log CSV to write (+ .json, .urdf)")
     rt.add_argument("--lockstep", action="store_true",

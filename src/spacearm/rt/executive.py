@@ -400,16 +400,21 @@ def run_rt(
     rows_written = 0
     stats: dict[str, Any] = {}
     mon = None
+    record = None
+    if scen.planner.algorithm == "optimal":  # solved here for the record (and in the central
+        from ..run import build_controller, optimal_record  # task, deterministically, again)
+
+        record = optimal_record(build_controller(scen, robot))
     try:
         if out_csv is not None:
             from ..run import open_run_log
 
-            writer = open_run_log(
-                out_csv, robot, scen, dynamic=True,
-                meta={"simulation": "rt-lockstep" if cfg.lockstep else "rt",
-                      "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
-                      "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt},
-            )
+            meta = {"simulation": "rt-lockstep" if cfg.lockstep else "rt",
+                    "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
+                    "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
+            if record is not None:
+                meta["optimal"] = record
+            writer = open_run_log(out_csv, robot, scen, dynamic=True, meta=meta)
         for kind in TASK_NAMES:
             p = ctx.Process(target=_task_main, args=(child_cfg, kind, sems, results),
                             name=f"spacearm-{kind}", daemon=True)
@@ -510,6 +515,15 @@ def run_rt(
             -(-int(bus.control[TICKS]) // per_period)
         policies = {k: v.get("policy", "?") for k, v in stats.items()}
         warnings = sorted({w for v in stats.values() for w in v.get("warnings", [])})
+        targets = {}
+        if record is not None:
+            from ..model import State
+            from ..run import target_errors
+
+            targets = target_errors(robot, scen, State(n, bus.x.copy()), robot.workspace())
+            targets["solve_time_s"] = record["solve_time_s"]
+            if status == "completed" and not record["success"]:
+                status, reason = "failed", f"optimal planner: {record['reason']}"
         policy = "SCHED_FIFO" if policies and all(v == "SCHED_FIFO" for v in policies.values()) \
             else ("mixed" if "SCHED_FIFO" in policies.values() else "SCHED_OTHER")
         result = {
@@ -523,7 +537,7 @@ def run_rt(
         }
         if writer is not None:
             writer.close(status=status, reason=reason, summary={"rt": {
-                k: v for k, v in result.items() if k != "tasks"}})
+                k: v for k, v in result.items() if k != "tasks"}, **targets})
         if stats_path is not None:
             Path(stats_path).write_text(json.dumps(result, indent=1))
         if mon is not None:
@@ -577,6 +591,8 @@ def format_stats(r: dict[str, Any]) -> str:
 def main_entry(args) -> int:  # used by the CLI
     cfg = RtConfig(scenario_path=args.scenario, rate_hz=args.rate, duration_s=args.duration,
                    lockstep=args.lockstep)
+    if getattr(args, "algorithm", None):
+        cfg.extra["overrides"] = {"planner.algorithm": args.algorithm}
     monitor = None
     if getattr(args, "monitor", False) or getattr(args, "record", None):
         monitor = {"port": getattr(args, "port", 0) or 0, "record": getattr(args, "record", None),
