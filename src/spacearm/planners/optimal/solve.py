@@ -59,7 +59,8 @@ class OptimalOptions:
     check_points: int = 9
     rate_margin: float = 0.995
     singularity_weight: float = 1e-3
-    max_iterations: int = 200
+    max_iterations: int = 100
+    time_budget_s: float = 30.0
 
 
 @dataclass
@@ -348,6 +349,7 @@ class OptimalProblem:
         P, _ = self.ee_positions(C, ev.R, s, jac=False)
         E = self._segment(P)
         out["path_dev"] = float(np.max(np.linalg.norm(E, axis=1)))
+        out["reach"] = float(np.max(np.linalg.norm(P - self.r_g0, axis=1)))
         out["att_dev"] = float(max(np.linalg.norm(so3_log(Rk)) for Rk in ev.R))
         return out
 
@@ -382,6 +384,10 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None) -> OptimalSolu
     if opt.path_tolerance_m is not None or pr.reactionless:
         cons.append({"type": "ineq", "fun": lambda y: pr._eval(X(y))["ineq"],
                      "jac": lambda y: pr._eval(X(y))["ineq_jac"] @ Ui})
+    def budget(intermediate_result=None) -> None:
+        if time.perf_counter() - t0 > opt.time_budget_s:
+            raise StopIteration
+
     s_grid = np.linspace(0.0, 1.0, opt.check_points)
     s_fine = np.linspace(0.0, 1.0, 1001)
     nit = 0
@@ -394,9 +400,11 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None) -> OptimalSolu
             cons_r.append({"type": "ineq", "fun": lambda y, Ay=Ay, b=b: Ay @ y + b,
                            "jac": lambda y, Ay=Ay: Ay})
         res = minimize(lambda y: pr.cost(X(y)), y0, jac=lambda y: pr.cost_grad(X(y)) @ Ui,
-                       method="SLSQP", constraints=cons_r,
+                       method="SLSQP", constraints=cons_r, callback=budget,
                        options={"maxiter": opt.max_iterations, "ftol": 1e-9})
         nit += int(res.nit)
+        if not res.success:  # no refinement helps a failed solve
+            break
         Cr = X(res.x).reshape(pr.m, pr.n)
         extra = pr.linear_violations(Cr, s_fine)
         again = len(extra) > 0
@@ -434,6 +442,15 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None) -> OptimalSolu
         problems.append(f"base attitude left its hold by {math.degrees(chk['att_dev']):.4g} "
                         "deg")
     ok = not problems
+    if not ok and chk["rate_ratio"] >= 0.999 * opt.rate_margin:
+        problems.append("the joint-rate limits bind: the motion may be too large for the "
+                        "duration and the limits")
+    if not ok and chk["e_ee"] > opt.ee_tolerance_m:
+        reach = float(np.linalg.norm(pr.p_target - pr.r_g0))
+        best = chk["reach"]
+        if reach > best + opt.ee_tolerance_m:
+            problems.append(f"the end-effector target is {reach:.3f} m from the system CoM, the "
+                            f"best path reaches {best:.3f} m: it may be beyond the arm's reach")
     reason = "" if ok else "no path meets the task: " + "; ".join(problems) + (
         f" (SLSQP: {res.message})")
     return OptimalSolution(
