@@ -41,7 +41,11 @@ def open_run_log(out_csv: str | Path, robot: SpaceRobot, scenario: Scenario, *,
     )
 
 
-def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController:
+def build_controller(scenario: Scenario, robot: SpaceRobot, *,
+                     drift_feedback: bool = True) -> CentralController:
+    """The central controller of a scenario. With the global planner, ``drift_feedback``
+    adds ``planner.drift_gain_1_s`` to both feedback gains (the dynamic runs); the kinematic
+    run follows the optimised path as planned (``drift_feedback=False``)."""
     task = scenario.task
     tc = TaskConfig(
         ee_displacement_m=tuple(task.ee_displacement_m),
@@ -54,7 +58,7 @@ def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController
     p = scenario.planner
     limit = scenario.robot.joint_rate_limit_rad_s
     gains = ControlGains(k_ee=p.k_ee, k_att=p.k_att)
-    if p.algorithm == "optimal":  # the drift feedback on the errors from the optimised path
+    if p.algorithm == "optimal" and drift_feedback:  # on the errors from the optimised path
         gains = ControlGains(k_ee=p.k_ee + p.drift_gain_1_s, k_att=p.k_att + p.drift_gain_1_s)
     ctrl = CentralController(
         robot,
@@ -212,7 +216,7 @@ def plan_scenario(
     if algorithm is not None and algorithm != scenario.planner.algorithm:
         scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
     robot = robot or scenario.build_robot()
-    ctrl = build_controller(scenario, robot)
+    ctrl = build_controller(scenario, robot, drift_feedback=False)
     state = robot.state()
     rows = RowBuilder(robot)
     stats = Stats()

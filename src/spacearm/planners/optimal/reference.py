@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ...attitude import matrix_to_quat, quat_exp, quat_log, quat_mul, quat_conj
+from ...attitude import matrix_to_quat, quat_conj, quat_exp, quat_log, quat_mul
 from .zero_momentum import ZeroMomentumPath, skew
 
 __all__ = ["OptimalTrajectory"]

@@ -205,7 +205,7 @@ class OptimalProblem:
 
     def _tube(self, C, ev):
         """``(tol'^2 - |e|^2) / (2 tol' L) >= 0`` at the interior interval ends (``e``: from
-        the straight segment, m; ``tol'`` = ``tube_factor`` tol: the check between nodes is finer)."""
+        the straight segment, m; ``tol' = tube_factor tol``: the fine check is stricter)."""
         s = self.zm.s_nodes[1:-1]
         R = ev.R[1:-1]
         P, Jd = self.ee_positions(C, R, s, jac=True)

@@ -67,7 +67,8 @@ def so3_left_jacobian_inv(v: np.ndarray) -> np.ndarray:
     if th2 < 1e-12:
         return np.eye(3) - 0.5 * K + K @ K / 12.0
     th = math.sqrt(th2)
-    return np.eye(3) - 0.5 * K + (1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))) * K @ K
+    c = 1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+    return np.eye(3) - 0.5 * K + c * K @ K
 
 
 @dataclass
