@@ -543,7 +543,7 @@ def test_svf_keeps_rates_bounded_at_singularities(alg):
 
 
 def test_flag_names_and_regular_runs():
-    assert set(PLANNERS) == set(ALGORITHMS)
+    assert set(PLANNERS) == set(ALGORITHMS) | {"optimal"}  # the global one: test_optimal.py
     robot = ROBOTS[0][1]
     ws = robot.workspace()
     ws.compute(robot.state())

@@ -340,7 +340,7 @@ def test_unknown_algorithm_message(tmp_path):
     path = write(tmp_path, MINIMAL.replace('"tprns"', '"foo"'), "x.toml")
     msg = expect_error(path)
     assert msg == (f"{path}: planner.algorithm: unknown algorithm 'foo' "
-                   "(expected one of: rns, ej, tprns, tprns_swapped, ctp)")
+                   "(expected one of: rns, ej, tprns, tprns_swapped, ctp, optimal)")
 
 
 def test_unknown_builtin(tmp_path):
