@@ -1,0 +1,139 @@
+"""Beyond the paper: the global planner beside the paper's planners and ours, on every example.
+
+For every ``scenarios/paper-exampleN*.toml`` (each reading), each of RNS, EJ, TP-RNS, CTP and
+the global planner (``optimal``) is run open loop (the kinematic simulation, as the scenario
+says) and dynamically (forward dynamics, computed torque, joint servo). From each log:
+
+* final attitude / end-effector error from the *targets* (deg, mm; the targets of the task,
+  whatever the planner's references);
+* max attitude / end-effector error from the run's own references over the run (the paper's
+  straight line and SLERP for the local planners, the optimised trajectory for ``optimal``);
+* max distance of the end-effector from the straight segment start -> target (mm);
+* peak joint rate (rad/s) and, for ``optimal``, the solve time (s).
+
+``python -m spacearm.beyond --out DIR`` writes ``DIR/beyond.json``, ``DIR/beyond.md`` and the
+logs; REPRODUCTION.md's section "Beyond the paper" is that ``beyond.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .attitude import attitude_error, quat_from_euler_zyx
+from .reproduce import default_scenario_dir, find_cases
+from .run import plan_scenario
+from .runlog import read_run_log
+from .scenario import Scenario, load_scenario
+
+ALGORITHMS = ("rns", "ej", "tprns", "ctp", "optimal")
+MODES = ("open loop", "dynamic")
+
+
+def log_metrics(csv: Path, scenario: Scenario) -> dict[str, float]:
+    """The figures of one run from its log (see the module doc)."""
+    log = read_run_log(csv)
+    ee = log.cols(["ee_x", "ee_y", "ee_z"])
+    quat = log.cols(["base_qw", "base_qx", "base_qy", "base_qz"])
+    task = scenario.task
+    p0 = ee[0]
+    d = np.array(task.ee_displacement_m)
+    _, ang = attitude_error(quat_from_euler_zyx(*task.base_attitude_target_rad), quat[-1])
+    u = np.clip((ee - p0) @ d / float(d @ d), 0.0, 1.0) if d @ d > 0 else np.zeros(len(ee))
+    return {
+        "final_attitude_error_deg": math.degrees(float(ang)),
+        "final_ee_error_mm": float(np.linalg.norm(ee[-1] - p0 - d)) * 1e3,
+        "max_attitude_error_deg": float(np.max(log.col("att_err_deg"))),
+        "max_ee_error_mm": float(np.max(log.col("ee_err_mm"))),
+        "max_line_distance_mm": float(np.max(np.linalg.norm(ee - p0 - u[:, None] * d,
+                                                            axis=1))) * 1e3,
+        "peak_joint_rate_rad_s": float(np.max(np.abs(log.dq))),
+    }
+
+
+def run_all(out: Path, scen_dir: Path | None = None, algorithms=ALGORITHMS,
+            progress: bool = True) -> list[dict[str, Any]]:
+    from .sim.dynamic import simulate_dynamic
+
+    cases = find_cases(scen_dir or default_scenario_dir())
+    rows: list[dict[str, Any]] = []
+    t0 = time.time()
+    for ex, reading, path in cases:
+        base = load_scenario(path)
+        for alg in algorithms:
+            scen = replace(base, planner=replace(base.planner, algorithm=alg))
+            for mode in MODES:
+                d = out / (f"example{ex}" + ("" if reading == "main" else f"-{reading}"))
+                csv = d / f"{alg}{'-dynamic' if mode == 'dynamic' else ''}.csv"
+                if mode == "dynamic":
+                    res = simulate_dynamic(scen, csv)
+                else:
+                    res = plan_scenario(scen, csv)
+                row = {"example": ex, "reading": reading, "algorithm": alg, "mode": mode,
+                       "status": res.status, "reason": res.reason,
+                       "solve_time_s": res.summary.get("solve_time_s"),
+                       "log": str(csv.relative_to(out))}
+                row.update(log_metrics(csv, scen))
+                rows.append(row)
+                if progress:
+                    print(f"example{ex} {reading:<10} {alg:<8} {mode:<9} {res.status:<9} "
+                          f"att {row['final_attitude_error_deg']:.4f} deg ee "
+                          f"{row['final_ee_error_mm']:.2f} mm ({time.time() - t0:.0f} s)",
+                          file=sys.stderr)
+    return rows
+
+
+def format_markdown(rows: list[dict[str, Any]]) -> str:
+    """The tables of REPRODUCTION.md's "Beyond the paper", one per example and reading."""
+    out = []
+    keys = sorted({(r["example"], r["reading"]) for r in rows},
+                  key=lambda k: (k[0], k[1] != "main", k[1]))
+    for ex, reading in keys:
+        out.append(f"#### Example {ex} (`{reading}`)\n")
+        out.append("| planner | run | status | att final (deg) | att max (deg) | ee final (mm) "
+                   "| ee max (mm) | from line max (mm) | peak rate (rad/s) | solve (s) |")
+        out.append("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+        for r in rows:
+            if (r["example"], r["reading"]) != (ex, reading):
+                continue
+            solve = "" if r["solve_time_s"] is None else f"{r['solve_time_s']:.2f}"
+            name = {"tprns": "TP-RNS", "ctp": "CTP", "rns": "RNS", "ej": "EJ",
+                    "optimal": "**optimal**"}[r["algorithm"]]
+            out.append(
+                f"| {name} | {r['mode']} | {r['status']} | {r['final_attitude_error_deg']:.4f} "
+                f"| {r['max_attitude_error_deg']:.4f} | {r['final_ee_error_mm']:.3f} "
+                f"| {r['max_ee_error_mm']:.3f} | {r['max_line_distance_mm']:.1f} "
+                f"| {r['peak_joint_rate_rad_s']:.3f} | {solve} |")
+        fails = [r for r in rows if (r["example"], r["reading"]) == (ex, reading)
+                 and r["status"] != "completed"]
+        for r in fails:
+            out.append(f"\n{r['algorithm']} ({r['mode']}) {r['status']}: {r['reason']}")
+        out.append("")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m spacearm.beyond", description=__doc__)
+    ap.add_argument("--out", default="results-beyond", help="output directory")
+    ap.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = run_all(out, Path(args.scenarios) if args.scenarios else None)
+    (out / "beyond.json").write_text(json.dumps(rows, indent=1))
+    md = format_markdown(rows)
+    (out / "beyond.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
