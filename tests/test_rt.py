@@ -35,20 +35,26 @@ def short_scenario(tmp_path: Path, duration: float = 2.0) -> Path:
     return p
 
 
-def test_lockstep_equals_offline_value_for_value(tmp_path):
+@pytest.mark.parametrize("alg", (None, "optimal"))
+def test_lockstep_equals_offline_value_for_value(tmp_path, alg):
     scen = short_scenario(tmp_path)
     off, lock = tmp_path / "off.csv", tmp_path / "lock.csv"
-    subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off)],
+    over = [] if alg is None else ["--algorithm", alg]
+    subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off), *over],
                    check=True, capture_output=True, timeout=300)
     r = subprocess.run([*SPACEARM, "rt", str(scen), "--lockstep", "--out", str(lock),
-                        "--stats", str(tmp_path / "s.json")], capture_output=True, text=True,
-                       timeout=300)
+                        "--stats", str(tmp_path / "s.json"), *over], capture_output=True,
+                       text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     a, b = read_run_log(off), read_run_log(lock)
     assert a.columns == b.columns
     assert a.data.shape == b.data.shape
     assert np.array_equal(a.data, b.data)  # bit for bit
     assert b.meta["status"] == "completed"
+    if alg == "optimal":  # the solve is recorded, and the run meets both targets
+        assert b.meta["optimal"]["success"] is True
+        assert b.meta["summary"]["target_attitude_error_deg"] < 0.1
+        assert b.meta["summary"]["target_ee_error_mm"] < 2.0
 
 
 def test_clocked_run_stats_schema_and_log(tmp_path):

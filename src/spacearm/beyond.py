@@ -91,6 +91,43 @@ def run_all(out: Path, scen_dir: Path | None = None, algorithms=ALGORITHMS,
     return rows
 
 
+def smallest_tube(path: Path, lo_mm: float = 0.5, hi_mm: float = 5.0,
+                  resolution_mm: float = 0.05) -> dict[str, Any]:
+    """Bisection for the smallest ``ee_path_tolerance_mm`` at which the global planner still
+    meets both tasks of the scenario at ``path`` (``hi_mm`` must succeed)."""
+    from .run import build_controller
+
+    def ok(tol_mm: float) -> tuple[bool, float]:
+        scen = load_scenario(path, overrides={"planner.algorithm": "optimal",
+                                              "planner.ee_path_tolerance_mm": tol_mm})
+        robot = scen.build_robot()
+        ctrl = build_controller(scen, robot, drift_feedback=False)
+        sol = ctrl.planner.solution
+        return sol.success, sol.max_path_deviation_m * 1e3
+
+    good, dev = ok(hi_mm)
+    if not good:
+        return {"scenario": path.name, "smallest_mm": None, "tried": [(hi_mm, False)]}
+    tried = [(hi_mm, True, dev)]
+    best = (hi_mm, dev)
+    a, b = lo_mm, hi_mm
+    g, d = ok(a)
+    tried.append((a, g, d))
+    if g:
+        return {"scenario": path.name, "smallest_mm": a, "deviation_mm": d, "tried": tried,
+                "bounded_below_by": a}
+    while b - a > resolution_mm:
+        m = 0.5 * (a + b)
+        g, d = ok(m)
+        tried.append((m, g, d))
+        if g:
+            b, best = m, (m, d)
+        else:
+            a = m
+    return {"scenario": path.name, "smallest_mm": best[0], "deviation_mm": best[1],
+            "largest_failing_mm": a, "tried": tried}
+
+
 def format_markdown(rows: list[dict[str, Any]]) -> str:
     """The tables of REPRODUCTION.md's "Beyond the paper", one per example and reading."""
     out = []
@@ -124,9 +161,20 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m spacearm.beyond", description=__doc__)
     ap.add_argument("--out", default="results-beyond", help="output directory")
     ap.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
+    ap.add_argument("--tube", action="store_true",
+                    help="only the smallest ee_path_tolerance_mm for examples 1 and 2")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.tube:
+        scen_dir = Path(args.scenarios) if args.scenarios else default_scenario_dir()
+        res = [smallest_tube(scen_dir / f"paper-example{k}.toml") for k in (1, 2)]
+        (out / "tube.json").write_text(json.dumps(res, indent=1))
+        for r in res:
+            print(f"{r['scenario']}: smallest ee_path_tolerance_mm meeting both tasks "
+                  f"{r['smallest_mm']} (path within {r.get('deviation_mm', 0):.3f} mm; "
+                  f"{r.get('largest_failing_mm')} mm fails)")
+        return 0
     rows = run_all(out, Path(args.scenarios) if args.scenarios else None)
     (out / "beyond.json").write_text(json.dumps(rows, indent=1))
     md = format_markdown(rows)
