@@ -348,3 +348,16 @@ def test_reactionless_task_holds_the_attitude_along_the_path():
     assert sol.success, sol.reason
     assert sol.max_attitude_deviation_rad <= opts.attitude_tolerance_rad * 1.001
     assert sol.final_ee_error_m < opts.ee_tolerance_m
+
+
+def test_paper_example3_reactionless_holds_the_attitude_all_along(tmp_path):
+    scen = load_scenario(SCENARIOS / "paper-example3.toml",
+                         overrides={"planner.algorithm": "optimal"})
+    res = plan_scenario(scen, tmp_path / "e3.csv")
+    assert res.status == "completed", res.reason
+    log = read_run_log(res.csv_path)
+    quat = log.cols(["base_qw", "base_qx", "base_qy", "base_qz"])
+    held = [math.degrees(attitude_error((1.0, 0.0, 0.0, 0.0), q)[1]) for q in quat]
+    assert max(held) <= ATT_TOL_DEG
+    att, ee = target_misses(scen, log, "tcp")
+    assert att < ATT_TOL_DEG and ee < EE_TOL_MM, (att, ee)

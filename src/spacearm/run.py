@@ -80,7 +80,8 @@ def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobo
     task, p = scenario.task, scenario.planner
     opts = OptimalOptions(attitude_tolerance_rad=p.attitude_tolerance_rad,
                           ee_tolerance_m=p.ee_tolerance_m, path_tolerance_m=p.ee_path_tolerance_m,
-                          shape_terms=p.shape_terms)
+                          shape_terms=p.shape_terms if p.shape_terms is not None else (
+                              6 if task.reactionless else 4))
     problem, sol, traj = solve_task(
         robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
         reactionless=task.reactionless, duration_s=task.duration_s,

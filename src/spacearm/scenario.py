@@ -142,7 +142,7 @@ class PlannerSpec:
     ee_tolerance_m: float = 1e-4
     ee_path_tolerance_m: float | None = None
     drift_gain_1_s: float = 1.0
-    shape_terms: int = 4
+    shape_terms: int | None = None  # None: 4, or 6 for reactionless tasks
 
     def params(self) -> PlannerParams:
         """The :class:`PlannerParams` for the planner."""
@@ -454,13 +454,17 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     if t.get("ee_path_tolerance_mm") is not None:
         tube = t.number("ee_path_tolerance_mm", 0.0, "mm", minimum=0.0, strict=True) / 1000.0
     drift = t.number("drift_gain_1_s", 1.0, "1/s", minimum=0.0)
-    terms = t.number("shape_terms", 4, minimum=0.0)
-    if terms != int(terms) or terms > 12:
-        t.fail("shape_terms", f"expected a whole number from 0 to 12, got {t.get('shape_terms')!r}")
+    terms = None
+    if t.get("shape_terms") is not None:
+        terms = t.number("shape_terms", 4, minimum=0.0)
+        if terms != int(terms) or terms > 12:
+            t.fail("shape_terms", "expected a whole number from 0 to 12, got "
+                                  f"{t.get('shape_terms')!r}")
+        terms = int(terms)
     return PlannerSpec(algorithm=algorithm, inverse=inverse, sigma0=sigma0, sigma0_J=sigma0_J,
                        k_ee=k_ee, k_att=k_att, dt_s=dt, attitude_tolerance_rad=math.radians(
                            att_tol), ee_tolerance_m=ee_tol / 1000.0, ee_path_tolerance_m=tube,
-                       drift_gain_1_s=drift, shape_terms=int(terms), **vals)
+                       drift_gain_1_s=drift, shape_terms=terms, **vals)
 
 
 def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:

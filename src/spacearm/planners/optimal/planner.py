@@ -29,7 +29,10 @@ class OptimalPlanner(Planner):
 
     def __init__(self, n: int, params: PlannerParams | None = None, *,
                  reactionless: bool = False) -> None:
-        super().__init__(n, params, reactionless=reactionless)
+        # reactionless or not, the base command is the path's (whose attitude is held to the
+        # tolerance): the base class's w_b = 0 would read the path's residual rate as drift
+        super().__init__(n, params, reactionless=False)
+        self.task_reactionless = reactionless
         self.trajectory = None
         self.solution = None
         self.problem = None

@@ -148,6 +148,7 @@ class OptimalProblem:
         #: the tube's tolerance at the nodes, as a fraction of the tolerance (lowered when
         #: the fine check finds the path outside between nodes)
         self.tube_factor = 0.97
+        self.hold_factor = 0.97
         self._cache_key: bytes | None = None
         self._cache: dict = {}
 
@@ -223,8 +224,8 @@ class OptimalProblem:
 
     def _hold(self, ev):
         """``(tol'^2 - |phi|^2) / (2 tol') >= 0``: the base attitude (rotation vector from the
-        initial one, rad) held at the interval ends (``tol'`` = 0.98 tol)."""
-        tol = 0.98 * self.opt.attitude_tolerance_rad
+        initial one, rad) held at the interval ends (``tol' = hold_factor tol``)."""
+        tol = self.hold_factor * self.opt.attitude_tolerance_rad
         phis = np.array([so3_log(Rk) for Rk in ev.R[1:-1]])
         sc = 1.0 / (2.0 * tol)
         g = (tol * tol - np.einsum("ka,ka->k", phis, phis)) * sc
@@ -403,20 +404,27 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None) -> OptimalSolu
                        method="SLSQP", constraints=cons_r, callback=budget,
                        options={"maxiter": opt.max_iterations, "ftol": 1e-9})
         nit += int(res.nit)
-        if not res.success:  # no refinement helps a failed solve
-            break
         Cr = X(res.x).reshape(pr.m, pr.n)
+        chk = pr.check(Cr)
+        if not res.success and (chk["e_att"] > opt.attitude_tolerance_rad
+                                or chk["e_ee"] > opt.ee_tolerance_m):
+            break  # no refinement helps a solve that misses the targets
         extra = pr.linear_violations(Cr, s_fine)
         again = len(extra) > 0
         if again:
             s_grid = np.union1d(s_grid, extra)
         y0 = res.x
-        if opt.path_tolerance_m is not None and res.success:
-            dev = pr.check(Cr)["path_dev"]
-            if dev > opt.path_tolerance_m:  # narrower at the nodes, from the start again
-                pr.tube_factor *= 0.995 * opt.path_tolerance_m / dev
-                pr._cache_key = None
+        if opt.path_tolerance_m is not None or pr.reactionless:
+            dev = chk["path_dev"]
+            if opt.path_tolerance_m is not None and dev > opt.path_tolerance_m:
+                pr.tube_factor *= 0.995 * opt.path_tolerance_m / dev  # narrower at the nodes
                 again = True
+            hold = chk["att_dev"]
+            if pr.reactionless and hold > opt.attitude_tolerance_rad:
+                pr.hold_factor *= 0.995 * opt.attitude_tolerance_rad / hold
+                again = True
+            if again:  # from the start again
+                pr._cache_key = None
                 y0 = y_start
         if not again:
             break
