@@ -91,41 +91,38 @@ def run_all(out: Path, scen_dir: Path | None = None, algorithms=ALGORITHMS,
     return rows
 
 
-def smallest_tube(path: Path, lo_mm: float = 0.5, hi_mm: float = 5.0,
-                  resolution_mm: float = 0.05) -> dict[str, Any]:
-    """Bisection for the smallest ``ee_path_tolerance_mm`` at which the global planner still
-    meets both tasks of the scenario at ``path`` (``hi_mm`` must succeed)."""
+#: The tube tolerances tried by :func:`tube_sweep` (mm).
+TUBES_MM = (5.0, 4.0, 3.0, 2.5, 2.0, 1.5, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1)
+
+
+def tube_sweep(path: Path, tubes_mm=TUBES_MM) -> dict[str, Any]:
+    """Solve the scenario at ``path`` with the global planner for every tube tolerance; the
+    smallest at which both tasks are met. The solver is local: success need not be monotone
+    in the tolerance, so every value is tried (no bisection)."""
     from .run import build_controller
 
-    def ok(tol_mm: float) -> tuple[bool, float]:
+    tried = []
+    for tol in tubes_mm:
         scen = load_scenario(path, overrides={"planner.algorithm": "optimal",
-                                              "planner.ee_path_tolerance_mm": tol_mm})
-        robot = scen.build_robot()
-        ctrl = build_controller(scen, robot, drift_feedback=False)
+                                              "planner.ee_path_tolerance_mm": tol})
+        ctrl = build_controller(scen, scen.build_robot(), drift_feedback=False)
         sol = ctrl.planner.solution
-        return sol.success, sol.max_path_deviation_m * 1e3
+        tried.append({"tolerance_mm": tol, "success": sol.success,
+                      "deviation_mm": sol.max_path_deviation_m * 1e3,
+                      "solve_time_s": sol.solve_time_s, "reason": sol.reason})
+    ok = [t["tolerance_mm"] for t in tried if t["success"]]
+    return {"scenario": path.name, "smallest_mm": min(ok) if ok else None, "tried": tried}
 
-    good, dev = ok(hi_mm)
-    if not good:
-        return {"scenario": path.name, "smallest_mm": None, "tried": [(hi_mm, False)]}
-    tried = [(hi_mm, True, dev)]
-    best = (hi_mm, dev)
-    a, b = lo_mm, hi_mm
-    g, d = ok(a)
-    tried.append((a, g, d))
-    if g:
-        return {"scenario": path.name, "smallest_mm": a, "deviation_mm": d, "tried": tried,
-                "bounded_below_by": a}
-    while b - a > resolution_mm:
-        m = 0.5 * (a + b)
-        g, d = ok(m)
-        tried.append((m, g, d))
-        if g:
-            b, best = m, (m, d)
-        else:
-            a = m
-    return {"scenario": path.name, "smallest_mm": best[0], "deviation_mm": best[1],
-            "largest_failing_mm": a, "tried": tried}
+
+def format_tubes(results: list[dict[str, Any]]) -> str:
+    lines = ["| scenario | " + " | ".join(f"{t:g}" for t in TUBES_MM) + " | smallest (mm) |",
+             "|---|" + "---|" * len(TUBES_MM) + "---:|"]
+    for r in results:
+        cells = []
+        for t in r["tried"]:
+            cells.append(f"yes ({t['solve_time_s']:.1f} s)" if t["success"] else "no")
+        lines.append(f"| `{r['scenario']}` | " + " | ".join(cells) + f" | {r['smallest_mm']} |")
+    return "\n".join(lines)
 
 
 def format_markdown(rows: list[dict[str, Any]]) -> str:
@@ -162,18 +159,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results-beyond", help="output directory")
     ap.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
     ap.add_argument("--tube", action="store_true",
-                    help="only the smallest ee_path_tolerance_mm for examples 1 and 2")
+                    help="instead: the tube tolerances met in examples 1 and 2 (tube_sweep)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.tube:
         scen_dir = Path(args.scenarios) if args.scenarios else default_scenario_dir()
-        res = [smallest_tube(scen_dir / f"paper-example{k}.toml") for k in (1, 2)]
+        res = [tube_sweep(scen_dir / f"paper-example{k}.toml") for k in (1, 2)]
         (out / "tube.json").write_text(json.dumps(res, indent=1))
-        for r in res:
-            print(f"{r['scenario']}: smallest ee_path_tolerance_mm meeting both tasks "
-                  f"{r['smallest_mm']} (path within {r.get('deviation_mm', 0):.3f} mm; "
-                  f"{r.get('largest_failing_mm')} mm fails)")
+        md = format_tubes(res)
+        (out / "tube.md").write_text(md)
+        print(md)
         return 0
     rows = run_all(out, Path(args.scenarios) if args.scenarios else None)
     (out / "beyond.json").write_text(json.dumps(rows, indent=1))
