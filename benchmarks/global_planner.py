@@ -31,10 +31,10 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import comb
 
-from spacearm.attitude import attitude_error, quat_from_euler_zyx
+from spacearm.config.scenario import load_scenario
+from spacearm.maths.attitude import attitude_error, quat_from_euler_zyx
 from spacearm.planners.optimal import OptimalOptions, OptimalProblem, solve_optimal
-from spacearm.scenario import load_scenario
-from spacearm.sim.kinematic import rk4_zero_momentum
+from spacearm.runners.kinematic import rk4_zero_momentum
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...attitude import quat_from_euler_zyx
+from spacearm.maths.attitude import quat_from_euler_zyx
+
 from .planner import OptimalPlanner
 from .reference import OptimalTrajectory
 from .solve import OptimalOptions, OptimalProblem, OptimalSolution, solve_optimal

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..base import Planner, PlannerParams
+from spacearm.planners.base import Planner, PlannerParams
 
 __all__ = ["OptimalPlanner"]
 

@@ -31,8 +31,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from ...attitude import quat_to_matrix
-from ...model import SpaceRobot
+from spacearm.maths.attitude import quat_to_matrix
+from spacearm.model.robot import SpaceRobot
+
 from ._blas import single_thread_blas
 from .basis import PathBasis
 from .zero_momentum import (

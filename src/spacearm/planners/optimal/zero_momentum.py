@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ...model import SpaceRobot
+from spacearm.model.robot import SpaceRobot
 
 __all__ = ["ZeroMomentumPath", "PathEval", "so3_exp", "so3_log", "so3_left_jacobian_inv",
            "skew"]
