@@ -140,7 +140,7 @@ class PlannerSpec:
     attitude_tolerance_rad: float = math.radians(0.01)
     ee_tolerance_m: float = 1e-4
     ee_path_tolerance_m: float | None = None
-    drift_gain_1_s: float = 1.0
+    drift_gain_1_s: float = 3.0
     shape_terms: int | None = None  # None: 4, or 6 for reactionless tasks
 
     def params(self) -> PlannerParams:
@@ -452,7 +452,7 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     tube = None
     if t.get("ee_path_tolerance_mm") is not None:
         tube = t.number("ee_path_tolerance_mm", 0.0, "mm", minimum=0.0, strict=True) / 1000.0
-    drift = t.number("drift_gain_1_s", 1.0, "1/s", minimum=0.0)
+    drift = t.number("drift_gain_1_s", 3.0, "1/s", minimum=0.0)
     terms = None
     if t.get("shape_terms") is not None:
         terms = t.number("shape_terms", 4, minimum=0.0)

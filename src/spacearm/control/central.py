@@ -136,6 +136,8 @@ class CentralController:
         self.ee_err_m = 0.0
         self.result = None
         self.rate_limit_engaged_cycles = 0
+        #: the planner supplies the task references (the global planner; set by reset)
+        self.own_paths = False
 
     def reset(self, state: State) -> None:
         """Anchor the references at the initial state (end-effector point, base attitude)."""
@@ -152,6 +154,7 @@ class CentralController:
             target = quat_mul(quat_from_euler_zyx(*self.task.base_attitude_rad), q0)
             self.att_path = SlerpAttitudePath(q0, target, self.profile)
         paths = getattr(self.planner, "reference_paths", None)
+        self.own_paths = paths is not None
         if paths is not None:  # a planner with its own task trajectories (the global one)
             self.ee_path, self.att_path = paths()
 
@@ -182,7 +185,8 @@ class CentralController:
         self.cmd_w[:] = att.omega(t)
         if g.k_ee:
             self.cmd_v += g.k_ee * e_pos
-        if g.k_att and not self.task.reactionless:
+        if g.k_att and (not self.task.reactionless or self.own_paths):
+            # (a planner with its own attitude path, reactionless or not, is fed back on it)
             self.cmd_w += g.k_att * e_att
         elif g.k_att and self.task.reactionless:
             # reactionless: the base task is w_b = 0 by construction (eqs. 20, 30)
