@@ -50,7 +50,14 @@ _UNLIMITED = 1e9
 
 @dataclass(frozen=True)
 class OptimalOptions:
-    """Tolerances (SI) and resolution of the global planner."""
+    """Tolerances (SI) and resolution of the global planner.
+
+    ``path_tolerance_m``: the tube around the straight line (None: point to point);
+    ``shape_terms``: K of :mod:`.basis`; ``intervals``: Magnus intervals over T;
+    ``check_points``: the initial grid of the rate and joint limits (refined where violated);
+    ``rate_margin``: fraction of the rate limits the grid imposes; ``singularity_weight``:
+    weight of the mean ``-log det(G G^T)``; ``max_iterations``, ``time_budget_s``: per solve.
+    """
 
     attitude_tolerance_rad: float = math.radians(0.01)
     ee_tolerance_m: float = 1e-4
