@@ -143,6 +143,16 @@ class PlannerSpec:
     drift_gain_1_s: float = 3.0
     shape_terms: int | None = None  # None: 4, or 6 for reactionless tasks
 
+    @property
+    def attitude_tolerance_deg(self) -> float:
+        """``attitude_tolerance_rad`` in the file's unit (deg)."""
+        return math.degrees(self.attitude_tolerance_rad)
+
+    @property
+    def ee_tolerance_mm(self) -> float:
+        """``ee_tolerance_m`` in the file's unit (mm)."""
+        return self.ee_tolerance_m * 1000.0
+
     def params(self) -> PlannerParams:
         """The :class:`PlannerParams` for the planner."""
         return PlannerParams(**{name: getattr(self, name) for name in _PP})
