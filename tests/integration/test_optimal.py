@@ -361,3 +361,19 @@ def test_paper_example3_reactionless_holds_the_attitude_all_along(tmp_path):
     assert max(held) <= ATT_TOL_DEG
     att, ee = target_misses(scen, log, "tcp")
     assert att < ATT_TOL_DEG and ee < EE_TOL_MM, (att, ee)
+
+
+def test_beyond_the_paper_figures_come_from_the_log(plans):
+    from spacearm.experiments.beyond import format_markdown, log_metrics
+
+    scen, res, log = plans["paper-example1", 5.0]
+    m = log_metrics(res.csv_path, scen)
+    assert m["final_attitude_error_deg"] == pytest.approx(
+        res.summary["target_attitude_error_deg"], abs=1e-9)
+    assert m["final_ee_error_mm"] == pytest.approx(res.summary["target_ee_error_mm"], abs=1e-6)
+    assert m["max_line_distance_mm"] <= 5.0
+    assert m["peak_joint_rate_rad_s"] == pytest.approx(float(np.abs(log.dq).max()))
+    row = {"example": 1, "reading": "main", "algorithm": "optimal", "mode": "open loop",
+           "status": res.status, "reason": "", "solve_time_s": 0.5, **m}
+    md = format_markdown([row])
+    assert "#### Example 1 (`main`)" in md and "**optimal**" in md
