@@ -21,11 +21,15 @@ EX1 = ROOT / "scenarios" / "paper-example1.toml"
 SPACEARM = [sys.executable, "-m", "spacearm"]
 
 
-def shm_entries() -> set[str]:
-    """spacearm's shared-memory segments whose creating process is gone (left behind).
+def shm_entries(supervisor: int | None = None) -> set[str]:
+    """spacearm's shared-memory segments: of one supervisor's run (by the pid in their names),
+    else those whose creating process is gone (left behind).
 
     Names are ``spacearm-<pid>-<token>-<what>``; a segment of a live process (another run on
     a shared machine, say) is not a leak."""
+    if supervisor is not None:
+        tag = f"spacearm-{supervisor}-"
+        return {p.name for p in Path("/dev/shm").iterdir() if p.name.startswith(tag)}
     out = set()
     for p in Path("/dev/shm").iterdir():
         if "spacearm" not in p.name:
@@ -71,9 +75,11 @@ def test_lockstep_equals_offline_value_for_value(tmp_path, alg):
 def test_clocked_run_stats_schema_and_log(tmp_path):
     scen = short_scenario(tmp_path, 1.0)
     stats, out = tmp_path / "s.json", tmp_path / "rt.csv"
-    before = shm_entries()
+    pidfile = tmp_path / "pids.json"
     r = subprocess.run([*SPACEARM, "rt", str(scen), "--stats", str(stats), "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "SPACEARM_RT_PIDS": str(pidfile)})
+    pids = json.loads(pidfile.read_text())
     assert r.returncode == 0, r.stderr
     s = json.loads(stats.read_text())
     for key in ("rate_hz", "cycles", "misses", "policy", "tasks"):
@@ -109,7 +115,7 @@ def test_clocked_run_stats_schema_and_log(tmp_path):
     subprocess.run([*SPACEARM, "simulate", str(scen), "--dynamic", "--out", str(off)],
                    check=True, capture_output=True, timeout=300)
     assert np.array_equal(read_run_log(off).data, lg.data)
-    assert shm_entries() <= before
+    assert not shm_entries(pids["supervisor"])
 
 
 def _start_and_wait_for_pids(tmp_path: Path, extra=()):
@@ -133,7 +139,6 @@ def _start_and_wait_for_pids(tmp_path: Path, extra=()):
 
 @pytest.mark.parametrize("victim", ["central", "dynamics"])
 def test_killed_task_stops_the_run_and_keeps_the_log(tmp_path, victim):
-    before = shm_entries()
     proc, pids, out = _start_and_wait_for_pids(tmp_path)
     t_kill = time.time()
     os.kill(pids[victim], signal.SIGKILL)
@@ -146,7 +151,7 @@ def test_killed_task_stops_the_run_and_keeps_the_log(tmp_path, victim):
     lg = read_run_log(out)
     assert lg.meta["status"] == "failed" and victim in lg.meta["reason"]
     assert len(lg.t) > 10
-    assert shm_entries() <= before
+    assert not shm_entries(pids["supervisor"])
 
 
 def _zombie(pid: int) -> bool:
@@ -158,7 +163,6 @@ def _zombie(pid: int) -> bool:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_shuts_down_cleanly(tmp_path, sig):
-    before = shm_entries()
     proc, pids, out = _start_and_wait_for_pids(tmp_path)
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
@@ -166,7 +170,7 @@ def test_signal_shuts_down_cleanly(tmp_path, sig):
     lg = read_run_log(out)
     assert lg.meta["status"] == "interrupted"
     assert len(lg.t) > 10
-    assert shm_entries() <= before
+    assert not shm_entries(pids["supervisor"])
     for pid in pids.values():
         assert not Path(f"/proc/{pid}").exists() or _zombie(pid)
 

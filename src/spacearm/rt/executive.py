@@ -20,6 +20,7 @@ periods, keeps the log so far and unlinks the shared memory.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -28,7 +29,7 @@ import secrets
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import shared_memory
 from pathlib import Path
 from typing import Any
@@ -38,9 +39,20 @@ import numpy as np
 from spacearm.config.scenario import Scenario, load_scenario
 from spacearm.errors import InputError
 from spacearm.monitor.bus_source import start_monitor_process
-from spacearm.rt import sched
+from spacearm.rt import machine, sched
+from spacearm.rt.histogram import DurationHistogram
 from spacearm.runners.plan import open_run_log
-from spacearm.runners.tasks import FAULT_TEXT, TASK_NAMES, Timing, default_params
+from spacearm.runners.tasks import (
+    FAULT_DIED,
+    FAULT_STALL,
+    TASK_NAMES,
+    RowCompleter,
+    Timing,
+    default_params,
+    fault_reason,
+)
+from spacearm.telemetry import lifeline
+from spacearm.telemetry.budget import check_log_size, check_memory
 from spacearm.telemetry.bus import (
     FAULT,
     FAULT_TASK,
@@ -56,6 +68,7 @@ from spacearm.telemetry.bus import (
     BusLayout,
     detach,
 )
+from spacearm.telemetry.outputs import OutputError, check_output, write_text
 
 
 @dataclass
@@ -67,6 +80,13 @@ class RtConfig:
     warmup: int = 20
     spin_us: float = 400.0  # the clock spins up to this long before each deadline (FIFO only)
     realtime: bool = True  # request SCHED_FIFO / mlockall / affinity
+    #: the watchdog: this many deadlines missed in a row is a stall (None: the scenario's
+    #: simulation.stall_misses); on_stall "stop": the run fails, "continue": counted
+    stall_misses: int | None = None
+    on_stall: str | None = None
+    #: the joint task leaves the log-only columns (ee position, momentum) to the supervisor;
+    #: False puts that work back into the control chain (the benchmark's baseline)
+    defer_log: bool = True
     extra: dict = field(default_factory=dict)
 
 
@@ -134,6 +154,7 @@ def _quiet_gc() -> None:
 
 
 def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
+    lifeline.die_with_parent(cfg["parent_pid"])  # SIGKILL with the supervisor, whatever it does
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor coordinates shutdown
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     layout = BusLayout(**cfg["layout"])
@@ -146,18 +167,27 @@ def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
 
 
 def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
-    """Entry point of a task process: build the task, then run ticks as released."""
+    """Entry point of a task process: build the task, then run ticks as released.
+
+    Memory does not grow with the run's length: the timing goes into fixed-size histograms
+    and a 512-tick window (for the monitor's running percentiles), the log rows into the
+    bus's ring, which the supervisor drains."""
     index = PROC_NAMES.index(kind)
     bus, stats, bus_shm, stats_shm = _child_setup(cfg)
     policy = {"policy": "SCHED_OTHER", "warnings": []}
+    exec_h = DurationHistogram()
+    late_h = DurationHistogram()
+    ru0 = machine.rusage()
+    count = 0
     try:
         from spacearm.runners.tasks import CentralTask, DynamicsTask, JointTask
 
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
         robot = scen.build_robot()
-        task = {"dynamics": DynamicsTask, "central": CentralTask, "joint": JointTask}[kind](
-            robot, scen
-        )
+        if kind == "joint":  # ee position and momentum are the logger's work (RowCompleter)
+            task = JointTask(robot, scen, defer_log=cfg.get("defer_log", True))
+        else:
+            task = {"dynamics": DynamicsTask, "central": CentralTask}[kind](robot, scen)
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"][kind], cfg["cpu"], lock_memory=True)
         _quiet_gc()
@@ -167,15 +197,14 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         warm_ticks = cfg["warmup"] * per_period
         wait = sems[{"dynamics": "dyn", "central": "cen", "joint": "joint"}[kind]]
         post = {"dynamics": sems["cen"], "central": sems["joint"]}.get(kind)
-        exec_ns = np.zeros(max(n_ticks, 1), dtype=np.int64)
-        late_ns = np.zeros(max(cfg["periods"], 1), dtype=np.int64)
+        window = np.zeros(512, dtype=np.int64)  # the last ticks' execution times (ns)
         ctl = bus.control
         st = stats[index]
         sems["ready"].release()
         pace = bool(cfg.get("pace"))
         servo_dt_ns = cfg.get("servo_dt", 0.001) * 1e9
         pace_t0 = 0
-        count = 0
+        ru0 = machine.rusage()
         for k in range(n_ticks):
             while not wait.acquire(timeout=0.05):
                 if ctl[STOP]:
@@ -199,18 +228,21 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
                     task.start(bus)
                 fault = task.step(bus, k)
             t1 = time.monotonic_ns()
-            exec_ns[k] = t1 - t0
-            if not lockstep and k % per_period == 0:
-                # response to the period's release: start of work - the period's deadline
-                # (the clock publishes each period's deadline before releasing it)
-                late_ns[k // per_period] = t0 - int(ctl[READY])
+            ex = t1 - t0
+            window[k & 511] = ex
+            if k >= warm_ticks or k == n_ticks - 1 and exec_h.n == 0:
+                exec_h.add(ex, k)
+                if not lockstep and k % per_period == 0:
+                    # response to the period's release: start of work - the period's deadline
+                    # (the clock publishes each period's deadline before releasing it)
+                    late_h.add(t0 - int(ctl[READY]), k // per_period)
             st[0] = k + 1
-            st[1] = (t1 - t0) / 1e3
+            st[1] = ex / 1e3
             if k >= warm_ticks and st[1] > st[2]:
                 st[2] = st[1]
             if k % 500 == 499:  # running percentiles of the last 500 ticks, for the monitor
-                window = exec_ns[k - 499 : k + 1]
-                st[4], st[5] = np.percentile(window, (50, 99)) / 1e3
+                last = window[(np.arange(k - 499, k + 1)) & 511]
+                st[4], st[5] = np.percentile(last, (50, 99)) / 1e3
             count = k + 1
             if fault:
                 ctl[FAULT] = fault
@@ -223,8 +255,8 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
                         pace_t0 = time.monotonic_ns()
                     sched.sleep_until_ns(pace_t0 + int(round(k * servo_dt_ns)))
                 ctl[TICKS] = k + 1
-                last = k == n_ticks - 1
-                if last:
+                last_tick = k == n_ticks - 1
+                if last_tick:
                     ctl[FINISHED] = 1
                     sems["done"].release()
                 elif lockstep or (k + 1) % per_period:
@@ -236,20 +268,18 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         count = n_ticks
     finally:
         _drop_priority()
-        sl = slice(min(cfg["warmup"] * cfg["ticks_per_period"], max(count - 1, 0)), count)
-        pl = slice(min(cfg["warmup"], max(count // cfg["ticks_per_period"] - 1, 0)),
-                   max(count // cfg["ticks_per_period"], 1))
         try:
-            ex = exec_ns[sl] / 1e3
-            la = late_ns[pl] / 1e3 if not cfg["lockstep"] else np.zeros(0)
-            out = _percentiles(ex)
-            lat = _percentiles(la)
-            out.update({f"lateness_{k}": v for k, v in lat.items()})
+            out = exec_h.summary_us()
+            if not cfg["lockstep"]:
+                out.update(late_h.summary_us("lateness_"))
+            else:
+                out.update(DurationHistogram().summary_us("lateness_"))
             out["ticks"] = int(count)
-            if ex.size:
-                out["max_at_tick"] = int(sl.start + int(np.argmax(ex)))
+            if exec_h.n:
+                out["max_at_tick"] = int(exec_h.max_at)
             out["policy"] = policy["policy"]
             out["warnings"] = policy.get("warnings", [])
+            out["machine"] = machine.rusage_delta(ru0)
             results.put((kind, out))
         except Exception:
             pass
@@ -257,15 +287,38 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
         detach(bus_shm, stats_shm)
 
 
+def _stalled_task(stats: np.ndarray) -> int:
+    """Which task holds the period up: the chain runs dynamics -> central -> joint, each
+    counting its ticks when done, so it is the first whose count is behind the dynamics
+    task's (the dynamics task itself when all are level)."""
+    counts = [stats[PROC_NAMES.index(k)][0] for k in TASK_NAMES]
+    for i in (1, 2):
+        if counts[i] < counts[0]:
+            return PROC_NAMES.index(TASK_NAMES[i])
+    return PROC_NAMES.index("dynamics")
+
+
 def _clock_main(cfg: dict, sems: dict, results) -> None:
-    """The clock task: release one period of ticks at every absolute deadline."""
+    """The clock task: release one period of ticks at every absolute deadline; the watchdog.
+
+    A period not done by its deadline is a miss. While the clock waits for a late period it
+    counts the deadlines that pass; ``stall_misses`` of them in a row is a stall: with
+    ``on_stall = "stop"`` the run fails (fault ``FAULT_STALL`` naming the late task), with
+    ``"continue"`` it is counted and the clock resumes on the grid when the period ends. The
+    clock also stops the run within a period if the supervisor has gone."""
     index = PROC_NAMES.index("clock")
     bus, stats, bus_shm, stats_shm = _child_setup(cfg)
     policy = {"policy": "SCHED_OTHER", "warnings": []}
-    lateness = []
+    late_h = DurationHistogram()
     misses = 0
+    stalls = 0
+    stall_events: list[dict] = []
     periods = cfg["periods"]
     p = 0
+    parent = cfg["parent_pid"]
+    k_stall = int(cfg.get("stall_misses", 10))
+    stop_on_stall = cfg.get("on_stall", "stop") == "stop"
+    ru0 = machine.rusage()
     try:
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"]["clock"], cfg["cpu"], lock_memory=True)
@@ -276,16 +329,20 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
         warm = cfg["warmup"]
         # spin the last stretch only under SCHED_FIFO (elsewhere it would just burn a core)
         spin = cfg["spin_ns"] if policy["policy"] == "SCHED_FIFO" else 0
-        late = np.zeros(periods, dtype=np.int64)
+        wait_s = min(0.05, max(period / 1e9, 0.001))
         t0 = sched.now_ns() + 20_000_000  # first deadline 20 ms from now
         ctl[READY] = float(t0)
         deadline = t0
+        ru0 = machine.rusage()
         while p < periods:
             sched.wait_until_ns(deadline, spin)
             woke = sched.now_ns()
-            if ctl[STOP]:
+            if ctl[STOP] or not lifeline.parent_alive(parent):
+                ctl[STOP] = 1
                 break
-            late[p] = woke - deadline
+            lat = woke - deadline
+            if p >= warm or p == periods - 1 and late_h.n == 0:
+                late_h.add(lat, p)
             if p > 0:
                 # the previous period must be done by now, else it overran its deadline
                 if not sems["done"].acquire(block=False):
@@ -293,10 +350,26 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                         misses += 1
                         ctl[MISSES] = misses
                         st[3] = misses
-                    while not sems["done"].acquire(timeout=0.05):
-                        if ctl[STOP]:
+                    stalled = False
+                    while not sems["done"].acquire(timeout=wait_s):
+                        if ctl[STOP] or not lifeline.parent_alive(parent):
                             break
-                    if ctl[STOP]:
+                        missed = 1 + (sched.now_ns() - deadline) // period
+                        if missed >= k_stall and not stalled:
+                            stalled = True
+                            stalls += 1
+                            task = _stalled_task(stats)
+                            if len(stall_events) < 100:  # fixed memory: the first 100
+                                stall_events.append({"task": PROC_NAMES[task],
+                                                     "t_s": float(bus.dyn_t[0]),
+                                                     "period": p})
+                            if stop_on_stall:
+                                ctl[FAULT] = FAULT_STALL
+                                ctl[FAULT_TASK] = task
+                                ctl[STOP] = 1
+                                break
+                    if ctl[STOP] or not lifeline.parent_alive(parent):
+                        ctl[STOP] = 1
                         break
                     # resume on the grid: skip the deadlines that passed
                     now = sched.now_ns()
@@ -306,20 +379,22 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
             sems["dyn"].release()
             ctl[PERIODS] = p + 1
             st[0] = p + 1
-            st[1] = late[p] / 1e3
+            st[1] = lat / 1e3
             if p >= warm and st[1] > st[2]:
                 st[2] = st[1]
             p += 1
             deadline += period
-        lateness = late[min(warm, max(p - 1, 0)) : p] / 1e3
         # let the last period finish before this (highest-priority) process tears down
         while not ctl[STOP] and not sems["done"].acquire(timeout=0.05):
-            pass
+            if not lifeline.parent_alive(parent):
+                break
     finally:
         _drop_priority()
-        out = {f"lateness_{k}": v for k, v in _percentiles(np.asarray(lateness)).items()}
-        out.update({"periods": int(min(p, periods)), "misses": misses,
-                    "policy": policy["policy"], "warnings": policy.get("warnings", [])})
+        out = late_h.summary_us("lateness_")
+        out.update({"periods": int(min(p, periods)), "misses": misses, "stalls": stalls,
+                    "stall_events": stall_events,
+                    "policy": policy["policy"], "warnings": policy.get("warnings", []),
+                    "machine": machine.rusage_delta(ru0)})
         results.put(("clock", out))
         del bus, stats
         detach(bus_shm, stats_shm)
@@ -366,15 +441,61 @@ def _plan(cfg: RtConfig, out_csv: str | Path | None) -> _Plan:
     duration = scen.task.total_s if cfg.duration_s is None else cfg.duration_s
     if not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration: must be a positive number of seconds, got {duration}")
+    from spacearm.config.ranges import check_value
+
+    check_value("--duration", duration, "task.duration_s")
     n_ticks = int(round(duration / timing.servo_dt)) + 1
     robot = scen.build_robot()
     if out_csv is not None:
-        out_csv = Path(out_csv)
-        if out_csv.suffix != ".csv":
-            raise InputError(f"{out_csv}: --out must name a .csv file")
-        out_csv.parent.mkdir(parents=True, exist_ok=True)
+        out_csv = check_output(out_csv, "--out", suffix=".csv")
     return _Plan(scen, timing, robot, BusLayout.for_joints(robot.n, ring_rows=8192),
                  per_period, duration, n_ticks, -(-n_ticks // per_period), out_csv)
+
+
+def _check_watchdog(cfg: RtConfig, scen: Scenario) -> RtConfig:
+    """The watchdog's settings: the command line's, else the scenario's."""
+    from spacearm.config.ranges import check_value
+
+    if cfg.stall_misses is None:
+        cfg = replace(cfg, stall_misses=scen.simulation.stall_misses)
+    if cfg.on_stall is None:
+        cfg = replace(cfg, on_stall=scen.simulation.on_stall)
+    check_value("--stall-misses", cfg.stall_misses, "simulation.stall_misses")
+    if int(cfg.stall_misses) != cfg.stall_misses:
+        raise InputError(f"--stall-misses: expected a whole number, got {cfg.stall_misses}")
+    if cfg.on_stall not in ("stop", "continue"):
+        raise InputError(f"--on-stall: expected stop or continue, got {cfg.on_stall!r}")
+    return cfg
+
+
+def _check_outputs(plan: _Plan, stats_path, monitor: dict | None) -> Path | None:
+    """Every output, its size and the memory, and the monitor's port: before anything starts."""
+    stats_path = check_output(stats_path, "--stats")
+    record = monitor.get("record") if monitor else None
+    if record is not None:
+        check_output(record, "--record", suffix=".mcap")
+    check_log_size(plan.scen, plan.out_csv, "rt", duration_s=plan.duration, record=record)
+    check_memory(4 + (monitor is not None), plan.layout.nbytes)
+    if monitor is not None and monitor.get("serve"):
+        _check_port(int(monitor.get("port") or 0))
+    return stats_path
+
+
+def _check_port(port: int) -> None:
+    """A monitor port that is taken is bad input, found before anything starts."""
+    if not port:
+        return
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(("127.0.0.1", int(port)))
+    except OSError as exc:
+        raise InputError(f"--port {port}: cannot serve the monitor on 127.0.0.1:{port} "
+                         f"({exc.strerror or exc})") from None
+    finally:
+        sock.close()
 
 
 def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | None) -> dict:
@@ -391,6 +512,8 @@ def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | Non
         "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": plan.timing.servo_dt,
         "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70},
         "cpu": (ncpu - 1) if ncpu > 1 else None,
+        "parent_pid": os.getpid(), "stall_misses": int(cfg.stall_misses),
+        "on_stall": cfg.on_stall, "defer_log": bool(cfg.defer_log),
     }
 
 
@@ -421,15 +544,19 @@ def _start_tasks(ctx, child_cfg: dict, sems: dict, results, procs: dict,
 class _Drain:
     """The parent's reader of the bus's log rows: into the log writer (if any), counted."""
 
-    def __init__(self, bus: Bus, writer, progress) -> None:
+    def __init__(self, bus: Bus, writer, progress, completer=None) -> None:
         self.bus, self.writer, self.progress = bus, writer, progress
+        #: fills the log-only columns the joint task leaves to the logger (RowCompleter)
+        self.completer = completer
         self.head = 0
         self.rows = 0
 
     def __call__(self, report: bool = True) -> None:
         rows, self.head, _ = self.bus.rows_since(self.head)
         if len(rows):
-            if self.writer is not None:
+            if self.completer is not None:
+                self.completer.fill(rows)
+            if self.writer is not None and self.writer.error is None:
                 self.writer.write_rows(rows)
             self.rows += len(rows)
             if report and self.progress is not None:
@@ -437,28 +564,38 @@ class _Drain:
 
 
 def _supervise(bus: Bus, procs: dict, drain: _Drain, period_s: float,
-               stop_signal: list[int]) -> tuple[str, str]:
-    """Drain the rows until the run finishes, faults, is stopped or loses a process;
-    returns (status, reason)."""
+               stop_signal: list[int], mon, stall_misses: int, foreign: dict) -> tuple[str, str]:
+    """Drain the rows until the run finishes, faults, stalls, is stopped, loses a process or
+    its recording; returns (status, reason). Notes the other real-time processes seen."""
+    ours = {os.getpid(), *(p.pid for p in procs.values())}
+    if mon is not None:
+        ours.add(mon.proc.pid)
+    next_scan = 0.0
     while True:
         time.sleep(min(0.02, period_s))
+        if time.monotonic() >= next_scan:  # other real-time runs competing for the CPU
+            next_scan = time.monotonic() + 2.0
+            foreign.update(machine.foreign_rt_processes(ours))
         drain()
         if bus.control[FINISHED]:
             return "completed", ""
         if bus.control[STOP] and bus.control[FAULT]:
-            task = TASK_NAMES[int(bus.control[FAULT_TASK]) - 1]
-            return "failed", (f"t={bus.dyn_t[0]:.3f} s: {task} task: "
-                              f"{FAULT_TEXT.get(int(bus.control[FAULT]), 'fault')}")
+            return "failed", fault_reason(bus, stall_misses)
         if stop_signal:
             return "interrupted", f"stopped by {signal.Signals(stop_signal[0]).name}"
+        if mon is not None:
+            err = mon.poll_error()
+            if err is not None:
+                return "failed", err
         dead = [k for k, p in procs.items() if not p.is_alive() and p.exitcode != 0]
         dead += [k for k, p in procs.items()
                  if k != "clock" and not p.is_alive() and p.exitcode == 0
                  and not bus.control[FINISHED]]
         if dead:
             code = procs[dead[0]].exitcode
-            return "failed", (f"t={bus.dyn_t[0]:.3f} s: the {dead[0]} task process died "
-                              f"(exit code {code})")
+            bus.control[FAULT] = FAULT_DIED
+            bus.control[FAULT_TASK] = PROC_NAMES.index(dead[0])
+            return "failed", fault_reason(bus) + f" (exit code {code})"
 
 
 def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
@@ -474,6 +611,9 @@ def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
         if p.is_alive():
             p.terminate()
             p.join(1.0)
+        if p.is_alive():  # stopped (SIGSTOP) or stuck: SIGKILL works on those too
+            p.kill()
+            p.join(2.0)
 
 
 def _collect_stats(results) -> dict[str, Any]:
@@ -488,7 +628,7 @@ def _collect_stats(results) -> dict[str, Any]:
 
 
 def _result(cfg: RtConfig, plan: _Plan, bus: Bus, child_cfg: dict, stats: dict, rows: int,
-            status: str, reason: str, qos_held: bool) -> dict[str, Any]:
+            status: str, reason: str, qos_held: bool, machine_report: dict) -> dict[str, Any]:
     """The run's statistics (the ``--stats`` file; the sidecar's ``summary.rt`` less
     ``tasks``)."""
     misses = int(bus.control[MISSES])
@@ -498,14 +638,18 @@ def _result(cfg: RtConfig, plan: _Plan, bus: Bus, child_cfg: dict, stats: dict, 
     warnings = sorted({w for v in stats.values() for w in v.get("warnings", [])})
     policy = "SCHED_FIFO" if policies and all(v == "SCHED_FIFO" for v in policies.values()) \
         else ("mixed" if "SCHED_FIFO" in policies.values() else "SCHED_OTHER")
+    clock = stats.get("clock", {})
     return {
         "rate_hz": cfg.rate_hz, "cycles": cycles, "misses": misses, "policy": policy,
         "lockstep": cfg.lockstep, "servo_rate_hz": plan.servo_hz,
         "ticks_per_period": plan.per_period,
         "ticks": int(bus.control[TICKS]), "warmup_cycles": child_cfg["warmup"],
         "duration_s": plan.duration, "rows": rows, "status": status, "reason": reason,
+        "stall_misses": int(cfg.stall_misses), "on_stall": cfg.on_stall,
+        "stalls": int(clock.get("stalls", 0)), "stall_events": clock.get("stall_events", []),
         "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
             0 if qos_held else None),
+        "machine": machine_report,
         "tasks": {k: stats.get(k, {}) for k in PROC_NAMES if k in stats},
     }
 
@@ -520,10 +664,16 @@ def run_rt(
 ) -> dict[str, Any]:
     """Run the real-time simulation; returns the statistics (also written to ``stats_path``).
 
-    Raises :class:`spacearm.errors.InputError` for bad settings. The returned dict has
-    ``status`` ("completed", "failed", "interrupted") and ``reason``.
+    Raises :class:`spacearm.errors.InputError` for bad settings, found before anything
+    starts: the rates, the duration, the watchdog, the output paths, the size of the log
+    against the free disk, the memory, the monitor's port (and a monitor that cannot start).
+    The returned dict has ``status`` ("completed", "failed", "interrupted") and ``reason``; an
+    output that could not be written completely (the log, the statistics, the recording)
+    makes the run ``failed`` with the file and why.
     """
     plan = _plan(cfg, out_csv)
+    cfg = _check_watchdog(cfg, plan.scen)
+    stats_path = _check_outputs(plan, stats_path, monitor)
     scen, timing, robot = plan.scen, plan.timing, plan.robot
     seg = Segments(plan.layout)
     ctx = mp.get_context("spawn")
@@ -536,6 +686,7 @@ def run_rt(
     status, reason = "completed", ""
     procs: dict[str, Any] = {}
     stop_signal: list[int] = []
+    input_error: InputError | None = None
 
     def on_signal(signum, frame):  # noqa: ARG001
         stop_signal.append(signum)
@@ -543,28 +694,33 @@ def run_rt(
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     # no deep idle states while the run lasts (waking from them costs hundreds of us here)
     qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
-    drain = _Drain(bus, None, progress)
+    drain = _Drain(bus, None, progress, RowCompleter(robot, scen) if cfg.defer_log else None)
     mon = None
-    record = None
+    opt_record = None
     if scen.planner.algorithm == "optimal":  # solved here for the record (and in the central
         from spacearm.runners.plan import (  # task, deterministically, again)
             build_controller,
             optimal_record,
         )
 
-        record = optimal_record(build_controller(scen, robot))
+        opt_record = optimal_record(build_controller(scen, robot))
+    machine0 = machine.snapshot()
+    foreign: dict[int, dict] = {}
     try:
+        if monitor is not None:  # first: a port or a recording it cannot open stops us here
+            mon = start_monitor_process(ctx, child_cfg, scen, monitor)
+            msg = mon.wait_ready(60.0, lambda: bool(stop_signal))
+            if msg is not None:
+                raise InputError(msg)
         if plan.out_csv is not None:
             meta = {"simulation": "rt-lockstep" if cfg.lockstep else "rt",
                     "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
                     "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
-            if record is not None:
-                meta["optimal"] = record
+            if opt_record is not None:
+                meta["optimal"] = opt_record
             writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
                                                  meta=meta)
         _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
-        if monitor is not None:
-            mon = start_monitor_process(ctx, child_cfg, scen, monitor)
         if cfg.lockstep:
             sems["dyn"].release()
         else:
@@ -574,35 +730,70 @@ def run_rt(
             procs["clock"] = p
         pidfile = os.environ.get("SPACEARM_RT_PIDS")
         if pidfile:  # an operations/testing hook: where the processes are, once running
-            Path(pidfile).write_text(json.dumps({k: p.pid for k, p in procs.items()}))
-        status, reason = _supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal)
+            pids = {k: p.pid for k, p in procs.items()}
+            if mon is not None:
+                pids["monitor"] = mon.proc.pid
+            Path(pidfile).write_text(json.dumps({
+                **pids, "supervisor": os.getpid(),
+                "segments": [seg.bus_name, seg.stats_name],
+                "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
+        status, reason = _supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal, mon,
+                                    int(cfg.stall_misses), foreign)
     except Interrupted as exc:
         status, reason = "interrupted", str(exc)
     except RuntimeError as exc:
         status, reason = "failed", str(exc)
+    except InputError as exc:
+        status, reason = "failed", str(exc)
+        input_error = exc
+    except OutputError as exc:  # the run log could not be written: stop now
+        status, reason = "failed", str(exc)
     finally:
         _stop_all(bus, sems, procs, cfg.rate_hz)
-        drain(report=False)
+        with contextlib.suppress(OutputError):
+            drain(report=False)
         stats = _collect_stats(results)
         targets = {}
-        if record is not None:
+        if opt_record is not None:
             from spacearm.model.robot import State
             from spacearm.runners.plan import target_errors
 
             targets = target_errors(robot, scen, State(robot.n, bus.x.copy()),
                                     robot.workspace())
-            targets["solve_time_s"] = record["solve_time_s"]
-            if status == "completed" and not record["success"]:
-                status, reason = "failed", f"optimal planner: {record['reason']}"
+            targets["solve_time_s"] = opt_record["solve_time_s"]
+            if status == "completed" and not opt_record["success"]:
+                status, reason = "failed", f"optimal planner: {opt_record['reason']}"
+        mreport = {**machine.report(machine0, machine.snapshot(), child_cfg["cpu"]),
+                   "foreign_rt_processes": len(foreign),
+                   "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]}
         result = _result(cfg, plan, bus, child_cfg, stats, drain.rows, status, reason,
-                         qos_fd is not None)
+                         qos_fd is not None, mreport)
+        out_errors: list[str] = []
         if writer is not None:
-            writer.close(status=status, reason=reason, summary={"rt": {
-                k: v for k, v in result.items() if k != "tasks"}, **targets})
-        if stats_path is not None:
-            Path(stats_path).write_text(json.dumps(result, indent=1))
+            if input_error is not None:  # nothing ran: no rows, so nothing is published
+                with contextlib.suppress(OutputError):
+                    writer.close(status="failed", reason=reason)
+            else:
+                try:
+                    writer.close(status=status, reason=reason, summary={"rt": {
+                        k: v for k, v in result.items() if k != "tasks"}, **targets})
+                except OutputError as exc:
+                    out_errors.append(str(exc))
         if mon is not None:
             _finish_monitor(mon, monitor, result, stop_signal)
+            err = mon.poll_error()
+            if err is not None and err not in (reason, *out_errors):
+                out_errors.append(err)
+        if out_errors and input_error is None:
+            result["status"] = status = "failed"
+            result["reason"] = reason = "; ".join(
+                ([reason] if reason and reason not in out_errors else []) + out_errors)
+        if stats_path is not None and input_error is None:
+            try:
+                write_text(stats_path, json.dumps(result, indent=1), "the statistics")
+            except OutputError as exc:
+                result["status"] = "failed"
+                result["reason"] = (f"{result['reason']}; " if result["reason"] else "") + str(exc)
         del bus
         drain.bus = None  # type: ignore[assignment]
         seg.bus = None  # type: ignore[assignment]
@@ -612,6 +803,8 @@ def run_rt(
             signal.signal(s, h)
         if qos_fd is not None:
             os.close(qos_fd)
+    if input_error is not None:
+        raise input_error
     return result
 
 
@@ -636,23 +829,46 @@ def format_stats(r: dict[str, Any]) -> str:
              + f", misses {r['misses']}, policy {r['policy']}, rows {r['rows']}"]
     for w in r.get("warnings", []):
         lines.append(f"rt: warning: {w}")
+    if r.get("stalls"):
+        ev = ", ".join(f"{e['task']} at t={e['t_s']:.3f} s" for e in r["stall_events"][:5])
+        lines.append(f"rt: {r['stalls']} stall(s) of {r['stall_misses']} consecutive missed "
+                     f"deadlines ({r['on_stall']}): {ev}")
     for k, v in r["tasks"].items():
         if not v:
             continue
+        m = v.get("machine", {})
+        ivcsw = f"   preempted {m.get('involuntary_switches', 0)}x" if m else ""
         if k == "clock":
             lines.append(f"  {k:<9} lateness p50 {v.get('lateness_p50_us', 0):8.1f} us  "
                          f"p99 {v.get('lateness_p99_us', 0):8.1f}  max "
-                         f"{v.get('lateness_max_us', 0):8.1f}")
+                         f"{v.get('lateness_max_us', 0):8.1f}{ivcsw}")
         else:
             lines.append(f"  {k:<9} exec p50 {v.get('p50_us', 0):8.1f} us  p99 "
                          f"{v.get('p99_us', 0):8.1f}  max {v.get('max_us', 0):8.1f}   "
-                         f"lateness p99 {v.get('lateness_p99_us', 0):8.1f}")
+                         f"lateness p99 {v.get('lateness_p99_us', 0):8.1f}{ivcsw}")
+    mc = r.get("machine")
+    if mc:
+        thr = mc.get("cgroup_throttled_periods")
+        rt_b = (f"{mc['rt_runtime_us']}/{mc['rt_period_us']} us"
+                if mc.get("rt_runtime_us") is not None else "?")
+        lines.append(
+            f"  machine   steal {mc.get('steal_s', 0):.3f} s"
+            + (f" (rt cpu {mc['steal_rt_cpu_s']:.3f} s)" if "steal_rt_cpu_s" in mc else "")
+            + (f", cgroup throttled {thr} periods ({mc['cgroup_throttled_s']:.3f} s)"
+               if thr is not None else ", cgroup throttling n/a")
+            + f", rt budget {rt_b}"
+            + (f", other real-time processes {mc['foreign_rt_processes']} ("
+               + ", ".join(f"{e['comm']} {e['policy']} {e['priority']} cpu{e['cpu']}"
+                           for e in mc.get("foreign_rt", [])[:3]) + ")"
+               if mc.get("foreign_rt_processes") else ""))
     return "\n".join(lines)
 
 
 def main_entry(args) -> int:  # used by the CLI
     cfg = RtConfig(scenario_path=args.scenario, rate_hz=args.rate, duration_s=args.duration,
-                   lockstep=args.lockstep)
+                   lockstep=args.lockstep,
+                   stall_misses=getattr(args, "stall_misses", None),
+                   on_stall=getattr(args, "on_stall", None))
     if getattr(args, "algorithm", None):
         cfg.extra["overrides"] = {"planner.algorithm": args.algorithm}
     monitor = None
@@ -665,4 +881,6 @@ def main_entry(args) -> int:  # used by the CLI
     if r["status"] == "completed":
         return 0
     print(f"spacearm: rt {r['status']}: {r['reason']}", file=sys.stderr)
-    return 1 if r["status"] == "failed" else 130
+    if r["status"] == "failed":
+        return 1
+    return 143 if "SIGTERM" in r["reason"] else 130

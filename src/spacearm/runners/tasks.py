@@ -42,12 +42,33 @@ _CR = {f.name: slice(_ROW1[f.name].start - _C.start, _ROW1[f.name].stop - _C.sta
        for f in schema.FIELDS if f.group == "central"}
 
 FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
+#: set by the real-time clock's watchdog and by the supervisor (``rt`` only)
+FAULT_STALL, FAULT_DIED = 4, 5
 FAULT_TEXT = {
     FAULT_NONFINITE: "non-finite state (NaN or inf)",
     FAULT_RATE: "joint rate beyond the bound simulation.max_joint_rate_rad_s",
     FAULT_PLANNER: "the planner failed",
+    FAULT_STALL: "stalled",
+    FAULT_DIED: "the task process died",
 }
 TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
+
+
+def fault_reason(bus: Bus, stall_misses: int | None = None) -> str:
+    """The one-line reason of the fault recorded in the bus's control block ("" if none):
+    the simulated time, the task and what happened (the same text everywhere: the run log's
+    sidecar, the statistics, the monitor's status and its recording)."""
+    from spacearm.telemetry.bus import FAULT, FAULT_TASK
+
+    code = int(bus.control[FAULT])
+    if not code:
+        return ""
+    idx = int(bus.control[FAULT_TASK])
+    task = PROC_NAMES[idx] if 0 <= idx < len(PROC_NAMES) else "?"
+    what = FAULT_TEXT.get(code, f"fault {code}")
+    if code == FAULT_STALL and stall_misses:
+        what += f" ({stall_misses} consecutive deadlines missed)"
+    return f"t={bus.dyn_t[0]:.3f} s: {task} task: {what}"
 
 
 class Timing:
@@ -236,9 +257,11 @@ class JointTask:
 
     name = "joint"
 
-    def __init__(self, robot: SpaceRobot, scenario: Scenario, log_every_step: bool = False
-                 ) -> None:
+    def __init__(self, robot: SpaceRobot, scenario: Scenario, log_every_step: bool = False,
+                 defer_log: bool = False) -> None:
         self.timing = Timing(scenario)
+        #: leave the log-only columns (ee position, momentum) to the logger (:class:`RowCompleter`)
+        self.defer_log = defer_log
         sv = scenario.servo
         self.kp0 = np.array(sv.kp, dtype=float)
         self.kd0 = np.array(sv.kd, dtype=float)
@@ -299,19 +322,31 @@ class JointTask:
 
     def assemble_row(self, t: float, s: State, bus: Bus, tick: int | None = None
                      ) -> np.ndarray:
-        """One log row (``schema.columns(n)``) for the state at ``t`` (of ``tick``)."""
+        """One log row (``schema.columns(n)``) for the state at ``t`` (of ``tick``); with
+        ``defer_log`` without its log-only columns (:meth:`_log_only`, :class:`RowCompleter`)."""
         r = self.row
-        sh = self.shared
-        if sh is not None and tick is not None and sh.ws_tick == tick:
-            ws = sh.ctrl.ws  # computed at this very state by this tick's plan
-        else:
-            ws = self.ws
-            ws.compute(s)
         L = self.layout
         r[L["t"]] = t
         s.x.take(self._row_take, out=r[1 : L["dq"].stop])  # base pose, twist, q, dq
-        r[L["ee"]] = ws.p_ee_world
         r[L.central] = bus.central_row  # what the central task computed on the cycle
+        if not self.defer_log:
+            sh = self.shared
+            if sh is not None and tick is not None and sh.ws_tick == tick:
+                ws = sh.ctrl.ws  # computed at this very state by this tick's plan
+            else:
+                ws = self.ws
+                ws.compute(s)
+            self._log_only(ws)
+        r[L["q_ref"]] = self.q_cmd  # the planned joint path at t (what the servo tracks)
+        r[L["dq_ref"]] = bus.dq_ref
+        r[L["tau"]] = bus.tau
+        return r
+
+    def _log_only(self, ws) -> None:
+        """The columns nothing in the control chain reads: the end-effector position and the
+        total momentum, from ``ws`` computed at the row's state."""
+        r, L = self.row, self.layout
+        r[L["ee"]] = ws.p_ee_world
         P, Lm = r[L["mom_P"]], r[L["mom_L"]]
         if _sa_momentum_PL is not None:  # in one kernel call, arguments bound once per workspace
             args = self._mom_args.get(id(ws))
@@ -320,10 +355,6 @@ class JointTask:
             _sa_momentum_PL(*args[1])
         else:
             ws.momentum_into(self._v_b, self._w_b, self._dq, P, Lm, self._m3)
-        r[L["q_ref"]] = self.q_cmd  # the planned joint path at t (what the servo tracks)
-        r[L["dq_ref"]] = bus.dq_ref
-        r[L["tau"]] = bus.tau
-        return r
 
     def _bind_momentum(self, ws, out: np.ndarray) -> tuple:
         """The ``sa_momentum_PL`` arguments for ``ws`` (its arrays, the measured state's
@@ -339,5 +370,31 @@ class JointTask:
         return entry
 
 
+class RowCompleter:
+    """Fills the log-only columns of rows a :class:`JointTask` pushed with ``defer_log``, in
+    the logger's process (the rt supervisor, the monitor): the same code on the same state as
+    the joint task would run, so the rows are bit for bit those of an offline run."""
+
+    def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
+        self._jt = JointTask(robot, scenario)
+        L = self._jt.layout
+        self._state = slice(1, L["dq"].stop)  # base pose, twist, q, dq: the State vector
+        self._cols = (L["ee"], L["mom_P"], L["mom_L"])
+        self._take = self._jt._row_take
+
+    def fill(self, rows: np.ndarray) -> np.ndarray:
+        """Complete ``rows`` (k x log width) in place; returns them."""
+        jt = self._jt
+        x, row = jt.state.x, jt.row
+        for r in rows:
+            x[self._take] = r[self._state]
+            jt.ws.compute(jt.state)
+            row[:] = r
+            jt._log_only(jt.ws)
+            for c in self._cols:
+                r[c] = row[c]
+        return rows
+
+
 __all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "Timing", "TASK_NAMES",
-           "FAULT_TEXT"]
+           "FAULT_TEXT", "RowCompleter", "fault_reason"]
