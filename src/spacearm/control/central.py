@@ -148,6 +148,8 @@ class CentralController:
         self.ee_err_m = 0.0
         self.result = None
         self.rate_limit_engaged_cycles = 0
+        #: the planner supplies the task references (the global planner; set by reset)
+        self.own_paths = False
 
     def reset(self, state: State) -> None:
         """Anchor the references at the initial state (end-effector point, base attitude)."""
@@ -163,12 +165,19 @@ class CentralController:
 
             target = quat_mul(quat_from_euler_zyx(*self.task.base_attitude_rad), q0)
             self.att_path = SlerpAttitudePath(q0, target, self.profile)
+        paths = getattr(self.planner, "reference_paths", None)
+        self.own_paths = paths is not None
+        if paths is not None:  # a planner with its own task trajectories (the global one)
+            self.ee_path, self.att_path = paths()
 
     def set_params(self, params: PlannerParams, gains: ControlGains | None = None) -> None:
         """Change the planner parameters (and gains) at a cycle boundary."""
         self.params = params
-        self.planner = make_planner(self.algorithm, self.robot.n, params,
-                                    reactionless=self.task.reactionless)
+        if getattr(self.planner, "keeps_on_params", False):
+            self.planner.params = params
+        else:
+            self.planner = make_planner(self.algorithm, self.robot.n, params,
+                                        reactionless=self.task.reactionless)
         if gains is not None:
             self.gains = gains
 
@@ -188,7 +197,9 @@ class CentralController:
         self.cmd_w[:] = att.omega(t)
         if g.k_ee:
             self.cmd_v += g.k_ee * e_pos
-        if g.k_att and not self.task.reactionless:  # reactionless: w_b = 0 (eqs. 20, 30)
+        # reactionless: w_b = 0 (eqs. 20, 30), unless the planner has its own attitude path
+        # (the global planner's, reactionless or not, is fed back on)
+        if g.k_att and (not self.task.reactionless or self.own_paths):
             self.cmd_w += g.k_att * e_att
 
     def _references_f(self, t: float, state: State) -> None:
@@ -256,6 +267,9 @@ class CentralController:
         ws = self.ws
         ws.compute(state)
         impl = self.impl
+        set_time = getattr(self.planner, "set_time", None)
+        if set_time is not None:
+            set_time(t)
         if impl == "c" and self._bind_c():
             # steps 1-2 (as _references_f), the planner, steps 3-4 (as below) in two calls
             g, par = self.gains, self._c_par

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from spacearm.planners.base import Planner, PlannerParams
 from spacearm.planners.ctp import CTP
 from spacearm.planners.ej import EJ
+from spacearm.planners.optimal import OptimalPlanner
 from spacearm.planners.rns import RNS
 from spacearm.planners.tprns import TPRNS
 from spacearm.planners.tprns_swapped import TPRNSSwapped
@@ -45,6 +46,11 @@ REGISTRY: tuple[PlannerEntry, ...] = (
     PlannerEntry("ctp", CTP,
                  "TP-RNS + damped correction in the exact null space (notes E12, E17)",
                  "CTP (ours)", "tab:purple", ":", compared=True, paper=False),
+    # the global planner: a path over the whole task (docs/optimal.md); compared beside the
+    # others in REPRODUCTION.md's "Beyond the paper" (spacearm.experiments.beyond)
+    PlannerEntry("optimal", OptimalPlanner,
+                 "whole-horizon trajectory optimisation, followed with a drift feedback",
+                 "optimal (global)", "tab:brown", "-", compared=False, paper=False),
 )
 
 ENTRIES: dict[str, PlannerEntry] = {e.name: e for e in REGISTRY}

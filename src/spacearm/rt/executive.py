@@ -704,6 +704,14 @@ def run_rt(
     qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
     drain = _Drain(bus, None, progress, RowCompleter(robot, scen) if cfg.defer_log else None)
     mon = None
+    opt_record = None
+    if scen.planner.algorithm == "optimal":  # solved here for the record (and in the central
+        from spacearm.runners.plan import (  # task, deterministically, again)
+            build_controller,
+            optimal_record,
+        )
+
+        opt_record = optimal_record(build_controller(scen, robot))
     machine0 = machine.snapshot()
     foreign: dict[int, dict] = {}
     try:
@@ -713,12 +721,13 @@ def run_rt(
             if msg is not None:
                 raise InputError(msg)
         if plan.out_csv is not None:
-            writer = drain.writer = open_run_log(
-                plan.out_csv, robot, scen, dynamic=True,
-                meta={"simulation": "rt-lockstep" if cfg.lockstep else "rt",
-                      "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
-                      "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt},
-            )
+            meta = {"simulation": "rt-lockstep" if cfg.lockstep else "rt",
+                    "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
+                    "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
+            if opt_record is not None:
+                meta["optimal"] = opt_record
+            writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
+                                                 meta=meta)
         _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
         if cfg.lockstep:
             sems["dyn"].release()
@@ -752,6 +761,16 @@ def run_rt(
         with contextlib.suppress(OutputError):
             drain(report=False)
         stats = _collect_stats(results, procs)
+        targets = {}
+        if opt_record is not None:
+            from spacearm.model.robot import State
+            from spacearm.runners.plan import target_errors
+
+            targets = target_errors(robot, scen, State(robot.n, bus.x.copy()),
+                                    robot.workspace())
+            targets["solve_time_s"] = opt_record["solve_time_s"]
+            if status == "completed" and not opt_record["success"]:
+                status, reason = "failed", f"optimal planner: {opt_record['reason']}"
         mreport = {**machine.report(machine0, machine.snapshot(), child_cfg["cpu"]),
                    "foreign_rt_processes": len(foreign),
                    "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]}
@@ -765,7 +784,7 @@ def run_rt(
             else:
                 try:
                     writer.close(status=status, reason=reason, summary={"rt": {
-                        k: v for k, v in result.items() if k != "tasks"}})
+                        k: v for k, v in result.items() if k != "tasks"}, **targets})
                 except OutputError as exc:
                     out_errors.append(str(exc))
         if mon is not None:
@@ -858,6 +877,8 @@ def main_entry(args) -> int:  # used by the CLI
                    lockstep=args.lockstep,
                    stall_misses=getattr(args, "stall_misses", None),
                    on_stall=getattr(args, "on_stall", None))
+    if getattr(args, "algorithm", None):
+        cfg.extra["overrides"] = {"planner.algorithm": args.algorithm}
     monitor = None
     if getattr(args, "monitor", False) or getattr(args, "record", None):
         monitor = {"port": getattr(args, "port", 0) or 0, "record": getattr(args, "record", None),
