@@ -30,11 +30,13 @@ def _load_robot(args: argparse.Namespace):
 
 def robot_info(robot) -> dict:
     """The description printed by ``spacearm robot info`` (SI except the *_mm, *_deg keys)."""
+    from spacearm.planners.base import exact_projector
+
     ws = robot.workspace()
     s = robot.state()
     ws.compute(s)
     I_M, J_M = ws.I_M.copy(), ws.J_M.copy()
-    P = np.eye(robot.n) - np.linalg.pinv(I_M) @ I_M
+    _, P = exact_projector(I_M, np.eye(robot.n))  # the planners' exact projector
     sv = lambda A: [float(v) for v in np.linalg.svd(A, compute_uv=False)]  # noqa: E731
     return {
         "name": robot.name,
@@ -127,6 +129,9 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
         if s["rate_limit_engaged_cycles"]:
             tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_cycles']} cycles "
                      f"(min scale {s['min_rate_scale']:.3f})")
+    if "target_attitude_error_deg" in s:  # the global planner: its references are its path
+        tail += (f"; from the targets: attitude {s['target_attitude_error_deg']:.5f} deg, ee "
+                 f"{s['target_ee_error_mm']:.4f} mm; solved in {s['solve_time_s']:.2f} s")
     print(
         f"{scen.name}: {'dynamic ' if dynamic else ''}{s['algorithm']} {res.status}"
         + (f" ({res.reason})" if res.reason else "")
@@ -254,6 +259,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .experiments.sweep.commands import sweep_command
+
+    return sweep_command(args)
+
+
+def _cmd_sweep_report(args: argparse.Namespace) -> int:
+    from .experiments.sweep.commands import sweep_report_command
+
+    return sweep_report_command(args)
+
+
 def _scenario_run_parser(sub, name: str, help_text: str) -> argparse.ArgumentParser:
     """The arguments plan and simulate share: SCENARIO --out [--algorithm] [--parquet]."""
     p = sub.add_parser(name, help=help_text)
@@ -294,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--rate", type=float, default=100.0,
                     help="clock rate in Hz (default 100; servo.rate_hz must be a multiple)")
     rt.add_argument("--duration", type=float, help="simulated seconds (default: the task's)")
+    rt.add_argument("--algorithm", help="override planner.algorithm")
     rt.add_argument("--stats", help="write the timing statistics as JSON")
     rt.add_argument("--out", help="run log CSV to write (+ .json, .urdf)")
     rt.add_argument("--lockstep", action="store_true",
@@ -328,6 +346,23 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.set_defaults(func=_cmd_reproduce)
+
+    swp = sub.add_parser("sweep", help="run a sweep file on Dask: Parquet results and maps")
+    swp.add_argument("sweep", help="sweep TOML file (docs/sweep.md)")
+    swp.add_argument("--out", required=True, help="output directory (results/, maps/, ...)")
+    swp.add_argument("--scheduler", help="an existing Dask scheduler, e.g. tcp://HOST:8786 "
+                                         "(default: a LocalCluster on this machine)")
+    swp.add_argument("--workers", type=int,
+                     help="LocalCluster worker processes (default: one per core)")
+    swp.add_argument("--limit", type=int, help="run only the first N runs of the set")
+    swp.add_argument("--resume", action="store_true",
+                     help="continue into a DIR with results (runs already there are skipped)")
+    swp.add_argument("--no-report", action="store_true", help="skip the maps and summary")
+    swp.set_defaults(func=_cmd_sweep)
+
+    srep = sub.add_parser("sweep-report", help="(re)write a sweep directory's maps and summary")
+    srep.add_argument("dir", help="directory written by spacearm sweep")
+    srep.set_defaults(func=_cmd_sweep_report)
 
     return p
 

@@ -5,7 +5,9 @@ This module runs the public commands below into a scratch directory and hashes w
 write, after removing only what legitimately differs between two runs or two machines:
 
 * run-log sidecars (``*.json`` beside a ``*.csv``): the keys ``started_at`` and
-  ``finished_at`` (wall clock) are dropped; in the real-time runs' ``summary.rt`` also
+  ``finished_at`` (wall clock) are dropped, and so are the global planner's solve times
+  (``optimal.solve_time_s``, ``summary.solve_time_s``; its path is compared through the log
+  and the rest of its record); in the real-time runs' ``summary.rt`` also
   ``policy``, ``policies``, ``warnings``, ``cpu_dma_latency_us`` (what the machine granted
   the processes) and ``machine`` (what it took from them: steal time, throttling). Absolute
   paths are written relative: the repository root becomes ``<repo>`` and the output
@@ -91,6 +93,9 @@ def _normalised_sidecar(path: Path, out: Path) -> bytes:
     meta = json.loads(path.read_text(encoding="utf-8"))
     meta.pop("started_at", None)
     meta.pop("finished_at", None)
+    for block in (meta.get("optimal"), meta.get("summary")):
+        if isinstance(block, dict):
+            block.pop("solve_time_s", None)
     rt = meta.get("summary", {}).get("rt") if isinstance(meta.get("summary"), dict) else None
     if isinstance(rt, dict):
         for k in _RT_MACHINE_KEYS:

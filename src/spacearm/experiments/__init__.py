@@ -1,2 +1,2 @@
 """The paper's experiments: ``spacearm reproduce`` (:mod:`.reproduce`), the parameter study
-(:mod:`.study`) and the figures (:mod:`.figures`)."""
+(:mod:`.study`), the figures (:mod:`.figures`) and sweeps on Dask (:mod:`.sweep`)."""

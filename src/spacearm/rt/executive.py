@@ -605,7 +605,9 @@ def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
     for s in sems.values():  # wake everybody so they see the stop flag
         for _ in range(4):
             s.release()
-    t_end = time.monotonic() + max(2.0 / rate_hz, 0.2)
+    # a cooperative stop: each process finishes its period and hands in its statistics; give a
+    # loaded machine time for that before terminating (a terminated task reports nothing)
+    t_end = time.monotonic() + max(2.0 / rate_hz, 2.0)
     for p in procs.values():
         p.join(max(0.0, t_end - time.monotonic()))
     for p in procs.values():
@@ -617,11 +619,17 @@ def _stop_all(bus: Bus, sems: dict, procs: dict, rate_hz: float) -> None:
             p.join(2.0)
 
 
-def _collect_stats(results) -> dict[str, Any]:
+def _collect_stats(results, procs: dict) -> dict[str, Any]:
+    """Each process's statistics: wait for every process that ended normally (it put its
+    result before exiting), then take whatever else is there."""
     stats: dict[str, Any] = {}
+    expected = {k for k, p in procs.items() if p.exitcode == 0}
+    t_end = time.monotonic() + 5.0
     while True:
+        waiting = expected - stats.keys()
+        timeout = max(0.0, t_end - time.monotonic()) if waiting else 0.05
         try:
-            kind, out = results.get(timeout=0.2)
+            kind, out = results.get(timeout=timeout)
         except Exception:
             break
         stats[kind] = out
@@ -697,6 +705,14 @@ def run_rt(
     qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
     drain = _Drain(bus, None, progress, RowCompleter(robot, scen) if cfg.defer_log else None)
     mon = None
+    opt_record = None
+    if scen.planner.algorithm == "optimal":  # solved here for the record (and in the central
+        from spacearm.runners.plan import (  # task, deterministically, again)
+            build_controller,
+            optimal_record,
+        )
+
+        opt_record = optimal_record(build_controller(scen, robot))
     machine0 = machine.snapshot()
     foreign: dict[int, dict] = {}
     try:
@@ -706,12 +722,13 @@ def run_rt(
             if msg is not None:
                 raise InputError(msg)
         if plan.out_csv is not None:
-            writer = drain.writer = open_run_log(
-                plan.out_csv, robot, scen, dynamic=True,
-                meta={"simulation": "rt-lockstep" if cfg.lockstep else "rt",
-                      "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
-                      "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt},
-            )
+            meta = {"simulation": "rt-lockstep" if cfg.lockstep else "rt",
+                    "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
+                    "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
+            if opt_record is not None:
+                meta["optimal"] = opt_record
+            writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
+                                                 meta=meta)
         _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
         if cfg.lockstep:
             sems["dyn"].release()
@@ -745,7 +762,7 @@ def run_rt(
         _stop_all(bus, sems, procs, cfg.rate_hz)
         with contextlib.suppress(OutputError):
             drain(report=False)
-        stats = _collect_stats(results)
+        stats = _collect_stats(results, procs)
         if status == "completed":  # never a false success: an unstable servo chattered
             from spacearm.control.gains import servo_instability
 
@@ -753,6 +770,16 @@ def run_rt(
                                     1.0 / scen.servo.rate_hz, scen.servo.lag_s)
             if why:
                 status, reason = "failed", "servo chatter: " + why
+        targets = {}
+        if opt_record is not None:
+            from spacearm.model.robot import State
+            from spacearm.runners.plan import target_errors
+
+            targets = target_errors(robot, scen, State(robot.n, bus.x.copy()),
+                                    robot.workspace())
+            targets["solve_time_s"] = opt_record["solve_time_s"]
+            if status == "completed" and not opt_record["success"]:
+                status, reason = "failed", f"optimal planner: {opt_record['reason']}"
         mreport = {**machine.report(machine0, machine.snapshot(), child_cfg["cpu"]),
                    "foreign_rt_processes": len(foreign),
                    "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]}
@@ -766,7 +793,7 @@ def run_rt(
             else:
                 try:
                     writer.close(status=status, reason=reason, summary={"rt": {
-                        k: v for k, v in result.items() if k != "tasks"}})
+                        k: v for k, v in result.items() if k != "tasks"}, **targets})
                 except OutputError as exc:
                     out_errors.append(str(exc))
         if mon is not None:
@@ -859,6 +886,8 @@ def main_entry(args) -> int:  # used by the CLI
                    lockstep=args.lockstep,
                    stall_misses=getattr(args, "stall_misses", None),
                    on_stall=getattr(args, "on_stall", None))
+    if getattr(args, "algorithm", None):
+        cfg.extra["overrides"] = {"planner.algorithm": args.algorithm}
     monitor = None
     if getattr(args, "monitor", False) or getattr(args, "record", None):
         monitor = {"port": getattr(args, "port", 0) or 0, "record": getattr(args, "record", None),

@@ -13,7 +13,7 @@ import numpy as np
 from spacearm.config.scenario import Scenario
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
-from spacearm.runners.plan import RunResult, open_run_log
+from spacearm.runners.plan import RunResult, open_run_log, optimal_record
 from spacearm.runners.tasks import (
     FAULT_RATE,
     CentralTask,
@@ -209,13 +209,14 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     bus = Bus(BusLayout.for_joints(n, ring_rows=512))
     tasks = TaskSet(robot, scenario, bus, log_every_step)
     writer = None
+    record = optimal_record(tasks.central.ctrl)
     if out_csv is not None:
-        writer = open_run_log(
-            out_csv, robot, scenario, dynamic=True,
-            meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
-                  "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
-                  "log_every_step": log_every_step},
-        )
+        meta = {"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
+                "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
+                "log_every_step": log_every_step}
+        if record is not None:
+            meta["optimal"] = record
+        writer = open_run_log(out_csv, robot, scenario, dynamic=True, meta=meta)
     summ = RunSummary(n, "dynamic")
     from spacearm.control.gains import servo_instability
     from spacearm.telemetry.schema import layout
@@ -271,6 +272,15 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     finally:
         s = summ.to_dict()
         s.update(watch.to_dict())
+        if record is not None:
+            from spacearm.model.robot import State
+            from spacearm.runners.plan import target_errors
+
+            final = State(n, bus.x.copy())
+            s.update(target_errors(robot, scenario, final, robot.workspace()))
+            s["solve_time_s"] = record["solve_time_s"]
+            if status == "completed" and not record["success"]:
+                status, reason = "failed", f"optimal planner: {record['reason']}"
         s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm,
                  joint_limit_cycles=int(tasks.central.ctrl.limit_held_cycles))
         if writer is not None:

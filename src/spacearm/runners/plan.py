@@ -65,7 +65,11 @@ def robot_meta(robot: SpaceRobot) -> dict[str, Any]:
     }
 
 
-def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController:
+def build_controller(scenario: Scenario, robot: SpaceRobot, *,
+                     drift_feedback: bool = True) -> CentralController:
+    """The central controller of a scenario. With the global planner, ``drift_feedback``
+    adds ``planner.drift_gain_1_s`` to both feedback gains (the dynamic runs); the kinematic
+    run follows the optimised path as planned (``drift_feedback=False``)."""
     task = scenario.task
     tc = TaskConfig(
         ee_displacement_m=tuple(task.ee_displacement_m),
@@ -77,17 +81,62 @@ def build_controller(scenario: Scenario, robot: SpaceRobot) -> CentralController
     )
     p = scenario.planner
     limit = scenario.robot.joint_rate_limit_rad_s
-    return CentralController(
+    gains = ControlGains(k_ee=p.k_ee, k_att=p.k_att)
+    if p.algorithm == "optimal" and drift_feedback:  # on the errors from the optimised path
+        gains = ControlGains(k_ee=p.k_ee + p.drift_gain_1_s, k_att=p.k_att + p.drift_gain_1_s)
+    ctrl = CentralController(
         robot,
         p.algorithm,
         tc,
         params=p.params(),
-        gains=ControlGains(k_ee=p.k_ee, k_att=p.k_att),
+        gains=gains,
         rate_limit=None if limit is None else np.array(limit, dtype=float),
         hold_limits=scenario.robot.on_joint_limit == "hold",
         dt=p.dt_s,
         limit_avoidance=p.limit_avoidance,
     )
+    if p.algorithm == "optimal":
+        attach_optimal(ctrl, scenario, robot)
+    return ctrl
+
+
+def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobot) -> None:
+    """Solve the scenario's task with the global planner and give the path to ``ctrl``."""
+    from spacearm.planners.optimal import OptimalOptions, solve_task
+
+    task, p = scenario.task, scenario.planner
+    opts = OptimalOptions(attitude_tolerance_rad=p.attitude_tolerance_rad,
+                          ee_tolerance_m=p.ee_tolerance_m, path_tolerance_m=p.ee_path_tolerance_m,
+                          shape_terms=p.shape_terms if p.shape_terms is not None else (
+                              6 if task.reactionless else 4))
+    problem, sol, traj = solve_task(
+        robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
+        reactionless=task.reactionless, duration_s=task.duration_s,
+        rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s)
+    ctrl.planner.attach(problem, sol, traj)
+
+
+def optimal_record(ctrl: CentralController) -> dict[str, Any] | None:
+    """The global planner's solve record for the sidecar (None for the other planners)."""
+    sol = getattr(ctrl.planner, "solution", None)
+    if sol is None:
+        return None
+    return sol.record(ctrl.planner.problem.opt)
+
+
+def target_errors(robot: SpaceRobot, scenario: Scenario, state: State, ws) -> dict[str, float]:
+    """Distance of ``state`` from the task's targets: the base attitude target (deg) and the
+    end-effector target (mm), world frame (the run started at rest at ``robot.state()``)."""
+    from spacearm.maths.attitude import attitude_error, quat_from_euler_zyx
+
+    s0 = robot.state()
+    ws.compute(s0)
+    p_target = ws.p_ee_world + np.array(scenario.task.ee_displacement_m)
+    q_target = quat_from_euler_zyx(*scenario.task.base_attitude_target_rad)
+    ws.compute(state)
+    _, ang = attitude_error(q_target, state.base_quat_wxyz)
+    return {"target_attitude_error_deg": math.degrees(float(ang)),
+            "target_ee_error_mm": float(np.linalg.norm(ws.p_ee_world - p_target)) * 1e3}
 
 
 class RowBuilder:
@@ -141,18 +190,19 @@ def plan_scenario(
     if algorithm is not None and algorithm != scenario.planner.algorithm:
         scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
     robot = robot or scenario.build_robot()
-    ctrl = build_controller(scenario, robot)
+    ctrl = build_controller(scenario, robot, drift_feedback=False)
     state = robot.state()
     rows = RowBuilder(robot)
     stats = RunSummary(robot.n, "kinematic")
     writer = None
+    record = optimal_record(ctrl)
     if out_csv is not None:
         out_csv = Path(out_csv)
-        writer = open_run_log(
-            out_csv, robot, scenario, dynamic=False,
-            meta={"simulation": "kinematic", "kinematic_mode": scenario.simulation.kinematic,
-                  "dt_s": scenario.planner.dt_s},
-        )
+        meta = {"simulation": "kinematic", "kinematic_mode": scenario.simulation.kinematic,
+                "dt_s": scenario.planner.dt_s}
+        if record is not None:
+            meta["optimal"] = record
+        writer = open_run_log(out_csv, robot, scenario, dynamic=False, meta=meta)
 
     held = [0]  # cycles with a joint held at its limit (robot.on_joint_limit = "hold")
 
@@ -176,6 +226,11 @@ def plan_scenario(
         raise
     finally:
         summary = stats.to_dict()
+        if record is not None:
+            summary.update(target_errors(robot, scenario, state, ctrl.ws))
+            summary["solve_time_s"] = record["solve_time_s"]
+            if status == "completed" and not record["success"]:
+                status, reason = "failed", f"optimal planner: {record['reason']}"
         summary.update(status=status, reason=reason, algorithm=scenario.planner.algorithm,
                        joint_limit_cycles=held[0])
         if writer is not None:
