@@ -19,9 +19,9 @@ be poorly damped.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from spacearm.control.gains import discrete_radius
 
 __all__ = ["effective_inertia", "spectral_radius", "unstable_joints"]
 
@@ -36,17 +36,9 @@ def effective_inertia(robot) -> np.ndarray:
 
 
 def spectral_radius(kp: float, kd: float, m: float, dt: float, lag_s: float) -> float:
-    """Spectral radius of the servo's discrete closed loop on one joint (see module doc)."""
-    alpha = 1.0 if lag_s <= 0.0 else -math.expm1(-dt / lag_s)
-    c1, c2 = dt * dt / (2.0 * m), dt / m
-    # rows: tau', e', de' as functions of (e, de, tau)
-    t = np.array([-alpha * kp, -alpha * kd, 1.0 - alpha])
-    A = np.array([
-        [1.0 + c1 * t[0], dt + c1 * t[1], c1 * t[2]],
-        [c2 * t[0], 1.0 + c2 * t[1], c2 * t[2]],
-        t,
-    ])
-    return float(np.max(np.abs(np.linalg.eigvals(A))))
+    """Spectral radius of the servo's discrete closed loop on one joint (see module doc): the
+    coupled loop of :func:`spacearm.control.gains.discrete_radius` on a 1 x 1 inertia."""
+    return discrete_radius(np.array([[m]]), np.array([kp]), np.array([kd]), dt, lag_s)
 
 
 def unstable_joints(kp, kd, m, dt: float, lag_s: float) -> list[tuple[int, float]]:

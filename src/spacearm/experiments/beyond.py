@@ -60,11 +60,29 @@ def log_metrics(csv: Path, scenario: Scenario) -> dict[str, float]:
     }
 
 
+#: The real arm beside the paper's robot: (label, reading, scenario file name).
+REAL_ARM_CASES = (("Panda", "attitude", "panda-on-satellite.toml"),
+                  ("Panda", "reactionless", "panda-on-satellite-reactionless.toml"))
+
+
+def real_arm_cases(scen_dir: Path) -> list[tuple[str, str, Path]]:
+    """The shipped real-arm scenarios found in ``scen_dir`` (the Panda on a 300 kg base)."""
+    return [(label, reading, scen_dir / name) for label, reading, name in REAL_ARM_CASES
+            if (scen_dir / name).is_file()]
+
+
+def _case_name(ex: int | str, reading: str) -> str:
+    if isinstance(ex, str):
+        return f"{ex.lower()}-{reading}"
+    return f"example{ex}" + ("" if reading == "main" else f"-{reading}")
+
+
 def run_all(out: Path, scen_dir: Path | None = None, algorithms=ALGORITHMS,
             progress: bool = True) -> list[dict[str, Any]]:
     from spacearm.runners.dynamic import simulate_dynamic
 
-    cases = find_cases(scen_dir or default_scenario_dir())
+    scen_dir = scen_dir or default_scenario_dir()
+    cases: list[tuple[Any, str, Path]] = [*find_cases(scen_dir), *real_arm_cases(scen_dir)]
     rows: list[dict[str, Any]] = []
     t0 = time.time()
     for ex, reading, path in cases:
@@ -72,7 +90,7 @@ def run_all(out: Path, scen_dir: Path | None = None, algorithms=ALGORITHMS,
         for alg in algorithms:
             scen = replace(base, planner=replace(base.planner, algorithm=alg))
             for mode in MODES:
-                d = out / (f"example{ex}" + ("" if reading == "main" else f"-{reading}"))
+                d = out / _case_name(ex, reading)
                 csv = d / f"{alg}{'-dynamic' if mode == 'dynamic' else ''}.csv"
                 if mode == "dynamic":
                     res = simulate_dynamic(scen, csv)
@@ -85,7 +103,7 @@ def run_all(out: Path, scen_dir: Path | None = None, algorithms=ALGORITHMS,
                 row.update(log_metrics(csv, scen))
                 rows.append(row)
                 if progress:
-                    print(f"example{ex} {reading:<10} {alg:<8} {mode:<9} {res.status:<9} "
+                    print(f"{_case_name(ex, reading):<20} {alg:<8} {mode:<9} {res.status:<9} "
                           f"att {row['final_attitude_error_deg']:.4f} deg ee "
                           f"{row['final_ee_error_mm']:.2f} mm ({time.time() - t0:.0f} s)",
                           file=sys.stderr)
@@ -130,9 +148,10 @@ def format_markdown(rows: list[dict[str, Any]]) -> str:
     """The tables of REPRODUCTION.md's "Beyond the paper", one per example and reading."""
     out = []
     keys = sorted({(r["example"], r["reading"]) for r in rows},
-                  key=lambda k: (k[0], k[1] != "main", k[1]))
+                  key=lambda k: (isinstance(k[0], str), str(k[0]), k[1] != "main", k[1]))
     for ex, reading in keys:
-        out.append(f"#### Example {ex} (`{reading}`)\n")
+        title = f"{ex} on a 300 kg satellite" if isinstance(ex, str) else f"Example {ex}"
+        out.append(f"#### {title} (`{reading}`)\n")
         out.append("| planner | run | status | att final (deg) | att max (deg) | ee final (mm) "
                    "| ee max (mm) | from line max (mm) | peak rate (rad/s) | solve (s) |")
         out.append("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
