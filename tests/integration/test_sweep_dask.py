@@ -48,7 +48,7 @@ SLOW = f"""
 name = "slow"
 base = "{EX1}"
 [axes]
-planner = ["rns", "ctp"]
+planner = ["tprns", "ctp"]  # both complete every run (RNS stops at joint 7's limit in Ex1)
 [axes.ee]
 direction = "x"
 distance_mm = {{start = 0, stop = 140, num = 8}}
