@@ -20,6 +20,7 @@ expect = sync_api.expect
 
 from spacearm.monitor.server import MonitorServer  # noqa: E402
 from spacearm.monitor.source import FakeSource  # noqa: E402
+from spacearm.telemetry.schema import unit_of  # noqa: E402
 
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic",
         "--no-first-run",
@@ -73,6 +74,8 @@ def test_page_loads_and_plots_update(page, server):
     for title in ("Base attitude", "End-effector position", "Task errors", "Joint rates",
                   "Singular values", "Condition numbers", "Task timing"):
         expect(page.locator(".u-title", has_text=title)).to_have_count(1)
+    # titles end with the schema's unit
+    expect(page.locator("#plot-dq .u-title")).to_have_text(f"Joint rates ({unit_of('dq1')})")
     count = page.locator("#rows-count")
     expect(count).not_to_have_attribute("data-count", "0")
     n0 = int(count.get_attribute("data-count"))
@@ -120,3 +123,37 @@ def test_no_token_page_is_refused(browser, server):
     assert resp.status == 401
     assert "app.js" not in pg.content()
     context.close()
+
+
+def test_plot_labels_and_units_come_from_the_schema(browser, tmp_path, monkeypatch):
+    """The page knows no units: change a field's unit and meaning in the telemetry schema and
+    its plot title, legend, latest-row unit and tooltip all follow."""
+    from dataclasses import replace
+
+    from spacearm.telemetry import display
+
+    dq = display._BY_NAME["dq"]
+    monkeypatch.setitem(display._BY_NAME, "dq", replace(dq, unit="furlong/s",
+                                                        meaning="rates, in the test's unit"))
+    srv = MonitorServer(FakeSource())
+    srv.start_in_thread()
+    try:
+        context = browser.new_context(viewport={"width": 1400, "height": 1000})
+        pg = context.new_page()
+        pg.set_default_timeout(10_000)
+        pg.goto(srv.url)
+        title = pg.locator("#plot-dq .u-title")
+        expect(title).to_have_text("Joint rates (furlong/s)")
+        expect(pg.locator("#plot-dq")).to_have_attribute("data-unit", "furlong/s")
+        expect(pg.locator("#plot-dq .u-legend .u-series .u-label").nth(1)).to_have_text("dq1")
+        assert "rates, in the test's unit" in pg.locator("#plot-dq").get_attribute("title")
+        pg.click("#latest-box summary")
+        expect(pg.locator('#latest td[data-unit-of="dq1"]')).to_have_text("furlong/s")
+        # every other unit as the schema says (the unpatched fields)
+        expect(pg.locator('#latest td[data-unit-of="base_wz"]')).to_have_text("rad/s")
+        expect(pg.locator("#plot-ee .u-title")).to_have_text("End-effector position (mm)")
+        expect(pg.locator("#plot-attitude .u-title")).to_have_text(
+            "Base attitude, ZYX Euler (deg)")
+        context.close()
+    finally:
+        srv.join()

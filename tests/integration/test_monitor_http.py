@@ -15,9 +15,12 @@ pytest.importorskip("aiohttp")
 pytest.importorskip("mcap")
 
 import aiohttp  # noqa: E402
+import numpy as np  # noqa: E402
 
+from spacearm.maths.attitude import euler_zyx_from_quat  # noqa: E402
 from spacearm.monitor.server import Limits, MonitorServer, run_monitor, validate_changes  # noqa: E402
 from spacearm.monitor.source import FakeSource  # noqa: E402
+from spacearm.telemetry import schema  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -311,7 +314,7 @@ async def ws_collect(srv, until, timeout=5.0, headers=None, query=True):
 
 def test_ws_with_token_receives_batches(srv):
     async def main():
-        types, batches = set(), []
+        types, batches, hello = set(), [], None
         url = f"http://127.0.0.1:{srv.port}/ws?token={srv.token}"
         async with aiohttp.ClientSession() as s, s.ws_connect(url) as ws:
             t_end = time.monotonic() + 1.5
@@ -320,10 +323,30 @@ def test_ws_with_token_receives_batches(srv):
                 types.add(m["type"])
                 if m["type"] == "telemetry":
                     batches.append(m)
-        return types, batches
-    types, batches = asyncio.run(main())
+                elif m["type"] == "hello":
+                    hello = m
+        return types, batches, hello
+    types, batches, hello = asyncio.run(main())
     assert {"hello", "telemetry", "status", "params"} <= types
-    assert batches[0]["columns"] == srv.columns
+    # the page's columns: the source's, then the display columns (telemetry.display)
+    cols = batches[0]["columns"]
+    assert cols == hello["columns"] == srv.page_columns
+    assert cols[:len(srv.columns)] == srv.columns
+    assert "base_euler_yaw" in cols and "cond_JMP" in cols
+    # each column's unit and meaning, from the telemetry schema
+    info = {e["name"]: e for e in hello["schema"]}
+    assert [e["name"] for e in hello["schema"]] == cols
+    assert info["dq3"]["unit"] == schema.unit_of("dq3") == "rad/s"
+    assert info["base_euler_pitch"]["unit"] == "deg"
+    assert info["echo_k_ee"]["group"] == "extra"
+    assert {p["id"] for p in hello["plots"]} == {"attitude", "ee", "errors", "dq", "sv", "cond"}
+    # the Euler angles are maths.attitude's (the one ZYX conversion)
+    c = {n: i for i, n in enumerate(cols)}
+    for r in batches[0]["rows"][:20]:
+        q = [r[c[f"base_q{a}"]] for a in "wxyz"]
+        rpy = np.degrees(euler_zyx_from_quat(q))
+        got = [r[c[f"base_euler_{a}"]] for a in ("roll", "pitch", "yaw")]
+        np.testing.assert_allclose(got, rpy, rtol=0, atol=1e-12)
     assert all("columns" not in b for b in batches[1:])
     live = batches[1:]
     assert len(live) >= 10      # ~30 Hz batches

@@ -174,6 +174,7 @@ def _unique_labels(runs: Sequence[Run]) -> list[str]:
 def view_api(runs: Sequence[Run]) -> Any:
     """The :class:`~spacearm.monitor.view_api.ViewApi` of ``runs`` (robots shared by text)."""
     from spacearm.monitor.view_api import ViewApi
+    from spacearm.telemetry.display import derive, describe, display_columns, plots_for
     from spacearm.telemetry.mcap import rows_to_lists
 
     robots: list[RobotScene] = []
@@ -181,13 +182,15 @@ def view_api(runs: Sequence[Run]) -> Any:
     labels = _unique_labels(runs)
     out = []
     for r in runs:
+        cols = display_columns(r.columns)
         key = json.dumps(r.scene.data, sort_keys=True)
         if key not in index:
             index[key] = len(robots)
             robots.append(r.scene)
         out.append({"label": labels[len(out)], "robot": index[key], "path": str(r.path),
-                    "status": r.status, "columns": r.columns,
-                    "rows": rows_to_lists(_thin(r.rows))})
+                    "status": r.status, "columns": cols, "schema": describe(cols),
+                    "plots": plots_for(cols),
+                    "rows": rows_to_lists(derive(r.columns, _thin(r.rows)))})
     return ViewApi(robots, out, mode="replay")
 
 

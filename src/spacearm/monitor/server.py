@@ -40,6 +40,7 @@ from spacearm.monitor.security import (
     validate_changes,
 )
 from spacearm.monitor.source import MonitorSource
+from spacearm.telemetry.display import derive, describe, display_columns, plots_for
 from spacearm.telemetry.mcap import McapRecorder, dumps, dumps_clean, rows_to_lists
 from spacearm.telemetry.outputs import OutputError
 
@@ -110,7 +111,12 @@ class MonitorServer:
         #: the recording's failure (one line), and who to tell (e.g. the rt supervisor)
         self.record_error: str | None = None
         self.on_record_error: Callable[[str], None] | None = None
-        self.columns = list(source.columns)
+        self.columns = list(source.columns)   # the source's (recorded) columns
+        #: what the page gets: the columns with the display ones appended, their schema
+        #: entries and the plots (spacearm.telemetry.display)
+        self.page_columns = display_columns(self.columns)
+        self.schema = describe(self.page_columns)
+        self.plots = plots_for(self.page_columns)
         self._t_index = self.columns.index("t") if "t" in self.columns else None
         self._static = _load_static()
         self._clients: set[Client] = set()
@@ -462,7 +468,8 @@ class MonitorServer:
         self._clients.add(client)
         sender = asyncio.create_task(self._sender(client))
         try:
-            client.offer(dumps({"type": "hello", "columns": self.columns,
+            client.offer(dumps({"type": "hello", "columns": self.page_columns,
+                                "schema": self.schema, "plots": self.plots,
                                 "recording": self._status()["recording"],
                                 "max_rows_per_s": self.limits.max_rows_per_s}))
             hist = list(self._history)
@@ -491,7 +498,8 @@ class MonitorServer:
     def _telemetry_msg(self, client: Client, rows: list) -> str:
         if not client.sent_columns:
             client.sent_columns = True
-            return dumps_clean({"type": "telemetry", "columns": self.columns, "rows": rows})
+            return dumps_clean({"type": "telemetry", "columns": self.page_columns,
+                                "rows": rows})
         return dumps_clean({"type": "telemetry", "rows": rows})
 
     # -- the poll loop ---------------------------------------------------------------------------
@@ -521,7 +529,7 @@ class MonitorServer:
                     self._last_sent_t = t
         if not keep:
             return
-        out = rows_to_lists(rows[keep])
+        out = rows_to_lists(derive(self.columns, rows[keep]))
         self._history.extend(out)
         if self._clients:
             plain = dumps_clean({"type": "telemetry", "rows": out})

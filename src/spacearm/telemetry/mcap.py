@@ -14,7 +14,12 @@ whose ``sink.add_rows(rows)`` is called with every block of rows (the monitor pa
 ``spacearm.monitor.foxglove.foxglove_channels(scene)``: ``/robot_description``, ``/tf``,
 ``/spacearm/targets``, ``/spacearm/sample`` and the attachment ``robot.urdf``).
 
-Metadata records: ``scenario`` (``{"json": ...}``), ``spacearm`` (columns, start time, version),
+The telemetry channel's JSON schema gives every column its meaning, unit and frame (from the
+telemetry schema, :func:`spacearm.telemetry.display.describe`); its channel metadata carries
+``columns`` and ``units`` (``{column: unit}``).
+
+Metadata records: ``scenario`` (``{"json": ...}``), ``spacearm`` (columns, ``schema``: every
+column's name, unit, frame, meaning and group, start time, version),
 ``robot`` if given, ``params_initial``. Chunks are zstd-compressed, at most ``chunk_size`` bytes
 and at most ``flush_interval`` s of data, and flushed to the OS when closed, so a ``kill -9``
 loses at most the chunk in progress; :func:`read_mcap` recovers the complete ones.
@@ -36,6 +41,7 @@ import numpy as np
 
 from spacearm import __version__ as _version
 from spacearm.errors import InputError
+from spacearm.telemetry.display import describe
 from spacearm.telemetry.outputs import OutputError
 
 __all__ = [
@@ -96,17 +102,29 @@ def rows_to_lists(rows: np.ndarray) -> list[list[float | None]]:
     return rows.tolist()
 
 
+def _column_doc(e: dict[str, str]) -> str:
+    """A column's JSON-schema description: ``meaning [unit; frame]`` (from the schema)."""
+    where = "; ".join(x for x in (e["unit"], e["frame"]) if x and x != "-")
+    return f"{e['meaning']} [{where}]" if where else e["meaning"]
+
+
 def _telemetry_schema(columns: Sequence[str]) -> dict:
     num = {"type": ["number", "null"]}
+    info = describe(columns)
     return {
         "title": "spacearm.TelemetryBatch",
         "type": "object",
-        "description": "A batch of telemetry rows, column-major; SI units as in the run log.",
+        "description": "A batch of telemetry rows, column-major; units and meanings as in the "
+                       "run log (docs/log-format.md), each column's in its description.",
         "properties": {
-            "t_first": {"type": ["number", "null"]}, "t_last": {"type": ["number", "null"]},
+            "t_first": {"type": ["number", "null"], "description": "t of the first row [s]"},
+            "t_last": {"type": ["number", "null"], "description": "t of the last row [s]"},
             "n": {"type": "integer"},
             "fields": {"type": "object",
-                       "properties": {c: {"type": "array", "items": num} for c in columns}},
+                       "properties": {e["name"]: {"type": "array", "items": num,
+                                                  "description": _column_doc(e),
+                                                  "unit": e["unit"], "frame": e["frame"]}
+                                      for e in info}},
         },
         "required": ["t_first", "t_last", "n", "fields"],
     }
@@ -175,6 +193,7 @@ class McapRecorder:
         self._w.add_metadata("scenario", {"json": dumps(scenario)})
         self._w.add_metadata("spacearm", {
             "version": str(_version), "columns": dumps(self.columns),
+            "schema": dumps(describe(self.columns)),
             "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "format": "spacearm-monitor-mcap", "format_version": "1"})
         if robot_meta is not None:
@@ -189,7 +208,9 @@ class McapRecorder:
                                             schema_id=sid, metadata=meta or {})
 
         self._ch_tel = channel(TELEMETRY_TOPIC, _telemetry_schema(self.columns),
-                               {"columns": dumps(self.columns)})
+                               {"columns": dumps(self.columns),
+                                "units": dumps({e["name"]: e["unit"]
+                                                for e in describe(self.columns)})})
         self._ch_par = channel(PARAMS_TOPIC, _PARAMS_SCHEMA)
         self._ch_sta = channel(STATUS_TOPIC, _STATUS_SCHEMA)
         self._seq = {self._ch_tel: 0, self._ch_par: 0, self._ch_sta: 0}

@@ -24,69 +24,27 @@
   const timing = { t: [], series: {} };
   let timingPlot = null;
 
-  // The plots for a set of columns (pure: also used by replay.js, once per run).
-  function plotSpecs(cols) {
+  let plotDefs = [];    // the plots, from the server (spacearm.telemetry.display.plots_for)
+  let schema = {};      // column -> {unit, frame, meaning, group}, from the server
+
+  // The plots of `defs` (the server's plot list) over rows with columns `cols` (pure: also
+  // used by replay.js, once per run). The page knows no column names: titles, labels, units
+  // and display scales all come from the server, which derives them from the telemetry
+  // schema; the Euler angles and condition numbers are display columns the server computes.
+  function plotSpecs(defs, cols) {
     const idx = {};
     cols.forEach((c, i) => { idx[c] = i; });
-    const columns = cols;
-    const DEG = 180 / Math.PI;
-    const clamp1 = (v) => Math.max(-1, Math.min(1, v));
-    function euler(r, p) {  // ZYX Euler angles (deg) of the scalar-first quaternion p+"qw".."qz"
-      const w = r[idx[p + "w"]], x = r[idx[p + "x"]], y = r[idx[p + "y"]], z = r[idx[p + "z"]];
-      if ([w, x, y, z].some((v) => v === null || v === undefined)) return [null, null, null];
-      return [Math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)) * DEG,
-              Math.asin(clamp1(2 * (w * y - z * x))) * DEG,
-              Math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) * DEG];
-    }
-    const col = (name, scale) => (r) => {
-      const v = r[idx[name]];
-      return v === null || v === undefined ? null : v * (scale || 1);
-    };
-    const has = (name) => name in idx;
     const specs = [];
-    const nj = columns.filter((c) => /^dq\d+$/.test(c)).length;
-    if (has("base_qw")) {
-      const s = [0, 1, 2].map((k) => ({ label: ["roll", "pitch", "yaw"][k],
-                                        fn: (r) => euler(r, "base_q")[k] }));
-      if (has("base_ref_qw")) {
-        [0, 1, 2].forEach((k) => s.push({ label: ["roll", "pitch", "yaw"][k] + " ref",
-                                          fn: (r) => euler(r, "base_ref_q")[k], dash: true }));
+    for (const p of defs || []) {
+      const series = p.series.filter((s) => s.column in idx).map((s) => {
+        const i = idx[s.column], k = s.scale;
+        return { label: s.label, dash: s.dash, unit: s.unit, meaning: s.meaning,
+                 column: s.column,
+                 fn: (r) => { const v = r[i]; return v === null || v === undefined ? null : v * k; } };
+      });
+      if (series.length) {
+        specs.push({ id: p.id, title: p.title, y: p.unit, log: p.log, series: series });
       }
-      specs.push({ id: "attitude", title: "Base attitude (ZYX Euler, deg)", y: "deg", series: s });
-    }
-    if (has("ee_x")) {
-      const s = ["x", "y", "z"].map((a) => ({ label: "ee " + a, fn: col("ee_" + a, 1000) }));
-      if (has("ee_ref_x")) {
-        ["x", "y", "z"].forEach((a) => s.push({ label: "ref " + a, fn: col("ee_ref_" + a, 1000),
-                                                dash: true }));
-      }
-      specs.push({ id: "ee", title: "End-effector position (mm)", y: "mm", series: s });
-    }
-    const errs = [];
-    if (has("att_err_deg")) errs.push({ label: "att_err (deg)", fn: col("att_err_deg") });
-    if (has("ee_err_mm")) errs.push({ label: "ee_err (mm)", fn: col("ee_err_mm") });
-    if (errs.length) specs.push({ id: "errors", title: "Task errors", y: "deg | mm", series: errs });
-    if (nj) {
-      const s = [];
-      for (let j = 1; j <= nj; j++) s.push({ label: "dq" + j, fn: col("dq" + j) });
-      specs.push({ id: "dq", title: "Joint rates (rad/s)", y: "rad/s", series: s });
-    }
-    const sv = columns.filter((c) => /^sv_(JM|JMP)_\d$/.test(c));
-    if (sv.length) {
-      specs.push({ id: "sv", title: "Singular values of J_M, J_M* (m)", y: "m", log: true,
-                   series: sv.map((c) => ({ label: c.slice(3), fn: col(c) })) });
-    }
-    const cond = [];
-    ["IM", "JM", "JMP"].forEach((m) => {
-      if (has("sv_" + m + "_1") && has("sv_" + m + "_3")) {
-        cond.push({ label: "κ(" + m + ")", fn: (r) => {
-          const a = r[idx["sv_" + m + "_1"]], b = r[idx["sv_" + m + "_3"]];
-          return a === null || b === null || !(b > 0) ? null : a / b;
-        } });
-      }
-    });
-    if (cond.length) {
-      specs.push({ id: "cond", title: "Condition numbers", y: "σ1/σ3", log: true, series: cond });
     }
     return specs;
   }
@@ -101,6 +59,8 @@
     const div = document.createElement("div");
     div.className = "plot";
     div.id = "plot-" + spec.id;
+    div.dataset.unit = spec.y;
+    div.title = spec.series.map((s) => s.label + ": " + (s.meaning || "")).join("\n");
     container.appendChild(div);
     const series = [{ label: "t (s)" }];
     spec.series.forEach((s, i) => series.push({
@@ -121,7 +81,7 @@
     plots.forEach((p) => p.u.destroy());
     if (timingPlot) timingPlot.u.destroy();
     $("plots").textContent = "";
-    plots = plotSpecs(columns).map((s) => makePlot(s, $("plots")));
+    plots = plotSpecs(plotDefs, columns).map((s) => makePlot(s, $("plots")));
     timing.t = []; timing.series = {}; timingPlot = null;
     rowsTotal = 0; lastRow = null;
   }
@@ -179,10 +139,18 @@
       latestCells = {};
       columns.forEach((c) => {
         const tr = body.insertRow();
-        tr.insertCell().textContent = c;
+        const info = schema[c] || {};
+        const name = tr.insertCell();
+        name.textContent = c;
+        name.title = info.meaning ? info.meaning + (info.frame && info.frame !== "-"
+          ? " (" + info.frame + ")" : "") : "";
         const td = tr.insertCell();
         td.dataset.col = c;
         latestCells[c] = td;
+        const unit = tr.insertCell();
+        unit.className = "unit";
+        unit.dataset.unitOf = c;
+        unit.textContent = info.unit || "";
       });
     }
     columns.forEach((c, i) => {
@@ -354,6 +322,11 @@
     ws.onmessage = (ev) => {
       let msg;
       try { msg = JSON.parse(ev.data); } catch (e) { return; }
+      if (msg.type === "hello") {
+        plotDefs = msg.plots || [];
+        schema = {};
+        (msg.schema || []).forEach((e) => { schema[e.name] = e; });
+      }
       if (msg.type === "hello" || (msg.type === "telemetry" && msg.columns)) {
         const cols = msg.columns;
         if (cols.join() !== columns.join() || msg.type === "hello") {

@@ -24,7 +24,7 @@
     const mon = window.spacearmMonitor;
     const runs = scene.runs;
     const overlay = runs.length > 1;
-    const perRun = runs.map((run) => mon.plotSpecs(run.columns));
+    const perRun = runs.map((run) => mon.plotSpecs(run.plots, run.columns));
     const box = $("plots");
     box.textContent = "";
     perRun[0].forEach((spec) => {
