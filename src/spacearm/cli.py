@@ -124,8 +124,8 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
         tail = (f", peak torque {s['peak_joint_torque_Nm']:.2f} N m, {res.rows} rows")
     else:
         tail = f", singularity {s['singularity']}"
-        if s["rate_limit_engaged_cycles"]:
-            tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_cycles']} cycles "
+        if s["rate_limit_engaged_rows"]:
+            tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_rows']} cycles "
                      f"(min scale {s['min_rate_scale']:.3f})")
     print(
         f"{scen.name}: {'dynamic ' if dynamic else ''}{s['algorithm']} {res.status}"

@@ -72,8 +72,8 @@ def test_tiny_cell_runs_and_evaluates_claims(tmp_path):
 
 def test_criteria_are_applied_as_stated():
     ok = {"status": "completed", "final_attitude_error_deg": 0.05, "final_ee_error_mm": 4.9,
-          "max_attitude_error_deg": 0.05, "max_ee_error_mm": 4.9, "rate_limit_engaged_cycles": 0}
+          "max_attitude_error_deg": 0.05, "max_ee_error_mm": 4.9, "rate_limit_engaged_rows": 0}
     assert study.performs(ok) and study.tracks(ok)
-    assert not study.performs({**ok, "rate_limit_engaged_cycles": 1})
+    assert not study.performs({**ok, "rate_limit_engaged_rows": 1})
     assert not study.performs({**ok, "final_ee_error_mm": 5.1})
     assert study._ordered([1.0, 2.0, 3.0], 1e-3) and not study._ordered([1.0, 1.0 + 1e-9], 1e-6)

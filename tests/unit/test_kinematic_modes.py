@@ -43,7 +43,7 @@ def test_sampled_tprns_still_meets_the_attitude_target(tmp_path):
     for ex in ("paper-example1.toml", "paper-example2.toml"):
         res = plan_scenario(sampled(EX / ex), None, algorithm="tprns")
         assert res.summary["final_attitude_error_deg"] <= 0.05
-        assert res.summary["rate_limit_engaged_cycles"] == 0
+        assert res.summary["rate_limit_engaged_rows"] == 0
 
 
 def test_continuous_and_sampled_agree_where_the_law_is_smooth(tmp_path):

@@ -165,7 +165,7 @@ def test_tprns_and_ctp_meet_the_attitude_task_open_loop(example_runs, ex, alg):
     the attitude, to 0.05 deg, with the joint-rate limit never engaged."""
     res, log = example_runs[ex, alg]
     s = res.summary
-    assert s["rate_limit_engaged_cycles"] == 0
+    assert s["rate_limit_engaged_rows"] == 0
     assert np.all(log.col("rate_scale") == 1.0)
     assert s["max_R1_norm"] < 1e-5  # base task primary: the momentum equation is met
     if ex == "paper-example3":

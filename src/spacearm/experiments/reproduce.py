@@ -76,7 +76,8 @@ def reproduce(out: Path, scen_dir: Path | None = None, algorithms=COMPARED,
         row.update({key: s[key] for key in (
             "final_attitude_error_deg", "max_attitude_error_deg", "final_ee_error_mm",
             "max_ee_error_mm", "peak_joint_rate_rad_s", "singularity",
-            "rate_limit_engaged_cycles", "min_rate_scale", "max_R1_norm", "min_sv_J_M_P")})
+            "rate_limit_engaged_rows", "rate_limit_engaged_cycles", "min_rate_scale",
+            "max_R1_norm", "min_sv_J_M_P")})
         rows.append(row)
         if progress:
             el = time.time() - t0
@@ -108,9 +109,9 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             f"{r['status']:<9} {r['final_attitude_error_deg']:8.4f} "
             f"{r['max_attitude_error_deg']:8.4f} {r['final_ee_error_mm']:8.1f} "
             f"{r['max_ee_error_mm']:8.1f} {r['peak_joint_rate_rad_s']:7.3f} "
-            f"{r['rate_limit_engaged_cycles']:5d}  {r['singularity']}"
+            f"{r['rate_limit_engaged_rows']:5d}  {r['singularity']}"
         )
-    lines.append("att: deg, ee: mm, peak: rad/s; limit = cycles with the joint-rate limit engaged")
+    lines.append("att: deg, ee: mm, peak: rad/s; limit = rows with the joint-rate limit engaged")
     return "\n".join(lines)
 
 

@@ -90,7 +90,7 @@ def performs(r: dict[str, Any]) -> bool:
     return (r["status"] == "completed"
             and r["final_attitude_error_deg"] <= CRITERIA["att_tol_deg"]
             and r["final_ee_error_mm"] <= CRITERIA["ee_tol_mm"]
-            and r["rate_limit_engaged_cycles"] == 0)
+            and r["rate_limit_engaged_rows"] == 0)
 
 
 def tracks(r: dict[str, Any]) -> bool:
@@ -100,7 +100,7 @@ def tracks(r: dict[str, Any]) -> bool:
 
 
 def stable(r: dict[str, Any]) -> bool:
-    return r["status"] == "completed" and r["rate_limit_engaged_cycles"] == 0
+    return r["status"] == "completed" and r["rate_limit_engaged_rows"] == 0
 
 
 def _ordered(vals: list[float], gap: float) -> bool:
@@ -288,7 +288,7 @@ def robot_properties(urdf: Path) -> dict[str, Any]:
 
 _KEYS = ("status", "reason", "final_attitude_error_deg", "max_attitude_error_deg",
          "final_ee_error_mm", "max_ee_error_mm", "peak_joint_rate_rad_s", "singularity",
-         "rate_limit_engaged_cycles", "min_sv_J_M_P")
+         "rate_limit_engaged_rows", "min_sv_J_M_P")
 
 
 def _run_one(job: tuple[str, str]) -> dict[str, Any]:

@@ -3,8 +3,8 @@
 :class:`RunSummary` takes the rows as they are logged (one at a time or in blocks, in order)
 and keeps what the sidecar's ``summary`` and the CLI's result line report. Every number is a
 function of the logged columns (the schema's names), so the summary of a log re-read from disk
-equals the one the runner wrote. The key set depends on the kind of run (the run-log format of
-0.1.0 fixed them so; docs/log-format.md, "The summary"):
+equals the one the runner wrote. One key set for every runner (docs/log-format.md, "The
+summary"); the dynamic runs (offline and real time) add the servo's torque peak:
 
 ===============================  ==========  =========  ==============================
 key                              kinematic   dynamic    meaning
@@ -17,18 +17,19 @@ peak_joint_rate_rad_s            x           x          max ``|dq_i|`` over the 
 peak_joint_torque_Nm                         x          max ``|tau_i|`` over the rows
 singularity                      x           x          kinds met: ``none``, ``dynamic``,
                                                         ``algorithmic``, joined with ``+``
-singular_cycles                  x                      rows per kind
-first_singularity_s              x                      ``t`` of the first row per kind
-rate_limit_engaged_cycles        x                      rows with ``rate_scale < 1``
-rate_limit_engaged_rows                      x          the same count (dynamic runs)
-min_rate_scale                   x                      min ``rate_scale``
-max_R1_norm                      x                      max ``|R1|``
-min_sv_J_M_P                     x                      min ``sv_JMP_3``
+singular_rows                    x           x          rows per kind
+first_singularity_s              x           x          ``t`` of the first row per kind
+rate_limit_engaged_rows          x           x          rows with ``rate_scale < 1``
+min_rate_scale                   x           x          min ``rate_scale``
+max_R1_norm                      x           x          max ``|R1|``
+min_sv_J_M_P                     x           x          min ``sv_JMP_3``
 rows                             x           x          rows logged
-peaks_from                                   x          ``"logged rows"``
+peaks_from                       x           x          ``"logged rows"``
 ===============================  ==========  =========  ==============================
 
-The runners add ``status``, ``reason`` and ``algorithm``.
+:data:`ALIASES` are the 0.1.0 development names, still written (same value) for one version:
+``rate_limit_engaged_cycles`` and ``singular_cycles``. The runners add ``status``,
+``reason`` and ``algorithm``.
 """
 
 from __future__ import annotations
@@ -40,11 +41,14 @@ import numpy as np
 
 from spacearm.telemetry.schema import layout
 
-__all__ = ["SINGULARITY_NAMES", "RunSummary"]
+__all__ = ["ALIASES", "SINGULARITY_NAMES", "RunSummary"]
 
 #: The codes of the ``singularity`` column (notes E7).
 SINGULARITY_NAMES = {0: "none", 1: "dynamic", 2: "algorithmic"}
 KINDS = ("kinematic", "dynamic")
+#: Old key -> the key it repeats (deprecated; removed in the version after 0.1.0).
+ALIASES = {"rate_limit_engaged_cycles": "rate_limit_engaged_rows",
+           "singular_cycles": "singular_rows"}
 
 
 class RunSummary:
@@ -101,10 +105,9 @@ class RunSummary:
                 firsts.append((int(hits[0]), k))
         for i, k in sorted(firsts):  # in the order the kinds first appear
             self.first_sing.setdefault(k, float(rows[i, self._t]))
-        if self.kind == "kinematic":
-            for r in rows[:, self._R1]:
-                self.max_R1 = max(self.max_R1, float(np.linalg.norm(r)))
-            self.min_sv_JMP = min(self.min_sv_JMP, float(rows[:, self._svjmp].min()))
+        for r in rows[:, self._R1]:
+            self.max_R1 = max(self.max_R1, float(np.linalg.norm(r)))
+        self.min_sv_JMP = min(self.min_sv_JMP, float(rows[:, self._svjmp].min()))
         self.rows += len(rows)
 
     @property
@@ -114,34 +117,29 @@ class RunSummary:
 
     def to_dict(self) -> dict[str, Any]:
         """The summary of the rows so far (the keys of the module's table for this kind)."""
-        if self.kind == "dynamic":
-            return {
-                "final_attitude_error_deg": self.final_att,
-                "max_attitude_error_deg": self.max_att,
-                "final_ee_error_mm": self.final_ee,
-                "max_ee_error_mm": self.max_ee,
-                "peak_joint_rate_rad_s": self.peak_rate,
-                "peak_joint_torque_Nm": self.peak_tau,
-                "rate_limit_engaged_rows": self.limited,
-                "singularity": self.singularity,
-                "rows": self.rows,
-                # the peaks are over the logged rows; between control cycles only
-                # --log-every-step sees every dynamics step (the servo's can be higher there)
-                "peaks_from": "logged rows",
-            }
-        return {
+        out: dict[str, Any] = {
             "final_attitude_error_deg": self.final_att,
             "max_attitude_error_deg": self.max_att,
             "final_ee_error_mm": self.final_ee,
             "max_ee_error_mm": self.max_ee,
             "peak_joint_rate_rad_s": self.peak_rate,
+        }
+        if self.kind == "dynamic":
+            out["peak_joint_torque_Nm"] = self.peak_tau
+        out.update({
             "singularity": self.singularity,
-            "singular_cycles": {SINGULARITY_NAMES[k]: v for k, v in self.sing_rows.items()},
+            "singular_rows": {SINGULARITY_NAMES[k]: v for k, v in self.sing_rows.items()},
             "first_singularity_s": {SINGULARITY_NAMES[k]: v
                                     for k, v in self.first_sing.items()},
-            "rate_limit_engaged_cycles": int(self.limited),
+            "rate_limit_engaged_rows": int(self.limited),
             "min_rate_scale": self.min_scale,
             "max_R1_norm": self.max_R1,
             "min_sv_J_M_P": self.min_sv_JMP,
             "rows": self.rows,
-        }
+            # the peaks are over the logged rows; in a dynamic run, between control cycles
+            # only --log-every-step sees every dynamics step (the servo's can be higher there)
+            "peaks_from": "logged rows",
+        })
+        for old, new in ALIASES.items():
+            out[old] = out[new]
+        return out
