@@ -85,11 +85,20 @@ def fill(disk: Path) -> None:
             pass
 
 
-def fill_when(path: Path, disk: Path, timeout: float = 120) -> threading.Thread:
-    """Fill ``disk`` as soon as ``path`` exists (the run has started writing)."""
+def fill_when(path: Path, disk: Path, timeout: float = 120,
+              nonempty: bool = False) -> threading.Thread:
+    """Fill ``disk`` as soon as ``path`` exists (the run has started writing); ``nonempty``:
+    once it has bytes on disk (a recording's header, flushed at its start: filling before
+    that is a full disk at start, refused with exit 2, not the disk filling during the run)."""
+    def ready() -> bool:
+        try:
+            return path.stat().st_size > 0 if nonempty else path.exists()
+        except OSError:
+            return False
+
     def go() -> None:
         t_end = time.time() + timeout
-        while not path.exists() and time.time() < t_end:
+        while not ready() and time.time() < t_end:
             time.sleep(0.01)
         fill(disk)
     th = threading.Thread(target=go, daemon=True)
@@ -174,7 +183,7 @@ def test_rt_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
     disk = small_disk("3M")
     scen = scenario(tmp_path, 20.0)
     rec = disk / "run.mcap"
-    th = fill_when(rec.with_name("run.mcap.part"), disk)
+    th = fill_when(rec.with_name("run.mcap.part"), disk, nonempty=True)
     r = run("rt", scen, "--duration", 10, "--out", tmp_path / "r.csv", "--record", rec)
     th.join(5)
     assert r.returncode == 1, (r.stdout, r.stderr)
@@ -188,7 +197,7 @@ def test_rt_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
 def test_served_monitor_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
     disk = small_disk("3M")
     rec = disk / "run.mcap"
-    th = fill_when(rec.with_name("run.mcap.part"), disk)
+    th = fill_when(rec.with_name("run.mcap.part"), disk, nonempty=True)
     proc = subprocess.Popen([*SPACEARM, "rt", str(scenario(tmp_path, 20.0)), "--duration",
                              "10", "--monitor", "--record", str(rec)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

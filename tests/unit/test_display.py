@@ -68,6 +68,7 @@ def test_mcap_telemetry_schema_carries_units_and_meanings():
     cols = schema.columns(3)
     props = _telemetry_schema(cols)["properties"]["fields"]["properties"]
     assert list(props) == cols
-    assert props["tau2"]["unit"] == "N m" and "joint torques" in props["tau2"]["description"]
-    assert props["mom_L_x"]["frame"] == "world"
+    assert props["tau2"]["description"] == "joint torques applied [N m; joint]"
+    assert props["mom_L_x"]["description"].endswith("[kg m^2/s; world]")
+    assert props["t"]["description"] == "simulation time [s]"
     json.dumps(props)

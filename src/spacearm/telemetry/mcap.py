@@ -18,8 +18,7 @@ The telemetry channel's JSON schema gives every column its meaning, unit and fra
 telemetry schema, :func:`spacearm.telemetry.display.describe`); its channel metadata carries
 ``columns`` and ``units`` (``{column: unit}``).
 
-Metadata records: ``scenario`` (``{"json": ...}``), ``spacearm`` (columns, ``schema``: every
-column's name, unit, frame, meaning and group, start time, version),
+Metadata records: ``scenario`` (``{"json": ...}``), ``spacearm`` (columns, start time, version),
 ``robot`` if given, ``params_initial``. Chunks are zstd-compressed, at most ``chunk_size`` bytes
 and at most ``flush_interval`` s of data, and flushed to the OS when closed, so a ``kill -9``
 loses at most the chunk in progress; :func:`read_mcap` recovers the complete ones.
@@ -122,8 +121,7 @@ def _telemetry_schema(columns: Sequence[str]) -> dict:
             "n": {"type": "integer"},
             "fields": {"type": "object",
                        "properties": {e["name"]: {"type": "array", "items": num,
-                                                  "description": _column_doc(e),
-                                                  "unit": e["unit"], "frame": e["frame"]}
+                                                  "description": _column_doc(e)}
                                       for e in info}},
         },
         "required": ["t_first", "t_last", "n", "fields"],
@@ -193,7 +191,6 @@ class McapRecorder:
         self._w.add_metadata("scenario", {"json": dumps(scenario)})
         self._w.add_metadata("spacearm", {
             "version": str(_version), "columns": dumps(self.columns),
-            "schema": dumps(describe(self.columns)),
             "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "format": "spacearm-monitor-mcap", "format_version": "1"})
         if robot_meta is not None:

@@ -1,0 +1,269 @@
+"""The monitor's HTTP and WebSocket handlers and its two middlewares (security headers; the
+Host, Origin and token guard), apart from the server's state and loop (:mod:`.server`).
+
+:class:`Handlers` serves one :class:`~spacearm.monitor.server.MonitorServer` (``s``): it reads
+the server's source, limits, allowed hosts and origins, token, clients and history, and adds
+its routes with :meth:`Handlers.add_routes`. The rules it applies are :mod:`.security`'s.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import importlib.resources
+import logging
+import os
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from aiohttp import WSMsgType, web
+
+from spacearm.monitor.fanout import Client
+from spacearm.monitor.security import CSP, strict_json, validate_changes
+from spacearm.telemetry.mcap import dumps
+
+if TYPE_CHECKING:
+    from spacearm.monitor.server import MonitorServer
+
+__all__ = ["Handlers"]
+
+log = logging.getLogger("spacearm.monitor")
+
+_STATIC_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
+                 ".txt": "text/plain", ".svg": "image/svg+xml"}
+
+
+def _load_static() -> dict[str, tuple[bytes, str]]:
+    """The page's files, read once: ``{url path: (bytes, content type)}`` (a fixed allow-list)."""
+    root = importlib.resources.files("spacearm.monitor") / "static"
+    out: dict[str, tuple[bytes, str]] = {}
+
+    def walk(node: Any, prefix: str) -> None:
+        for child in node.iterdir():
+            if child.is_dir():
+                walk(child, f"{prefix}{child.name}/")
+            else:
+                ext = os.path.splitext(child.name)[1]
+                if ext in _STATIC_TYPES:
+                    ctype = _STATIC_TYPES[ext]
+                    out[f"{prefix}{child.name}"] = (child.read_bytes(), ctype)
+            if child.name.endswith("LICENSE"):
+                out[f"{prefix}{child.name}"] = (child.read_bytes(), "text/plain")
+    walk(root, "")
+    return out
+
+
+class Handlers:
+    """The routes and middlewares of the server ``s``."""
+
+    def __init__(self, s: MonitorServer) -> None:
+        self.s = s
+        self._static = _load_static()
+
+    @property
+    def middlewares(self) -> list:
+        return [self._headers_mw, self._guard_mw]
+
+    def add_routes(self, router: web.UrlDispatcher) -> None:
+        router.add_get("/", self._page)
+        router.add_get("/static/{name:.+}", self._static_file)
+        router.add_get("/favicon.ico", self._favicon)
+        router.add_get("/api/params", self._get_params)
+        router.add_post("/api/params", self._post_params)
+        router.add_get("/api/status", self._get_status)
+        router.add_get("/ws", self._ws)
+
+    # -- middlewares -----------------------------------------------------------------------------
+    @web.middleware
+    async def _headers_mw(self, request: web.Request, handler: Callable) -> web.StreamResponse:
+        try:
+            resp = await handler(request)
+        except web.HTTPException as e:
+            resp = web.Response(status=e.status, text=e.text or e.reason,
+                                content_type="text/plain")
+        if not resp.prepared:
+            h = resp.headers
+            h["Content-Security-Policy"] = CSP
+            h["X-Content-Type-Options"] = "nosniff"
+            h["Referrer-Policy"] = "no-referrer"
+            h["X-Frame-Options"] = "DENY"
+            h["Cross-Origin-Resource-Policy"] = "same-origin"
+            h["Cache-Control"] = "no-store"
+            h["Server"] = "spacearm-monitor"
+        return resp
+
+    @web.middleware
+    async def _guard_mw(self, request: web.Request, handler: Callable) -> web.StreamResponse:
+        if request.headers.get("Host", "") not in self.s.allowed_hosts:
+            return _error(421, "unknown Host header (only 127.0.0.1:P and localhost:P)",
+                          json_body=request.path.startswith("/api"))
+        origin = request.headers.get("Origin")
+        state_changing = request.method not in ("GET", "HEAD", "OPTIONS")
+        if origin is not None and (state_changing or request.path == "/ws"):
+            if origin not in self.s.allowed_origins:
+                return _error(403, f"foreign Origin {origin!r} refused",
+                              json_body=request.path.startswith("/api"))
+        authorized, via_query = self._authorize(request)
+        if not authorized:
+            if request.path == "/":
+                return web.Response(
+                    status=401, content_type="text/plain",
+                    text="401 Unauthorized: open the URL the monitor printed "
+                         "(http://127.0.0.1:PORT/?token=...).\n")
+            return _error(401, "missing or wrong token", json_body=True)
+        resp = await handler(request)
+        if via_query and request.path == "/" and isinstance(resp, web.Response):
+            resp.set_cookie(self.s.cookie_name, self.s.token, httponly=True, samesite="Strict",
+                            path="/")
+        return resp
+
+    def _authorize(self, request: web.Request) -> tuple[bool, bool]:
+        auth = request.headers.get("Authorization")
+        if auth is not None:
+            scheme, _, cred = auth.partition(" ")
+            return (scheme.lower() == "bearer" and self._check_token(cred.strip()), False)
+        if self._check_token(request.cookies.get(self.s.cookie_name)):
+            return True, False
+        if request.path in ("/", "/ws") and "token" in request.query:
+            ok = self._check_token(request.query.get("token"))
+            return ok, ok
+        return False, False
+
+
+    def _check_token(self, candidate: str | None) -> bool:
+        if not candidate:
+            return False
+        return hmac.compare_digest(candidate.encode("utf-8", "replace"), self.s.token.encode())
+
+    # -- handlers --------------------------------------------------------------------------------
+    async def _page(self, request: web.Request) -> web.Response:
+        body, ctype = self._static["index.html"]
+        return web.Response(body=body, content_type=ctype, charset="utf-8")
+
+    async def _static_file(self, request: web.Request) -> web.Response:
+        item = self._static.get(request.match_info["name"])
+        if item is None:
+            raise web.HTTPNotFound(text="not found")
+        body, ctype = item
+        return web.Response(body=body, content_type=ctype, charset="utf-8")
+
+    async def _favicon(self, request: web.Request) -> web.Response:
+        raise web.HTTPMovedPermanently("/static/favicon.svg")
+
+    async def _get_params(self, request: web.Request) -> web.Response:
+        return _json(self.s._safe(self.s.source.params, {}))
+
+    async def _get_status(self, request: web.Request) -> web.Response:
+        return _json(self.s._status())
+
+    async def _post_params(self, request: web.Request) -> web.Response:
+        if not self.s._bucket.take(request.remote or "?"):
+            resp = _error(429, "too many parameter changes; slow down", json_body=True)
+            resp.headers["Retry-After"] = "1"
+            return resp
+        ctype = request.content_type
+        if ctype != "application/json":
+            return _error(415, "Content-Type must be application/json", json_body=True)
+        if request.content_length is not None and request.content_length > self.s.limits.max_body:
+            return _error(413, f"body larger than {self.s.limits.max_body} bytes", json_body=True)
+        try:
+            body = await request.read()
+        except web.HTTPRequestEntityTooLarge:
+            return _error(413, f"body larger than {self.s.limits.max_body} bytes", json_body=True)
+        try:
+            changes = strict_json(body)
+        except RecursionError:  # e.g. 10 000 nested arrays: not a parameter object anyway
+            return _error(400, "body is not a flat JSON object (nested too deeply)",
+                          json_body=True)
+        except (ValueError, UnicodeDecodeError) as e:
+            return _error(400, f"body is not valid JSON: {e}", json_body=True)
+        if not isinstance(changes, dict):
+            return _error(400, "the body must be a JSON object {NAME: value, ...}",
+                          json_body=True)
+        if not changes:
+            return _error(400, "no parameters given", json_body=True)
+        status = self.s._safe(self.s.source.status, {})
+        if status.get("state", "running") != "running":
+            return _error(409, f"the run is {status.get('state')}: parameters can no longer "
+                               "change", json_body=True)
+        table = self.s._safe(self.s.source.params, {})
+        accepted, errors = validate_changes(table, changes)
+        if errors:
+            return _json({"ok": False, "error": "; ".join(errors.values()), "errors": errors},
+                         status=422)
+        check = getattr(self.s.source, "check_params", None)  # combinations with a known bound
+        why = self.s._safe(lambda: check(accepted), None) if check is not None else None
+        if why:
+            return _json({"ok": False, "error": why, "errors": {"": why}}, status=422)
+        try:
+            self.s.source.apply_params(accepted)
+        except Exception as e:
+            log.exception("monitor: apply_params failed")
+            return _error(503, f"the run did not take the change: {e}", json_body=True)
+        values = {k: v.get("value")
+                  for k, v in self.s._safe(self.s.source.params, table).items()}
+        values.update(accepted)
+        wall = time.time()
+        t = status.get("t")
+        entry = {"t": t, "wall_time": wall, "changes": accepted, "values": values}
+        self.s.param_log.append(entry)
+        self.s.recording.add_params(t, accepted, values, wall_time=wall)
+        table = self.s._safe(self.s.source.params, table)
+        for k, v in accepted.items():
+            if k in table:
+                table[k] = {**table[k], "value": v}
+        self.s._last_params = table
+        self.s._broadcast(dumps({"type": "params", "params": table}))
+        return _json({"ok": True, **entry})
+
+    async def _ws(self, request: web.Request) -> web.StreamResponse:
+        if len(self.s._clients) >= self.s.limits.max_clients:
+            return _error(503, f"too many clients (max {self.s.limits.max_clients})",
+                          json_body=True)
+        ws = web.WebSocketResponse(max_msg_size=self.s.limits.max_ws_message, heartbeat=20.0)
+        ws.headers["Content-Security-Policy"] = CSP
+        await ws.prepare(request)
+        client = Client(ws, asyncio.Queue(self.s.limits.client_queue))
+        self.s._clients.add(client)
+        sender = asyncio.create_task(self._sender(client))
+        try:
+            client.offer(dumps({"type": "hello", "columns": self.s.page_columns,
+                                "schema": self.s.schema, "plots": self.s.plots,
+                                "recording": self.s._status()["recording"],
+                                "max_rows_per_s": self.s.limits.max_rows_per_s}))
+            hist = list(self.s._history)
+            for i in range(0, len(hist), 1000):
+                client.offer(self.s._telemetry_msg(client, hist[i:i + 1000]))
+            client.offer(dumps({"type": "status", **self.s._status()}))
+            client.offer(dumps({"type": "params", "params": self.s._last_params}))
+            async for msg in ws:   # clients have nothing to say; oversize -> closed (1009)
+                if msg.type == WSMsgType.ERROR:
+                    break
+        finally:
+            self.s._clients.discard(client)
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await sender
+        return ws
+
+    async def _sender(self, client: Client) -> None:
+        while True:
+            msg = await client.queue.get()
+            try:
+                await client.ws.send_str(msg)
+            except (ConnectionError, RuntimeError):
+                return
+
+
+
+def _json(obj: Any, status: int = 200) -> web.Response:
+    return web.Response(text=dumps(obj), status=status, content_type="application/json")
+
+
+def _error(status: int, message: str, json_body: bool = False) -> web.Response:
+    if json_body:
+        return _json({"ok": False, "error": message}, status=status)
+    return web.Response(status=status, text=message + "\n", content_type="text/plain")
+
