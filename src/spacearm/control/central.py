@@ -64,8 +64,12 @@ def _c_ready(a) -> bool:
 
 @dataclass
 class TaskConfig:
-    """The two tasks (SI): end-effector displacement (world, m), base attitude target as ZYX
-    (roll, pitch, yaw) rad from the initial attitude, or reactionless; timing (s)."""
+    """The robot's two tasks (SI): end-effector displacement (world, m), base attitude target
+    as ZYX (roll, pitch, yaw) rad from the initial attitude, or reactionless; timing (s).
+
+    Built from the scenario's ``[task]`` table (:class:`~spacearm.config.scenario.TaskSpec`).
+    Not the real-time *tasks* (processes) of :mod:`spacearm.runners.tasks`: docs/architecture.md,
+    "Names"."""
 
     ee_displacement_m: tuple[float, float, float]
     base_attitude_rad: tuple[float, float, float] | None = None

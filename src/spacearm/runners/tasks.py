@@ -1,5 +1,8 @@
 """The paper's three real-time tasks (sec. 4.1, Figs. 3-5) as step functions over the bus.
 
+("Task" here is a process of a real-time run; the robot's tasks - end-effector position, base
+attitude - are :class:`~spacearm.control.central.TaskConfig`: docs/architecture.md, "Names".)
+
 * :class:`DynamicsTask` - the forward-dynamics simulator (eq. 1): advances the plant by one
   servo tick in dynamics sub-steps, holding the joint torque on the bus; publishes the state.
 * :class:`CentralTask` - the central controller (Fig. 4): on control-cycle ticks, plans with
