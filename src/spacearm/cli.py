@@ -122,18 +122,26 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     s = res.summary
     if dynamic:
         tail = (f", peak torque {s['peak_joint_torque_Nm']:.2f} N m, {res.rows} rows")
+        if s.get("servo_saturated_rows"):
+            tail += f", servo saturated in {s['servo_saturated_rows']} rows"
     else:
         tail = f", singularity {s['singularity']}"
         if s["rate_limit_engaged_rows"]:
             tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_rows']} cycles "
                      f"(min scale {s['min_rate_scale']:.3f})")
+    if "target_attitude_error_deg" in s:  # the global planner: its references are its path
+        tail += (f"; from the targets: attitude {s['target_attitude_error_deg']:.5f} deg, ee "
+                 f"{s['target_ee_error_mm']:.4f} mm; solved in {s['solve_time_s']:.2f} s")
     print(
         f"{scen.name}: {'dynamic ' if dynamic else ''}{s['algorithm']} {res.status}"
         + (f" ({res.reason})" if res.reason else "")
         + f"; final attitude error {s['final_attitude_error_deg']:.4f} deg"
         f" (max {s['max_attitude_error_deg']:.4f}), final ee error "
         f"{s['final_ee_error_mm']:.2f} mm (max {s['max_ee_error_mm']:.2f}), peak joint rate "
-        f"{s['peak_joint_rate_rad_s']:.3f} rad/s{tail} -> {args.out}"
+        f"{s['peak_joint_rate_rad_s']:.3f} rad/s{tail}"
+        + (f", joint limit held in {s['joint_limit_cycles']} cycles"
+           if s.get("joint_limit_cycles") else "")
+        + f" -> {args.out}"
     )
     return 0 if res.status == "completed" else 1
 
@@ -251,6 +259,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .experiments.sweep.commands import sweep_command
+
+    return sweep_command(args)
+
+
+def _cmd_sweep_report(args: argparse.Namespace) -> int:
+    from .experiments.sweep.commands import sweep_report_command
+
+    return sweep_report_command(args)
+
+
 def _scenario_run_parser(sub, name: str, help_text: str) -> argparse.ArgumentParser:
     """The arguments plan and simulate share: SCENARIO --out [--algorithm] [--parquet]."""
     p = sub.add_parser(name, help=help_text)
@@ -291,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--rate", type=float, default=100.0,
                     help="clock rate in Hz (default 100; servo.rate_hz must be a multiple)")
     rt.add_argument("--duration", type=float, help="simulated seconds (default: the task's)")
+    rt.add_argument("--algorithm", help="override planner.algorithm")
     rt.add_argument("--stats", help="write the timing statistics as JSON")
     rt.add_argument("--out", help="run log CSV to write (+ .json, .urdf)")
     rt.add_argument("--lockstep", action="store_true",
@@ -325,6 +346,23 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.set_defaults(func=_cmd_reproduce)
+
+    swp = sub.add_parser("sweep", help="run a sweep file on Dask: Parquet results and maps")
+    swp.add_argument("sweep", help="sweep TOML file (docs/sweep.md)")
+    swp.add_argument("--out", required=True, help="output directory (results/, maps/, ...)")
+    swp.add_argument("--scheduler", help="an existing Dask scheduler, e.g. tcp://HOST:8786 "
+                                         "(default: a LocalCluster on this machine)")
+    swp.add_argument("--workers", type=int,
+                     help="LocalCluster worker processes (default: one per core)")
+    swp.add_argument("--limit", type=int, help="run only the first N runs of the set")
+    swp.add_argument("--resume", action="store_true",
+                     help="continue into a DIR with results (runs already there are skipped)")
+    swp.add_argument("--no-report", action="store_true", help="skip the maps and summary")
+    swp.set_defaults(func=_cmd_sweep)
+
+    srep = sub.add_parser("sweep-report", help="(re)write a sweep directory's maps and summary")
+    srep.add_argument("dir", help="directory written by spacearm sweep")
+    srep.set_defaults(func=_cmd_sweep_report)
 
     return p
 

@@ -5,7 +5,9 @@ This module runs the public commands below into a scratch directory and hashes w
 write, after removing only what legitimately differs between two runs or two machines:
 
 * run-log sidecars (``*.json`` beside a ``*.csv``): the keys ``started_at`` and
-  ``finished_at`` (wall clock) are dropped; in the real-time runs' ``summary.rt`` also
+  ``finished_at`` (wall clock) are dropped, and so are the global planner's solve times
+  (``optimal.solve_time_s``, ``summary.solve_time_s``; its path is compared through the log
+  and the rest of its record); in the real-time runs' ``summary.rt`` also
   ``policy``, ``policies``, ``warnings``, ``cpu_dma_latency_us`` (what the machine granted
   the processes) and ``machine`` (what it took from them: steal time, throttling). Absolute
   paths are written relative: the repository root becomes ``<repo>`` and the output
@@ -55,7 +57,11 @@ _ALGS = ("try:\n from spacearm.planners.registry import PLANNERS\n"
 def commands(out: Path) -> list[list[str]]:
     """The command lines (after ``python -m spacearm``) whose outputs are hashed, in groups
     that may run in parallel: the demo, the dynamic simulations, the lock-step rt run."""
-    demo = [["reproduce", "--out", str(out / "results")]]
+    # what `make demo` runs: the reproduction, then the Panda on its satellite (issue 10)
+    demo = [["reproduce", "--out", str(out / "results")]] + [
+        ["simulate", f"scenarios/{sc}.toml", "--dynamic",
+         "--out", str(out / "results" / sc / "dynamic.csv")]
+        for sc in ("panda-on-satellite", "panda-on-satellite-reactionless")]
     sims = [["simulate", f"scenarios/{ex}.toml", "--dynamic", "--algorithm", alg,
              "--out", str(out / "simulate" / f"{ex}-{alg}.csv")]
             for ex in EXAMPLES for alg in algorithms()]
@@ -72,7 +78,9 @@ def generate(out: Path) -> None:
         for args in group:
             r = subprocess.run([sys.executable, "-m", "spacearm", *args], cwd=ROOT, env=env,
                                capture_output=True, text=True)
-            if r.returncode != 0:
+            # exit 1 is a run that failed with its reason and kept its log (e.g. RNS stopped at
+            # a joint limit, issue 10): its log and sidecar are hashed like any other
+            if r.returncode not in (0, 1):
                 raise RuntimeError(f"spacearm {' '.join(args)}: exit {r.returncode}\n"
                                    f"{r.stderr[-2000:]}")
 
@@ -85,6 +93,9 @@ def _normalised_sidecar(path: Path, out: Path) -> bytes:
     meta = json.loads(path.read_text(encoding="utf-8"))
     meta.pop("started_at", None)
     meta.pop("finished_at", None)
+    for block in (meta.get("optimal"), meta.get("summary")):
+        if isinstance(block, dict):
+            block.pop("solve_time_s", None)
     rt = meta.get("summary", {}).get("rt") if isinstance(meta.get("summary"), dict) else None
     if isinstance(rt, dict):
         for k in _RT_MACHINE_KEYS:

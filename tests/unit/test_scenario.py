@@ -22,7 +22,7 @@ from spacearm.planners.base import PlannerParams
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
 URDF = ROOT / "src" / "spacearm" / "models" / "zhou2017_7dof.urdf"
-SHIPPED = sorted(SCENARIOS.glob("*.toml"))
+SHIPPED = sorted(p for p in SCENARIOS.glob("*.toml") if "zhou2017" in p.read_text())
 
 EXPECTED = {
     # name: (ee displacement mm, attitude deg or None = reactionless, k_ee = k_att)
@@ -138,7 +138,11 @@ def test_defaults_are_the_papers(tmp_path):
     assert s.kp == (400.0,) * 7 and s.kd == (40.0,) * 7
     assert s.base_force_N == (0.0, 0.0, 0.0) and s.base_torque_Nm == (0.0, 0.0, 0.0)
     assert (v.rate_hz, v.lag_s) == (1000.0, 0.002)
-    assert v.kp == (2000.0,) * 7 and v.kd == (100.0,) * 7
+    from spacearm.control.gains import design_servo_gains
+
+    d = design_servo_gains(sc.build_robot(), 1e-3, 0.002)  # derived from the robot
+    assert v.kp == d.kp and v.kd == d.kd and v.gains == "robot"
+    assert v.bandwidth_rad_s == d.bandwidth_rad_s and v.damping_ratio == 1.0
     assert v.torque_limit_Nm == urdf_robot.effort_limits  # the URDF's effort limits
     d = sc.to_dict()
     json.dumps(d, allow_nan=False)
@@ -341,7 +345,7 @@ def test_unknown_algorithm_message(tmp_path):
     path = write(tmp_path, MINIMAL.replace('"tprns"', '"foo"'), "x.toml")
     msg = expect_error(path)
     assert msg == (f"{path}: planner.algorithm: unknown algorithm 'foo' "
-                   "(expected one of: rns, ej, tprns, tprns_swapped, ctp)")
+                   "(expected one of: rns, ej, tprns, tprns_swapped, ctp, optimal)")
 
 
 def test_unknown_builtin(tmp_path):
@@ -379,3 +383,20 @@ def test_the_documented_example_loads(tmp_path):
     block = doc.split("```toml\n", 1)[1].split("```", 1)[0]
     sc = load_scenario(write(tmp_path, block))
     assert sc.planner.algorithm == "tprns" and sc.task.ee_displacement_m[1] == pytest.approx(0.105)
+
+
+def test_documented_planner_defaults_are_the_codes():
+    """docs/scenario.md's [planner] table and PlannerParams say the same defaults (one source:
+    the docs once said 0.02 for CTP's damping while the code used 0.1)."""
+    import dataclasses
+    import re
+
+    from spacearm.planners.base import PlannerParams
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenario.md").read_text()
+    defaults = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
+    for key in ("ctp_lambda_max", "ctp_epsilon", "sigma0", "nu", "damping", "lambda_max",
+                "epsilon", "rank_tol"):
+        m = re.search(rf"^\| `{key}` \|[^|]*\|[^|]*\| ([^|]+) \|", doc, re.M)
+        assert m, key
+        assert float(m.group(1)) == defaults[key], key

@@ -50,6 +50,8 @@ KINEMATIC_MODES: tuple[str, ...] = ("continuous", "sampled")
 TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo")
 
 _PP = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
+#: ``simulation.max_joint_rate_rad_s`` default (rad/s): the blow-up bound of every mode
+DEFAULT_MAX_JOINT_RATE = 10.0
 Vec3 = tuple[float, float, float]
 
 
@@ -61,8 +63,11 @@ class RobotSpec:
     """``[robot]``, resolved. Exactly one of ``builtin`` / ``urdf`` (absolute path) is set.
 
     ``base_link``/``ee_link``: as resolved by the model; ``ee_offset_m``: end-effector point in
-    the ``ee_link`` frame (m); ``q0_rad``: initial joint angles (n); ``joint_rate_limit_rad_s``:
-    per-joint limits (n; URDF value 1e10 = unlimited) or ``None`` when disabled.
+    the ``ee_link`` frame (m); ``q0_rad``: initial joint angles (n), inside the URDF's joint
+    limits; ``joint_rate_limit_rad_s``: per-joint limits (n; URDF value 1e10 = unlimited) or
+    ``None`` when disabled; ``locked_joints``: joints off the arm's chain and the value they
+    are locked at (rad, or m for prismatic ones; others at 0); ``on_joint_limit``: what a run
+    does when a joint reaches a URDF position limit (``"stop"`` or ``"hold"``).
     """
 
     builtin: str | None
@@ -73,6 +78,8 @@ class RobotSpec:
     q0_rad: tuple[float, ...]
     joint_rate_limit_rad_s: tuple[float, ...] | None
     n: int
+    locked_joints: dict[str, float] = field(default_factory=dict)
+    on_joint_limit: str = "stop"
 
     def build(self) -> SpaceRobot:
         """A fresh :class:`SpaceRobot` with ``q0 = q0_rad`` (InputError if the length differs)."""
@@ -85,6 +92,7 @@ class RobotSpec:
             "ee_link": self.ee_link,
             "ee_offset": self.ee_offset_m,
             "q0": self.q0_rad,
+            "locked_joints": dict(self.locked_joints) or None,
         }
         if self.builtin is not None:
             return SpaceRobot.builtin(self.builtin, **kw)
@@ -119,7 +127,9 @@ class TaskSpec:
 @dataclass(frozen=True)
 class PlannerSpec:
     """``[planner]``, resolved (``sigma0_J`` filled). ``k_ee``, ``k_att`` (1/s): feedback gains
-    on the end-effector position and attitude errors, 0 = open loop; ``dt_s``: control cycle."""
+    on the end-effector position and attitude errors, 0 = open loop; ``dt_s``: control cycle;
+    ``limit_avoidance`` (1/s): gain of the null-space pull away from the joint limits (0 =
+    off; :class:`~spacearm.control.central.CentralController`)."""
 
     algorithm: str
     inverse: str = _PP["inverse"]
@@ -137,6 +147,23 @@ class PlannerSpec:
     k_ee: float = 0.0
     k_att: float = 0.0
     dt_s: float = 0.01
+    limit_avoidance: float = 0.0
+    # the global planner (algorithm "optimal"; docs/optimal.md)
+    attitude_tolerance_rad: float = math.radians(0.01)
+    ee_tolerance_m: float = 1e-4
+    ee_path_tolerance_m: float | None = None
+    drift_gain_1_s: float = 3.0
+    shape_terms: int | None = None  # None: 4, or 6 for reactionless tasks
+
+    @property
+    def attitude_tolerance_deg(self) -> float:
+        """``attitude_tolerance_rad`` in the file's unit (deg)."""
+        return math.degrees(self.attitude_tolerance_rad)
+
+    @property
+    def ee_tolerance_mm(self) -> float:
+        """``ee_tolerance_m`` in the file's unit (mm)."""
+        return self.ee_tolerance_m * 1000.0
 
     def params(self) -> PlannerParams:
         """The :class:`PlannerParams` for the planner."""
@@ -156,7 +183,7 @@ class SimulationSpec:
     dynamics_dt_s: float = 0.001
     integrator: str = "rk4"
     kinematic: str = "continuous"
-    max_joint_rate_rad_s: float = 10.0
+    max_joint_rate_rad_s: float = DEFAULT_MAX_JOINT_RATE
     kp: tuple[float, ...] = ()
     kd: tuple[float, ...] = ()
     base_force_N: Vec3 = (0.0, 0.0, 0.0)
@@ -169,15 +196,23 @@ class SimulationSpec:
 
 @dataclass(frozen=True)
 class ServoSpec:
-    """``[servo]``: the joint controller. ``kp`` (N m/rad), ``kd`` (N m s/rad) per joint;
-    ``torque_limit_Nm`` per joint (URDF value 1e10 = unlimited); ``lag_s``: first-order
-    actuator lag time constant (0 = none)."""
+    """``[servo]``: the joint controller. ``kp`` (N m/rad), ``kd`` (N m s/rad) per joint, by
+    default derived from the robot (:mod:`spacearm.control.gains`: bandwidth ``bandwidth_rad_s``,
+    damping ratio ``damping_ratio``, scaled by the joint-space inertia); ``gains``: "robot"
+    (both derived), "scenario" (both given) or "mixed"; ``design_inertia_kg_m2`` and
+    ``coupling``: what the derivation used; ``torque_limit_Nm`` per joint (URDF value 1e10 =
+    unlimited); ``lag_s``: first-order actuator lag time constant (0 = none)."""
 
     rate_hz: float = 1000.0
     kp: tuple[float, ...] = ()
     kd: tuple[float, ...] = ()
     torque_limit_Nm: tuple[float, ...] = ()
     lag_s: float = 0.002
+    bandwidth_rad_s: float = 0.0
+    damping_ratio: float = 1.0
+    gains: str = "robot"
+    design_inertia_kg_m2: tuple[float, ...] = ()
+    coupling: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -294,7 +329,7 @@ def parse_scenario(
     n = robot.n
     _warn_rank(source, robot, task)
     simulation = _parse_simulation(t_sim, task, n)
-    servo = _parse_servo(t_servo, n, robot)
+    servo = _parse_servo(t_servo, n, robot, robot_spec.q0_rad)
     p = Path(source)
     return Scenario(
         path=p,
@@ -312,15 +347,19 @@ def parse_scenario(
 # ------------------------------------------------------------------------------ the tables
 
 _ROBOT_KEYS = ("builtin", "urdf", "base_link", "ee_link", "ee_offset_m", "q0_deg",
-               "joint_rate_limit_rad_s")
+               "joint_rate_limit_rad_s", "locked_joints", "on_joint_limit")
+#: ``robot.on_joint_limit``: stop the run (exit 1) or hold the joint at its limit and go on
+ON_JOINT_LIMIT: tuple[str, ...] = ("stop", "hold")
 _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_attitude_deg",
               "reactionless")
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
-                 "k_ee", "k_att", "dt_s")
+                 "k_ee", "k_att", "dt_s", "limit_avoidance", "attitude_tolerance_deg",
+                 "ee_tolerance_mm", "ee_path_tolerance_mm", "drift_gain_1_s", "shape_terms")
 _SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
              "base_force_N", "base_torque_Nm", "stall_misses", "on_stall")
-_SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s")
+_SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s", "bandwidth_rad_s",
+               "damping_ratio")
 
 
 def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
@@ -334,7 +373,14 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         t.fail("builtin", f"unknown built-in robot {builtin!r} "
                           f"(expected one of: {', '.join(sorted(BUILTIN_ROBOTS))})")
     urdf_path: Path | None = None
-    if urdf is not None:
+    if urdf is not None and urdf.strip().startswith(("package://", "$(find ")):
+        from spacearm.model.urdf import resolve_package_uri
+
+        try:
+            urdf_path = resolve_package_uri(urdf)
+        except InputError as exc:
+            t.fail("urdf", str(exc))
+    elif urdf is not None:
         if not urdf.strip():
             t.fail("urdf", "expected a file path, got an empty string")
         urdf_path = Path(urdf).expanduser()
@@ -348,6 +394,15 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
     offset = t.vector("ee_offset_m", 3, "m")
     q0_deg = t.numbers("q0_deg", "deg")
     rate = t.get("joint_rate_limit_rad_s")
+    on_limit = t.choice("on_joint_limit", ON_JOINT_LIMIT, "joint-limit policy", default="stop")
+    locked_raw = t.get("locked_joints")
+    locked_in: dict[str, float] = {}
+    if locked_raw is not None:
+        if not isinstance(locked_raw, dict):
+            t.fail("locked_joints", f"expected a table {{joint = value}} (deg, or mm for a "
+                                    f"prismatic joint), got {_kind(locked_raw)}")
+        for jn, v in locked_raw.items():
+            locked_in[jn] = t._float("locked_joints", v, "deg or mm", f" for joint {jn!r}")
 
     kw: dict[str, Any] = {}
     if base_link is not None:
@@ -356,6 +411,28 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         kw["ee_link"] = ee_link
     if offset is not None:
         kw["ee_offset"] = offset
+    locked: dict[str, float] = {}
+    if locked_in:
+        from spacearm.model.urdf import read_urdf_file, tidy_urdf
+
+        # units: a prismatic joint's value is in mm, a revolute one's in deg
+        try:
+            if builtin is not None:
+                from importlib import resources
+
+                text = (resources.files("spacearm") / "models" / BUILTIN_ROBOTS[builtin]
+                        ).read_text(encoding="utf-8")
+            else:
+                text, _ = read_urdf_file(urdf_path)
+            info = tidy_urdf(text, str(urdf_path or builtin), urdf_path.parent
+                             if urdf_path else None).joint_info
+        except InputError as exc:
+            t.fail("builtin" if builtin is not None else "urdf",
+                   f"cannot load the robot: {_one_line(str(exc))}")
+        for jn, v in locked_in.items():
+            prismatic = info.get(jn, ("revolute",))[0] == "prismatic"
+            locked[jn] = v / 1000.0 if prismatic else math.radians(v)
+        kw["locked_joints"] = locked
     try:
         if builtin is not None:
             robot = SpaceRobot.builtin(builtin, **kw)
@@ -370,6 +447,8 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
             key = "base_link"
         elif offset is not None and "ee_offset" in msg:
             key = "ee_offset_m"
+        elif "locked_joints" in msg:
+            key = "locked_joints"
         t.fail(key, f"cannot load the robot: {_one_line(msg)}")
     n = robot.n
     if q0_deg is None:
@@ -379,6 +458,9 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
             t.fail("q0_deg", f"expected {n} joint angles (deg) for the robot's {n} joints "
                              f"{list(robot.joint_names)}, got {len(q0_deg)}")
         q0_rad = tuple(math.radians(a) for a in q0_deg)
+        outside = robot.limit_violation(q0_rad)
+        if outside:
+            t.fail("q0_deg", f"{outside} (the URDF's joint limits)")
     limits: tuple[float, ...] | None
     if rate is None:
         limits = tuple(robot.velocity_limits)
@@ -399,6 +481,8 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         q0_rad=q0_rad,
         joint_rate_limit_rad_s=limits,
         n=n,
+        locked_joints=locked,
+        on_joint_limit=on_limit,
     )
     return spec, robot
 
@@ -443,11 +527,28 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
         t.fail("rank_tol", f"expected 0 < rank_tol < 1, got {vals['rank_tol']:g}")
     k_ee = t.number("k_ee", 0.0, "1/s", minimum=0.0)
     k_att = t.number("k_att", 0.0, "1/s", minimum=0.0)
+    avoid = t.number("limit_avoidance", 0.0, "1/s", minimum=0.0)
     dt = t.number("dt_s", 0.01, "s", minimum=0.0, strict=True)
     if dt > task.duration_s:
         t.fail("dt_s", f"expected dt_s <= task.duration_s = {task.duration_s:g} s, got {dt:g}")
+    att_tol = t.number("attitude_tolerance_deg", 0.01, "deg", minimum=0.0, strict=True)
+    ee_tol = t.number("ee_tolerance_mm", 0.1, "mm", minimum=0.0, strict=True)
+    tube = None
+    if t.get("ee_path_tolerance_mm") is not None:
+        tube = t.number("ee_path_tolerance_mm", 0.0, "mm", minimum=0.0, strict=True) / 1000.0
+    drift = t.number("drift_gain_1_s", 3.0, "1/s", minimum=0.0)
+    terms = None
+    if t.get("shape_terms") is not None:
+        terms = t.number("shape_terms", 4, minimum=0.0)
+        if terms != int(terms) or terms > 12:
+            t.fail("shape_terms", "expected a whole number from 0 to 12, got "
+                                  f"{t.get('shape_terms')!r}")
+        terms = int(terms)
     return PlannerSpec(algorithm=algorithm, inverse=inverse, sigma0=sigma0, sigma0_J=sigma0_J,
-                       k_ee=k_ee, k_att=k_att, dt_s=dt, **vals)
+                       k_ee=k_ee, k_att=k_att, dt_s=dt, limit_avoidance=avoid,
+                       attitude_tolerance_rad=math.radians(
+                           att_tol), ee_tolerance_m=ee_tol / 1000.0, ee_path_tolerance_m=tube,
+                       drift_gain_1_s=drift, shape_terms=terms, **vals)
 
 
 def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
@@ -460,8 +561,8 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
         integrator=t.choice("integrator", INTEGRATORS, "integrator", default="rk4"),
         kinematic=t.choice("kinematic", KINEMATIC_MODES, "kinematic mode",
                            default="continuous"),
-        max_joint_rate_rad_s=t.number("max_joint_rate_rad_s", 10.0, "rad/s", minimum=0.0,
-                                      strict=True),
+        max_joint_rate_rad_s=t.number("max_joint_rate_rad_s", DEFAULT_MAX_JOINT_RATE, "rad/s",
+                                      minimum=0.0, strict=True),
         kp=t.per_joint("kp", n, "1/s^2", default=400.0),
         kd=t.per_joint("kd", n, "1/s", default=40.0),
         base_force_N=_vec3(t.vector("base_force_N", 3, "N") or (0.0, 0.0, 0.0)),
@@ -471,17 +572,35 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int) -> SimulationSpec:
     )
 
 
-def _parse_servo(t: _Table, n: int, robot: SpaceRobot) -> ServoSpec:
+def _parse_servo(t: _Table, n: int, robot: SpaceRobot, q0: tuple[float, ...]) -> ServoSpec:
+    from spacearm.control.gains import DEFAULT_DAMPING_RATIO, design_servo_gains
+
     if t.get("torque_limit_Nm") is None:
         torque = tuple(robot.effort_limits)
     else:
         torque = t.per_joint("torque_limit_Nm", n, "N m", positive=True)
+    rate = t.number("rate_hz", 1000.0, "Hz", minimum=0.0, strict=True)
+    lag = t.number("lag_s", 0.002, "s", minimum=0.0)
+    bw = t.get("bandwidth_rad_s")
+    bw = None if bw is None else t.number("bandwidth_rad_s", 0.0, "rad/s", minimum=0.0,
+                                          strict=True)
+    zeta = t.number("damping_ratio", DEFAULT_DAMPING_RATIO, minimum=0.0, strict=True)
+    design = design_servo_gains(robot, 1.0 / rate, lag, bandwidth_rad_s=bw, damping_ratio=zeta,
+                                q0=q0)
+    given = [k for k in ("kp", "kd") if t.get(k) is not None]
+    kp = t.per_joint("kp", n, "N m/rad") if "kp" in given else design.kp
+    kd = t.per_joint("kd", n, "N m s/rad") if "kd" in given else design.kd
     return ServoSpec(
-        rate_hz=t.number("rate_hz", 1000.0, "Hz", minimum=0.0, strict=True),
-        kp=t.per_joint("kp", n, "N m/rad", default=2000.0),
-        kd=t.per_joint("kd", n, "N m s/rad", default=100.0),
+        rate_hz=rate,
+        kp=kp,
+        kd=kd,
         torque_limit_Nm=torque,
-        lag_s=t.number("lag_s", 0.002, "s", minimum=0.0),
+        lag_s=lag,
+        bandwidth_rad_s=design.bandwidth_rad_s,
+        damping_ratio=zeta,
+        gains={0: "robot", 1: "mixed", 2: "scenario"}[len(given)],
+        design_inertia_kg_m2=design.inertia_kg_m2,
+        coupling=design.coupling,
     )
 
 

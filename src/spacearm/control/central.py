@@ -102,6 +102,9 @@ class CentralController:
         params: PlannerParams | None = None,
         gains: ControlGains | None = None,
         rate_limit: np.ndarray | None = None,
+        hold_limits: bool = False,
+        dt: float = 0.01,
+        limit_avoidance: float = 0.0,
     ) -> None:
         self.robot = robot
         self.algorithm = algorithm
@@ -152,6 +155,30 @@ class CentralController:
         self.ee_err_m = 0.0
         self.result = None
         self.rate_limit_engaged_cycles = 0
+        # step 5 (``hold_limits``, robot.on_joint_limit = "hold"): the joints of finite URDF
+        # position limits never plan beyond them within the next cycle ``dt``
+        lo = np.array(robot.lower_limits, dtype=float)
+        hi = np.array(robot.upper_limits, dtype=float)
+        finite = (lo > -1e9) | (hi < 1e9)
+        self.hold_limits = bool(hold_limits and np.any(finite))
+        self._lo, self._hi, self._limit_dt = lo, hi, float(dt)
+        self._rlo, self._rhi = np.zeros(n), np.zeros(n)
+        # step 2b (``limit_avoidance`` k > 0, 1/s): the planner's rates plus, in the null space
+        # of both tasks [I_M; J_M] (one dimension for n = 7), -k D (q - q_mid): a pull towards
+        # the middle of each joint's range, weighted by D = diag(h_ref^2 / h_j^2) (h_j: half
+        # range, h_ref: the smallest; unlimited joints 0). It changes neither task.
+        self.k_avoid = float(limit_avoidance)
+        half = np.where(finite, 0.5 * (hi - lo), np.inf)
+        self._mid = np.where(finite, 0.5 * (hi + lo), 0.0)
+        h_ref = float(np.min(half)) if np.any(finite) else 1.0
+        self._wavoid = np.where(finite, (h_ref / half) ** 2, 0.0)
+        if not np.any(finite):
+            self.k_avoid = 0.0
+        #: cycles in which step 5 held a joint at (towards) its limit; the joints held then
+        self.limit_held_cycles = 0
+        self.limit_held = np.zeros(n, dtype=bool)
+        #: the planner supplies the task references (the global planner; set by reset)
+        self.own_paths = False
 
     def reset(self, state: State) -> None:
         """Anchor the references at the initial state (end-effector point, base attitude)."""
@@ -167,12 +194,19 @@ class CentralController:
 
             target = quat_mul(quat_from_euler_zyx(*self.task.base_attitude_rad), q0)
             self.att_path = SlerpAttitudePath(q0, target, self.profile)
+        paths = getattr(self.planner, "reference_paths", None)
+        self.own_paths = paths is not None
+        if paths is not None:  # a planner with its own task trajectories (the global one)
+            self.ee_path, self.att_path = paths()
 
     def set_params(self, params: PlannerParams, gains: ControlGains | None = None) -> None:
         """Change the planner parameters (and gains) at a cycle boundary."""
         self.params = params
-        self.planner = make_planner(self.algorithm, self.robot.n, params,
-                                    reactionless=self.task.reactionless)
+        if getattr(self.planner, "keeps_on_params", False):
+            self.planner.params = params
+        else:
+            self.planner = make_planner(self.algorithm, self.robot.n, params,
+                                        reactionless=self.task.reactionless)
         if gains is not None:
             self.gains = gains
 
@@ -192,7 +226,9 @@ class CentralController:
         self.cmd_w[:] = att.omega(t)
         if g.k_ee:
             self.cmd_v += g.k_ee * e_pos
-        if g.k_att and not self.task.reactionless:  # reactionless: w_b = 0 (eqs. 20, 30)
+        # reactionless: w_b = 0 (eqs. 20, 30), unless the planner has its own attitude path
+        # (the global planner's, reactionless or not, is fed back on)
+        if g.k_att and (not self.task.reactionless or self.own_paths):
             self.cmd_w += g.k_att * e_att
 
     def _references_f(self, t: float, state: State) -> None:
@@ -253,13 +289,44 @@ class CentralController:
         self._c_keep = (arrays, q_meas)
         return True
 
-    def step(self, t: float, state: State, record: bool = True) -> np.ndarray:
+    def step(self, t: float, state: State, record: bool = True,
+             q_limit: np.ndarray | None = None) -> np.ndarray:
         """Plan at time ``t`` (s) for the measured ``state``; returns ``dq`` (rad/s).
 
-        ``record=False`` for intermediate integrator stages (not counted in statistics)."""
+        ``record=False`` for intermediate integrator stages (not counted in statistics).
+        With :attr:`hold_limits`, step 5 keeps ``q_limit + dq dt`` (default ``state.q``: the
+        joint angles the rates will be integrated from) inside the URDF limits."""
+        dq = self._step(t, state, record)
+        if self.hold_limits:
+            self._hold(state.q if q_limit is None else q_limit, record)
+        return dq
+
+    def _hold(self, q: np.ndarray, record: bool) -> None:
+        """Step 5: clip each joint rate to ``[(lo - q) / dt, (hi - q) / dt]`` and take the base
+        twist again for the clipped rates (momentum conservation, eq. 6)."""
+        dt = self._limit_dt
+        rlo, rhi, dq = self._rlo, self._rhi, self.dq
+        np.subtract(self._lo, q, out=rlo)
+        rlo /= dt
+        np.subtract(self._hi, q, out=rhi)
+        rhi /= dt
+        np.logical_or(dq < rlo, dq > rhi, out=self.limit_held)
+        if not self.limit_held.any():
+            return
+        np.clip(dq, np.minimum(rlo, 0.0), np.maximum(rhi, 0.0), out=dq)
+        v, w = self.ws.base_velocity_zero(dq)
+        self.v_b[:] = v
+        self.w_b[:] = w
+        if record:
+            self.limit_held_cycles += 1
+
+    def _step(self, t: float, state: State, record: bool) -> np.ndarray:
         ws = self.ws
         ws.compute(state)
         impl = self.impl
+        set_time = getattr(self.planner, "set_time", None)
+        if set_time is not None:
+            set_time(t)
         if impl == "c" and self._bind_c():
             # steps 1-2 (as _references_f), the planner, steps 3-4 (as below) in two calls
             g, par = self.gains, self._c_par
@@ -268,6 +335,8 @@ class CentralController:
             if _refs_fn(ctypes.c_double(t), *self._c_refs) == 0:
                 self.ee_err_m, self.att_err_rad = self._c_err.tolist()
                 res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+                if self.k_avoid:
+                    self._avoid(res.dq, state.q)
                 self.result = res
                 if res.dq is self._c_objs[4]:
                     scale = _post_fn(*self._c_post)
@@ -284,8 +353,23 @@ class CentralController:
         else:
             self._references(t, state)
         res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+        if self.k_avoid:
+            self._avoid(res.dq, state.q)
         self.result = res
         return self._finish(res, record)
+
+    def _avoid(self, dq: np.ndarray, q: np.ndarray) -> None:
+        """Step 2b: add ``-k N D (q - q_mid)`` to ``dq`` in place, ``N`` the projector onto the
+        null space of ``[I_M; J_M]`` (rank from the SVD, relative tolerance 1e-9)."""
+        ws = self.ws
+        A = np.vstack([ws.I_M / max(np.linalg.norm(ws.I_M), 1e-300),
+                       ws.J_M / max(np.linalg.norm(ws.J_M), 1e-300)])
+        _, s, Vt = np.linalg.svd(A)
+        r = int(np.sum(s > 1e-9 * s[0]))
+        Z = Vt[r:]
+        if len(Z):
+            z = -self.k_avoid * self._wavoid * (q - self._mid)
+            dq += Z.T @ (Z @ z)
 
     def _finish(self, res, record: bool) -> np.ndarray:
         """Steps 3-4 on the planner's result: joint-rate limit, base twist."""

@@ -564,7 +564,8 @@ class _Drain:
 
 
 def _supervise(bus: Bus, procs: dict, drain: _Drain, period_s: float,
-               stop_signal: list[int], mon, stall_misses: int, foreign: dict) -> tuple[str, str]:
+               stop_signal: list[int], mon, stall_misses: int, foreign: dict,
+               robot: Any = None, scen: Scenario | None = None) -> tuple[str, str]:
     """Drain the rows until the run finishes, faults, stalls, is stopped, loses a process or
     its recording; returns (status, reason). Notes the other real-time processes seen."""
     ours = {os.getpid(), *(p.pid for p in procs.values())}
@@ -580,7 +581,7 @@ def _supervise(bus: Bus, procs: dict, drain: _Drain, period_s: float,
         if bus.control[FINISHED]:
             return "completed", ""
         if bus.control[STOP] and bus.control[FAULT]:
-            return "failed", fault_reason(bus, stall_misses)
+            return "failed", fault_reason(bus, stall_misses, robot, scen)
         if stop_signal:
             return "interrupted", f"stopped by {signal.Signals(stop_signal[0]).name}"
         if mon is not None:
@@ -704,6 +705,14 @@ def run_rt(
     qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
     drain = _Drain(bus, None, progress, RowCompleter(robot, scen) if cfg.defer_log else None)
     mon = None
+    opt_record = None
+    if scen.planner.algorithm == "optimal":  # solved here for the record (and in the central
+        from spacearm.runners.plan import (  # task, deterministically, again)
+            build_controller,
+            optimal_record,
+        )
+
+        opt_record = optimal_record(build_controller(scen, robot))
     machine0 = machine.snapshot()
     foreign: dict[int, dict] = {}
     try:
@@ -713,12 +722,13 @@ def run_rt(
             if msg is not None:
                 raise InputError(msg)
         if plan.out_csv is not None:
-            writer = drain.writer = open_run_log(
-                plan.out_csv, robot, scen, dynamic=True,
-                meta={"simulation": "rt-lockstep" if cfg.lockstep else "rt",
-                      "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
-                      "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt},
-            )
+            meta = {"simulation": "rt-lockstep" if cfg.lockstep else "rt",
+                    "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
+                    "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
+            if opt_record is not None:
+                meta["optimal"] = opt_record
+            writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
+                                                 meta=meta)
         _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
         if cfg.lockstep:
             sems["dyn"].release()
@@ -737,7 +747,8 @@ def run_rt(
                 "segments": [seg.bus_name, seg.stats_name],
                 "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
         status, reason = _supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal, mon,
-                                    int(cfg.stall_misses), foreign)
+                                    int(cfg.stall_misses), foreign, robot=robot,
+                                    scen=scen)
     except Interrupted as exc:
         status, reason = "interrupted", str(exc)
     except RuntimeError as exc:
@@ -752,6 +763,23 @@ def run_rt(
         with contextlib.suppress(OutputError):
             drain(report=False)
         stats = _collect_stats(results, procs)
+        if status == "completed":  # never a false success: an unstable servo chattered
+            from spacearm.control.gains import servo_instability
+
+            why = servo_instability(robot, np.array(scen.servo.kp), np.array(scen.servo.kd),
+                                    1.0 / scen.servo.rate_hz, scen.servo.lag_s)
+            if why:
+                status, reason = "failed", "servo chatter: " + why
+        targets = {}
+        if opt_record is not None:
+            from spacearm.model.robot import State
+            from spacearm.runners.plan import target_errors
+
+            targets = target_errors(robot, scen, State(robot.n, bus.x.copy()),
+                                    robot.workspace())
+            targets["solve_time_s"] = opt_record["solve_time_s"]
+            if status == "completed" and not opt_record["success"]:
+                status, reason = "failed", f"optimal planner: {opt_record['reason']}"
         mreport = {**machine.report(machine0, machine.snapshot(), child_cfg["cpu"]),
                    "foreign_rt_processes": len(foreign),
                    "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]}
@@ -765,7 +793,7 @@ def run_rt(
             else:
                 try:
                     writer.close(status=status, reason=reason, summary={"rt": {
-                        k: v for k, v in result.items() if k != "tasks"}})
+                        k: v for k, v in result.items() if k != "tasks"}, **targets})
                 except OutputError as exc:
                     out_errors.append(str(exc))
         if mon is not None:
@@ -858,6 +886,8 @@ def main_entry(args) -> int:  # used by the CLI
                    lockstep=args.lockstep,
                    stall_misses=getattr(args, "stall_misses", None),
                    on_stall=getattr(args, "on_stall", None))
+    if getattr(args, "algorithm", None):
+        cfg.extra["overrides"] = {"planner.algorithm": args.algorithm}
     monitor = None
     if getattr(args, "monitor", False) or getattr(args, "record", None):
         monitor = {"port": getattr(args, "port", 0) or 0, "record": getattr(args, "record", None),

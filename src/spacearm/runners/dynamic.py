@@ -6,22 +6,89 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from spacearm.config.scenario import Scenario
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
-from spacearm.runners.plan import RunResult, open_run_log
+from spacearm.runners.plan import RunResult, open_run_log, optimal_record
 from spacearm.runners.tasks import (
-    FAULT_TEXT,
+    FAULT_RATE,
     CentralTask,
     DynamicsTask,
     JointTask,
     Timing,
     default_params,
+    fault_detail,
 )
 from spacearm.telemetry.bus import Bus, BusLayout
 from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.summary import RunSummary
+
+#: a joint whose servo torque turns back (the sign of its row-to-row change flips) in more than
+#: this fraction of the rows, by more than :data:`CHATTER_STEP` of its limit, chatters: a
+#: smooth torque turns back only at its extrema, a torque held over control cycles once per
+#: cycle (1/10 of the rows at 1 kHz and 100 Hz), an unstable servo at nearly every row
+CHATTER_FRACTION = 0.3
+#: the smallest torque change (fraction of the joint's torque limit, at most 1e4 N m) counted
+CHATTER_STEP = 1e-4
+
+
+class ServoWatch:
+    """Servo saturation (rows with a torque at its limit) and chatter
+    (:data:`CHATTER_FRACTION`) over the ``tau`` columns of a dynamic run's rows."""
+
+    def __init__(self, n: int, i_tau: slice, torque_limit: np.ndarray,
+                 joint_names: tuple[str, ...]) -> None:
+        self.n = n
+        self.i_tau = i_tau
+        self.tau_limit = np.asarray(torque_limit, dtype=float)
+        self.chatter_step = CHATTER_STEP * np.minimum(self.tau_limit, 1e4)
+        self.names = joint_names
+        self.rows = 0
+        self.saturated = 0
+        self.turns = np.zeros(n, dtype=np.int64)
+        self.turn_amp = np.zeros(n)
+        self._tail = np.zeros((0, n))  # the last two torque rows of the previous batch
+
+    def update(self, rows: np.ndarray) -> None:
+        if len(rows) == 0:
+            return
+        tau = rows[:, self.i_tau]
+        self.saturated += int(np.sum(np.any(np.abs(tau) >= self.tau_limit * (1 - 1e-9),
+                                            axis=1)))
+        seq = np.vstack([self._tail, tau])
+        if len(seq) >= 3:
+            d = np.diff(seq, axis=0)
+            turn = (d[1:] * d[:-1] < 0) & (np.abs(d[1:]) > self.chatter_step)
+            self.turns += turn.sum(axis=0)
+            self.turn_amp = np.maximum(self.turn_amp, np.max(np.abs(d[1:]) * turn, axis=0))
+        self._tail = seq[-2:]
+        self.rows += len(rows)
+
+    def chatter(self) -> list[str]:
+        """The joints whose servo torque chatters (:data:`CHATTER_FRACTION`)."""
+        if self.rows < 3:
+            return []
+        frac = self.turns / (self.rows - 2)
+        return [self.names[k] for k in range(self.n) if frac[k] > CHATTER_FRACTION]
+
+    def chatter_reason(self) -> str:
+        joints = self.chatter()
+        if not joints:
+            return ""
+        frac = self.turns / max(self.rows - 2, 1)
+        k = self.names.index(joints[0])
+        return (f"servo chatter on joint {k + 1} '{joints[0]}'"
+                + (f" and {len(joints) - 1} more" if len(joints) > 1 else "")
+                + f" (its torque turns back in {100 * frac[k]:.0f}% of the rows, by up to "
+                f"{self.turn_amp[k]:.3g} N m): the servo gains are too high for the arm "
+                "(remove servo.kp/kd for the robot's own, docs/scenario.md)")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"servo_saturated_rows": self.saturated, "servo_chatter_joints": self.chatter()}
 
 
 class TaskSet:
@@ -142,14 +209,24 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     bus = Bus(BusLayout.for_joints(n, ring_rows=512))
     tasks = TaskSet(robot, scenario, bus, log_every_step)
     writer = None
+    record = optimal_record(tasks.central.ctrl)
     if out_csv is not None:
-        writer = open_run_log(
-            out_csv, robot, scenario, dynamic=True,
-            meta={"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
-                  "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
-                  "log_every_step": log_every_step},
-        )
+        meta = {"simulation": "dynamic", "dt_s": scenario.planner.dt_s,
+                "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt,
+                "log_every_step": log_every_step}
+        if record is not None:
+            meta["optimal"] = record
+        writer = open_run_log(out_csv, robot, scenario, dynamic=True, meta=meta)
     summ = RunSummary(n, "dynamic")
+    from spacearm.control.gains import servo_instability
+    from spacearm.telemetry.schema import layout
+
+    sv = scenario.servo
+    lim = np.array(sv.torque_limit_Nm, dtype=float)
+    lim[lim <= 0.0] = np.inf
+    watch = ServoWatch(n, layout(n, dynamic=True)["tau"], lim, robot.joint_names)
+    unstable = servo_instability(robot, np.array(sv.kp), np.array(sv.kd), timing.servo_dt,
+                                 sv.lag_s)
     head = 0
     status, reason = "completed", ""
 
@@ -163,6 +240,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
             return
         rows, head, _ = bus.rows_since(head)
         summ.update(rows)
+        watch.update(rows)
         if writer is not None and len(rows):
             writer.write_rows(rows)
 
@@ -180,13 +258,31 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         drain()
         if fault:
             status = "failed"
-            reason = f"t={k * timing.servo_dt:.3f} s: {task} task: {FAULT_TEXT[fault]}"
+            reason = (f"t={k * timing.servo_dt:.3f} s: {task} task: "
+                      f"{fault_detail(fault, bus, robot, scenario)}")
+            if fault == FAULT_RATE:  # the faulting state is not a logged row: its rate counts
+                dq = np.asarray(bus.x)[13 + n : 13 + 2 * n]
+                summ.peak_rate = max(summ.peak_rate, float(np.max(np.abs(dq))))
+        elif unstable or watch.chatter():  # never a false success: a chattering servo fails
+            status = "failed"
+            reason = "servo chatter: " + unstable if unstable else watch.chatter_reason()
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.Terminated)
         status, reason = "interrupted", str(exc) or "interrupted by the user"
         raise
     finally:
         s = summ.to_dict()
-        s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm)
+        s.update(watch.to_dict())
+        if record is not None:
+            from spacearm.model.robot import State
+            from spacearm.runners.plan import target_errors
+
+            final = State(n, bus.x.copy())
+            s.update(target_errors(robot, scenario, final, robot.workspace()))
+            s["solve_time_s"] = record["solve_time_s"]
+            if status == "completed" and not record["success"]:
+                status, reason = "failed", f"optimal planner: {record['reason']}"
+        s.update(status=status, reason=reason, algorithm=scenario.planner.algorithm,
+                 joint_limit_cycles=int(tasks.central.ctrl.limit_held_cycles))
         if writer is not None:
             if writer.error is None:  # after a write error only close (it names the .part)
                 with contextlib.suppress(OutputError):

@@ -47,20 +47,50 @@ _CR = {f.name: slice(_ROW1[f.name].start - _C.start, _ROW1[f.name].stop - _C.sta
 FAULT_NONE, FAULT_NONFINITE, FAULT_RATE, FAULT_PLANNER = 0, 1, 2, 3
 #: set by the real-time clock's watchdog and by the supervisor (``rt`` only)
 FAULT_STALL, FAULT_DIED = 4, 5
+#: a joint beyond its URDF position limit (robot.on_joint_limit)
+FAULT_LIMIT = 6
 FAULT_TEXT = {
     FAULT_NONFINITE: "non-finite state (NaN or inf)",
     FAULT_RATE: "joint rate beyond the bound simulation.max_joint_rate_rad_s",
     FAULT_PLANNER: "the planner failed",
+    FAULT_LIMIT: "a joint beyond its URDF position limit",
     FAULT_STALL: "stalled",
     FAULT_DIED: "the task process died",
 }
+
+
+def fault_detail(fault: int, bus: Bus, robot: SpaceRobot, scenario: Scenario) -> str:
+    """The fault's text with what failed, read from the bus: the joint and its rate for a
+    rate fault, the joint and its angle for a limit fault."""
+    text = FAULT_TEXT.get(fault, "fault")
+    n = robot.n
+    names = robot.joint_names
+    x = np.asarray(bus.x)
+    if fault == FAULT_RATE:
+        dq = x[13 + n : 13 + 2 * n]
+        j = int(np.argmax(np.abs(dq)))
+        return (f"joint {j + 1} '{names[j]}' rate {abs(float(dq[j])):.4g} rad/s beyond the "
+                f"bound simulation.max_joint_rate_rad_s = "
+                f"{scenario.simulation.max_joint_rate_rad_s:g}")
+    if fault == FAULT_LIMIT:
+        from spacearm.runners.kinematic import HOLD_TOLERANCE_RAD, limit_policy
+
+        stop = scenario.robot.on_joint_limit == "stop"
+        tol = 0.0 if stop else HOLD_TOLERANCE_RAD
+        what = robot.limit_violation(x[7 : 7 + n], tol)
+        if not what:
+            what = "command: " + robot.limit_violation(np.asarray(bus.q_ref), tol)
+        return f"joint limit: {what} ({limit_policy(stop)})"
+    return text
 TASK_NAMES = PROC_NAMES[1:]  # ("dynamics", "central", "joint")
 
 
-def fault_reason(bus: Bus, stall_misses: int | None = None) -> str:
+def fault_reason(bus: Bus, stall_misses: int | None = None, robot: SpaceRobot | None = None,
+                 scenario: Scenario | None = None) -> str:
     """The one-line reason of the fault recorded in the bus's control block ("" if none):
     the simulated time, the task and what happened (the same text everywhere: the run log's
-    sidecar, the statistics, the monitor's status and its recording)."""
+    sidecar, the statistics, the monitor's status and its recording); with the robot and
+    the scenario, a rate or joint-limit fault names the joint (:func:`fault_detail`)."""
     from spacearm.telemetry.bus import FAULT, FAULT_TASK
 
     code = int(bus.control[FAULT])
@@ -69,6 +99,8 @@ def fault_reason(bus: Bus, stall_misses: int | None = None) -> str:
     idx = int(bus.control[FAULT_TASK])
     task = PROC_NAMES[idx] if 0 <= idx < len(PROC_NAMES) else "?"
     what = FAULT_TEXT.get(code, f"fault {code}")
+    if robot is not None and scenario is not None and code in (FAULT_RATE, FAULT_LIMIT):
+        what = fault_detail(code, bus, robot, scenario)
     if code == FAULT_STALL and stall_misses:
         what += f" ({stall_misses} consecutive deadlines missed)"
     return f"t={bus.dyn_t[0]:.3f} s: {task} task: {what}"
@@ -185,6 +217,17 @@ class CentralTask:
         #: the tick of the last successful plan: ``ctrl.ws`` then holds the momentum
         #: quantities at that tick's state (offline, the joint task's row reuses them)
         self.ws_tick = -1
+        from spacearm.runners.kinematic import HOLD_TOLERANCE_RAD
+
+        self.stop_at_limit = scenario.robot.on_joint_limit == "stop"
+        tol = 0.0 if self.stop_at_limit else HOLD_TOLERANCE_RAD
+        lo = np.array(robot.lower_limits, dtype=float)
+        hi = np.array(robot.upper_limits, dtype=float)
+        self._check_limits = bool(np.any((lo > -1e9) | (hi < 1e9)))
+        self._lo_tol, self._hi_tol = lo - tol, hi + tol
+
+    def _beyond_limits(self, q: np.ndarray) -> bool:
+        return bool(np.any(q < self._lo_tol) or np.any(q > self._hi_tol))
 
     def start(self, bus: Bus) -> None:
         self.state.x[:] = bus.x
@@ -216,18 +259,21 @@ class CentralTask:
         s = self.state
         s.x[:] = bus.x
         ctrl = self.ctrl
-        try:
-            dq = ctrl.step(t, s)
+        tm = self.timing
+        if self.cycle > 0:  # q_ref += dq_ref dt (the rates of the last cycle)
+            np.multiply(self.dq_ref, tm.control_dt, out=self._tmp)
+            self.q_ref += self._tmp
+        if self._check_limits and (self._beyond_limits(s.q) or self._beyond_limits(self.q_ref)):
+            bus.q_ref[:] = self.q_ref
+            return FAULT_LIMIT
+        try:  # holding a joint at its limit: from the command q_ref, which the servo tracks
+            dq = ctrl.step(t, s, q_limit=self.q_ref)
         except (np.linalg.LinAlgError, FloatingPointError):
             return FAULT_PLANNER
         self.ws_tick = tick
-        tm = self.timing
-        if self.cycle > 0:  # q_ref += dq_ref dt; ddq_ref = (dq - dq_ref) / dt
-            dt = tm.control_dt
-            np.multiply(self.dq_ref, dt, out=self._tmp)
-            self.q_ref += self._tmp
+        if self.cycle > 0:  # ddq_ref = (dq - dq_ref) / dt
             np.subtract(dq, self.dq_ref, out=self.ddq_ref)
-            self.ddq_ref /= dt
+            self.ddq_ref /= tm.control_dt
         self.dq_ref[:] = dq
         ok = self.ct.torque_into(s, self.q_ref, self.dq_ref, self.ddq_ref, self.tau_ff)
         bus.q_ref[:] = self.q_ref
@@ -400,4 +446,4 @@ class RowCompleter:
 
 
 __all__ = ["DynamicsTask", "CentralTask", "JointTask", "PARAM_NAMES", "Timing", "TASK_NAMES",
-           "FAULT_TEXT", "RowCompleter", "fault_reason"]
+           "FAULT_TEXT", "RowCompleter", "fault_reason", "fault_detail"]

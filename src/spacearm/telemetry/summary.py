@@ -29,7 +29,9 @@ peaks_from                       x           x          ``"logged rows"``
 
 :data:`ALIASES` are the 0.1.0 development names, still written (same value) for one version:
 ``rate_limit_engaged_cycles`` and ``singular_cycles``. The runners add ``status``,
-``reason`` and ``algorithm``.
+``reason`` and ``algorithm``, and ``joint_limit_cycles``, ``servo_saturated_rows``,
+``servo_chatter_joints`` (docs/log-format.md: they need the scenario's limits and the
+controller, not only the logged columns).
 """
 
 from __future__ import annotations
