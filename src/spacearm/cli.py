@@ -126,8 +126,8 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
             tail += f", servo saturated in {s['servo_saturated_rows']} rows"
     else:
         tail = f", singularity {s['singularity']}"
-        if s["rate_limit_engaged_cycles"]:
-            tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_cycles']} cycles "
+        if s["rate_limit_engaged_rows"]:
+            tail += (f", joint-rate limit engaged in {s['rate_limit_engaged_rows']} cycles "
                      f"(min scale {s['min_rate_scale']:.3f})")
     if "target_attitude_error_deg" in s:  # the global planner: its references are its path
         tail += (f"; from the targets: attitude {s['target_attitude_error_deg']:.5f} deg, ee "

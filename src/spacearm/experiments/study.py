@@ -65,7 +65,7 @@ def performs(r: dict[str, Any]) -> bool:
     return (r["status"] == "completed"
             and r["final_attitude_error_deg"] <= CRITERIA["att_tol_deg"]
             and r["final_ee_error_mm"] <= CRITERIA["ee_tol_mm"]
-            and r["rate_limit_engaged_cycles"] == 0)
+            and r["rate_limit_engaged_rows"] == 0)
 
 
 def tracks(r: dict[str, Any]) -> bool:
@@ -75,7 +75,7 @@ def tracks(r: dict[str, Any]) -> bool:
 
 
 def stable(r: dict[str, Any]) -> bool:
-    return r["status"] == "completed" and r["rate_limit_engaged_cycles"] == 0
+    return r["status"] == "completed" and r["rate_limit_engaged_rows"] == 0
 
 
 def _ordered(vals: list[float], gap: float) -> bool:

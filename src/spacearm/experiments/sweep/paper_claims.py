@@ -28,7 +28,7 @@ def claim_row(r: dict[str, Any]) -> dict[str, Any]:
         "max_attitude_error_deg": r["max_att_err_deg"],
         "final_ee_error_mm": r["final_ee_err_mm"], "max_ee_error_mm": r["max_ee_err_mm"],
         "peak_joint_rate_rad_s": r["peak_joint_rate_rad_s"], "singularity": r["singularity"],
-        "rate_limit_engaged_cycles": r["rate_limit_cycles"], "min_sv_J_M_P": r["min_sv_J_M_P"],
+        "rate_limit_engaged_rows": r["rate_limit_cycles"], "min_sv_J_M_P": r["min_sv_J_M_P"],
     }
 
 

@@ -43,7 +43,7 @@ def _materialise(robots: dict[str, str]) -> Path:
 def summary_fields(summary: dict[str, Any]) -> dict[str, Any]:
     """The row's metric columns from a run summary (kinematic or dynamic)."""
     g = summary.get
-    limited = g("rate_limit_engaged_cycles", g("rate_limit_engaged_rows"))
+    limited = g("rate_limit_engaged_rows", g("rate_limit_engaged_cycles"))
     return {
         "final_att_err_deg": g("final_attitude_error_deg"),
         "final_ee_err_mm": g("final_ee_error_mm"),
