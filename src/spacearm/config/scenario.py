@@ -256,6 +256,22 @@ def _jsonable(v: Any) -> Any:
 # ------------------------------------------------------------------------------ loading
 
 
+def read_toml(path: str | Path, kind: str) -> tuple[str, dict[str, Any]]:
+    """The text and the table of the TOML file ``path`` (a ``kind`` such as "scenario
+    file"); InputError with one line naming the file if it cannot be read or parsed."""
+    source = str(path)
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"{source}: cannot read {kind} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{source}: not a UTF-8 text file") from None
+    try:
+        return text, tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: TOML syntax error: {_one_line(str(exc))}") from None
+
+
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
     """Read and validate a scenario file.
 
@@ -264,16 +280,7 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
     """
     p = Path(path)
     source = str(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"{source}: cannot read scenario file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{source}: not a UTF-8 text file") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: TOML syntax error: {_one_line(str(exc))}") from None
+    _, raw = read_toml(p, "scenario file")
     data = apply_overrides(raw, overrides or {}, source)
     return parse_scenario(data, source, p.resolve().parent, raw=raw, overrides=overrides)
 

@@ -28,6 +28,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from spacearm.config.scenario import read_toml
 from spacearm.errors import InputError
 
 #: Modes: how a run is simulated (``spacearm plan`` or ``spacearm simulate --dynamic``).
@@ -150,18 +151,8 @@ class SweepPlan:
 def load_sweep(path: str | Path) -> SweepPlan:
     """Read, validate and expand a sweep file (InputError with one line on any problem)."""
     p = Path(path)
-    src = str(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"{src}: cannot read sweep file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{src}: not a UTF-8 text file") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{src}: TOML syntax error: {' '.join(str(exc).split())}") from None
-    return _Reader(src, p.resolve().parent, text).read(doc)
+    text, doc = read_toml(p, "sweep file")
+    return _Reader(str(path), p.resolve().parent, text).read(doc)
 
 
 def _fail(src: str, where: str, what: str) -> NoReturn:
