@@ -180,6 +180,21 @@ class CentralController:
         #: the planner supplies the task references (the global planner; set by reset)
         self.own_paths = False
 
+    def write_result(self, r: np.ndarray, at) -> None:
+        """This cycle's planner diagnostics and task errors into a log row ``r``: the fields
+        ``R1`` .. ``ee_err_mm`` of the schema's central group, at the slices ``at`` (name ->
+        slice, absolute in a row or relative to its central block)."""
+        res = self.result
+        r[at["R1"]] = res.R1
+        r[at["R2"]] = res.R2
+        r[at["sv_IM"]] = res.sv_I_M
+        r[at["sv_JM"]] = res.sv_J_M
+        r[at["sv_JMP"]] = res.sv_J_M_P
+        r[at["singularity"]] = res.singularity
+        r[at["inverse_engaged"]] = 1.0 if res.inverse_engaged else 0.0
+        r[at["att_err_deg"]] = math.degrees(self.att_err_rad)
+        r[at["ee_err_mm"]] = self.ee_err_m * 1e3
+
     def reset(self, state: State) -> None:
         """Anchor the references at the initial state (end-effector point, base attitude)."""
         ws = self.ws

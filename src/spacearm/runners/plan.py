@@ -152,7 +152,7 @@ class RowBuilder:
         self._m3 = np.zeros(3)
 
     def fill(self, t: float, state: State, ctrl: CentralController) -> np.ndarray:
-        r, ws, res, L = self.row, ctrl.ws, ctrl.result, self.layout
+        r, ws, L = self.row, ctrl.ws, self.layout
         n = self.n
         r[L["t"]] = t
         r[1:14] = state.x[0:7].tolist() + state.x[7 + n : 13 + n].tolist()  # pose, twist
@@ -165,15 +165,7 @@ class RowBuilder:
         r[L["rate_scale"]] = ctrl.rate_scale
         r[L["ee_ref"]] = ctrl.ee_ref
         r[L["base_ref_q"]] = ctrl.base_ref_q
-        r[L["R1"]] = res.R1
-        r[L["R2"]] = res.R2
-        r[L["sv_IM"]] = res.sv_I_M
-        r[L["sv_JM"]] = res.sv_J_M
-        r[L["sv_JMP"]] = res.sv_J_M_P
-        r[L["singularity"]] = res.singularity
-        r[L["inverse_engaged"]] = 1.0 if res.inverse_engaged else 0.0
-        r[L["att_err_deg"]] = math.degrees(ctrl.att_err_rad)
-        r[L["ee_err_mm"]] = ctrl.ee_err_m * 1e3
+        ctrl.write_result(r, L)
         ws.momentum_into(state.base_vel_world, state.base_omega_world, state.dq,
                          r[L["mom_P"]], r[L["mom_L"]], self._m3)
         return r

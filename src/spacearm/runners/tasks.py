@@ -288,17 +288,9 @@ class CentralTask:
 
     def _fill_row(self, ctrl) -> None:
         """The central block of a log row (the schema's ``central`` group)."""
-        r, res = self.row, ctrl.result
+        r = self.row
         r[_HEAD] = ctrl.head  # cmd_v, cmd_w, rate_scale, ee_ref, base_ref_q
-        r[_CR["R1"]] = res.R1
-        r[_CR["R2"]] = res.R2
-        r[_CR["sv_IM"]] = res.sv_I_M
-        r[_CR["sv_JM"]] = res.sv_J_M
-        r[_CR["sv_JMP"]] = res.sv_J_M_P
-        r[_CR["singularity"]] = res.singularity
-        r[_CR["inverse_engaged"]] = 1.0 if res.inverse_engaged else 0.0
-        r[_CR["att_err_deg"]] = math.degrees(ctrl.att_err_rad)
-        r[_CR["ee_err_mm"]] = ctrl.ee_err_m * 1e3
+        ctrl.write_result(r, _CR)
 
 
 class JointTask:
