@@ -86,12 +86,16 @@ def fill(disk: Path) -> None:
 
 
 def fill_when(path: Path, disk: Path, timeout: float = 120,
-              nonempty: bool = False) -> threading.Thread:
+              nonempty: bool = False, rows_in: Path | None = None) -> threading.Thread:
     """Fill ``disk`` as soon as ``path`` exists (the run has started writing); ``nonempty``:
     once it has bytes on disk (a recording's header, flushed at its start: filling before
-    that is a full disk at start, refused with exit 2, not the disk filling during the run)."""
+    that is a full disk at start, refused with exit 2, not the disk filling during the run);
+    ``rows_in``: and once that run log has data rows (the run itself is under way, so every
+    output was opened before the disk fills)."""
     def ready() -> bool:
         try:
+            if rows_in is not None and rows_in.read_text().count("\n") < 3:
+                return False
             return path.stat().st_size > 0 if nonempty else path.exists()
         except OSError:
             return False
@@ -183,7 +187,8 @@ def test_rt_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
     disk = small_disk("3M")
     scen = scenario(tmp_path, 20.0)
     rec = disk / "run.mcap"
-    th = fill_when(rec.with_name("run.mcap.part"), disk, nonempty=True)
+    th = fill_when(rec.with_name("run.mcap.part"), disk, nonempty=True,
+                   rows_in=tmp_path / "r.csv.part")
     r = run("rt", scen, "--duration", 10, "--out", tmp_path / "r.csv", "--record", rec)
     th.join(5)
     assert r.returncode == 1, (r.stdout, r.stderr)
@@ -197,9 +202,11 @@ def test_rt_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
 def test_served_monitor_recording_on_a_disk_that_fills_fails_the_run(tmp_path, small_disk):
     disk = small_disk("3M")
     rec = disk / "run.mcap"
-    th = fill_when(rec.with_name("run.mcap.part"), disk, nonempty=True)
+    th = fill_when(rec.with_name("run.mcap.part"), disk, nonempty=True,
+                   rows_in=tmp_path / "r.csv.part")
     proc = subprocess.Popen([*SPACEARM, "rt", str(scenario(tmp_path, 20.0)), "--duration",
-                             "10", "--monitor", "--record", str(rec)],
+                             "10", "--monitor", "--record", str(rec),
+                             "--out", str(tmp_path / "r.csv")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t_end = time.time() + 120
