@@ -323,7 +323,7 @@ def parse_scenario(
                 f"{source}: {key}: unknown table{hint} (expected: {', '.join(TABLES)})"
             )
         if not isinstance(value, dict):
-            raise InputError(f"{source}: {key}: expected a table [{key}], got {_kind(value)}")
+            raise InputError(f"{source}: {key}: expected a table [{key}], got {value_kind(value)}")
     t_rob = _Table(source, "robot", data.get("robot"), _ROBOT_KEYS, required=True)
     t_task = _Table(source, "task", data.get("task"), _TASK_KEYS)
     t_plan = _Table(source, "planner", data.get("planner"), _PLANNER_KEYS)
@@ -407,7 +407,7 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
     if locked_raw is not None:
         if not isinstance(locked_raw, dict):
             t.fail("locked_joints", f"expected a table {{joint = value}} (deg, or mm for a "
-                                    f"prismatic joint), got {_kind(locked_raw)}")
+                                    f"prismatic joint), got {value_kind(locked_raw)}")
         for jn, v in locked_raw.items():
             locked_in[jn] = t._float("locked_joints", v, "deg or mm", f" for joint {jn!r}")
 
@@ -647,7 +647,8 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def _kind(v: Any) -> str:
+def value_kind(v: Any) -> str:
+    """A TOML value as an error message names it ("string 'x'", "an array of 3", ...)."""
     if isinstance(v, bool):
         return f"boolean {str(v).lower()}"
     if isinstance(v, str):
@@ -656,8 +657,7 @@ def _kind(v: Any) -> str:
         return f"number {v!r}"
     if isinstance(v, list):
         return f"an array of {len(v)}"
-    if isinstance(v, dict):
-        return "a table"
+    return "a table" if isinstance(v, dict) else type(v).__name__
     return type(v).__name__ + f" {v!s}"
 
 
@@ -695,13 +695,13 @@ class _Table:
     def string(self, key: str) -> str | None:
         v = self.data.get(key)
         if v is not None and not isinstance(v, str):
-            self.fail(key, f"expected a string, got {_kind(v)}")
+            self.fail(key, f"expected a string, got {value_kind(v)}")
         return v
 
     def boolean(self, key: str, default: bool) -> bool:
         v = self.data.get(key, default)
         if not isinstance(v, bool):
-            self.fail(key, f"expected true or false, got {_kind(v)}")
+            self.fail(key, f"expected true or false, got {value_kind(v)}")
         return v
 
     def choice(self, key: str, options: tuple[str, ...], noun: str, *,
@@ -712,7 +712,7 @@ class _Table:
         else:
             v = self.data.get(key, default)
         if not isinstance(v, str):
-            self.fail(key, f"expected a string, one of: {opts}; got {_kind(v)}")
+            self.fail(key, f"expected a string, one of: {opts}; got {value_kind(v)}")
         if v not in options:
             self.fail(key, f"unknown {noun} {v!r} (expected one of: {opts})")
         return v
@@ -720,7 +720,7 @@ class _Table:
     def _float(self, key: str, v: Any, unit: str, where: str = "") -> float:
         u = f" ({unit})" if unit else ""
         if not _is_number(v):
-            self.fail(key, f"expected a number{u}{where}, got {_kind(v)}")
+            self.fail(key, f"expected a number{u}{where}, got {value_kind(v)}")
         x = float(v)
         if not math.isfinite(x):
             self.fail(key, f"expected a finite number{u}{where}, got {v!r}")
@@ -758,7 +758,7 @@ class _Table:
             return None
         v = self.data[key]
         if not isinstance(v, list):
-            self.fail(key, f"expected an array of numbers ({unit}), got {_kind(v)}")
+            self.fail(key, f"expected an array of numbers ({unit}), got {value_kind(v)}")
         return tuple(self._in_range(key, self._float(key, x, unit, f" at index {i}"), x,
                                     f" at index {i}") for i, x in enumerate(v))
 
@@ -789,7 +789,7 @@ class _Table:
         elif _is_number(v):
             vals = (self._float(key, v, unit),) * n
         else:
-            self.fail(key, f"expected {what}, got {_kind(v)}")
+            self.fail(key, f"expected {what}, got {value_kind(v)}")
         for x in vals:
             if x < 0 or (positive and x == 0):
                 self.fail(key, f"expected {what}, got {v!r}")

@@ -28,7 +28,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from spacearm.config.scenario import read_toml
+from spacearm.config.scenario import read_toml, value_kind
 from spacearm.errors import InputError
 
 #: Modes: how a run is simulated (``spacearm plan`` or ``spacearm simulate --dynamic``).
@@ -164,18 +164,6 @@ def _hint(key: str, options) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _kind(v: Any) -> str:
-    if isinstance(v, bool):
-        return f"boolean {str(v).lower()}"
-    if isinstance(v, str):
-        return f"string {v!r}"
-    if isinstance(v, int | float):
-        return f"number {v!r}"
-    if isinstance(v, list):
-        return f"an array of {len(v)}"
-    return "a table" if isinstance(v, dict) else type(v).__name__
-
-
 def _is_num(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
@@ -189,7 +177,7 @@ class _Reader:
 
     def keys(self, where: str, tab: Any, allowed) -> dict[str, Any]:
         if not isinstance(tab, dict):
-            self.fail(where, f"expected a table, got {_kind(tab)}")
+            self.fail(where, f"expected a table, got {value_kind(tab)}")
         for k in tab:
             if k not in allowed:
                 self.fail(f"{where}.{k}" if where else k,
@@ -200,7 +188,7 @@ class _Reader:
     def num(self, where: str, v: Any, unit: str = "") -> float:
         u = f" ({unit})" if unit else ""
         if not _is_num(v):
-            self.fail(where, f"expected a number{u}, got {_kind(v)}")
+            self.fail(where, f"expected a number{u}, got {value_kind(v)}")
         x = float(v)
         if not math.isfinite(x):
             self.fail(where, f"expected a finite number{u}, got {v!r}")
@@ -220,7 +208,7 @@ class _Reader:
         else:
             self.fail(where, f"expected a number, a list, {{start, stop, num}}, "
                              f"{{start, stop, step}} or {{random, low, high, seed}} ({unit}), "
-                             f"got {_kind(v)}")
+                             f"got {value_kind(v)}")
         for x in vals:
             if minimum is not None and (x < minimum or (strict and x == minimum)):
                 rel = ">" if strict else ">="
@@ -262,13 +250,13 @@ class _Reader:
 
     def count(self, where: str, v: Any) -> int:
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-            self.fail(where, f"expected a whole number >= 1, got {_kind(v)}")
+            self.fail(where, f"expected a whole number >= 1, got {value_kind(v)}")
         return v
 
     def strings(self, where: str, v: Any, options: tuple[str, ...] | None = None) -> list[str]:
         items = [v] if isinstance(v, str) else v
         if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
-            self.fail(where, f"expected a string or a list of strings, got {_kind(v)}")
+            self.fail(where, f"expected a string or a list of strings, got {value_kind(v)}")
         if not items:
             self.fail(where, "empty axis (give at least one value)")
         if options is not None:
@@ -292,7 +280,7 @@ class _Reader:
                 out.append((d, _NAMED_AXES[d]))
                 continue
             if not isinstance(d, list) or len(d) != 3:
-                self.fail(w, f"expected \"x\", \"y\", \"z\" or 3 numbers, got {_kind(d)}")
+                self.fail(w, f"expected \"x\", \"y\", \"z\" or 3 numbers, got {value_kind(d)}")
             vec = np.array([self.num(f"{w}[{j}]", x) for j, x in enumerate(d)])
             norm = float(np.linalg.norm(vec))
             if norm == 0.0:
@@ -307,14 +295,14 @@ class _Reader:
         sw = self.keys("sweep", doc.get("sweep", {}), _SWEEP_KEYS)
         name = sw.get("name", Path(self.src).stem)
         if not isinstance(name, str) or not name.strip():
-            self.fail("sweep.name", f"expected a non-empty string, got {_kind(name)}")
+            self.fail("sweep.name", f"expected a non-empty string, got {value_kind(name)}")
         desc = sw.get("description", "")
         if not isinstance(desc, str):
-            self.fail("sweep.description", f"expected a string, got {_kind(desc)}")
+            self.fail("sweep.description", f"expected a string, got {value_kind(desc)}")
         claims = sw.get("claims")
         if claims is not None and claims != "zhou2017":
             self.fail("sweep.claims", f"expected \"zhou2017\" (the paper's claims), "
-                                      f"got {_kind(claims)}")
+                                      f"got {value_kind(claims)}")
         tol = self.tolerances(doc.get("success", {}))
         common = self.keys("axes", doc.get("axes", {}), (*SCALAR_AXES, *GROUP_AXES))
         stages_raw = doc.get("stage", [{}])
@@ -324,7 +312,7 @@ class _Reader:
         if "base" in sw:
             b = sw["base"]
             if not isinstance(b, str) or not b.strip():
-                self.fail("sweep.base", f"expected a scenario file path, got {_kind(b)}")
+                self.fail("sweep.base", f"expected a scenario file path, got {value_kind(b)}")
             bases["base"] = b
         stages: list[tuple[str, dict[str, Any]]] = []
         for i, st in enumerate(stages_raw):
@@ -332,7 +320,7 @@ class _Reader:
             st = self.keys(where, st, ("name", *SCALAR_AXES, *GROUP_AXES))
             sname = st.get("name", str(i + 1) if len(stages_raw) > 1 else "")
             if not isinstance(sname, str):
-                self.fail(f"{where}.name", f"expected a string, got {_kind(sname)}")
+                self.fail(f"{where}.name", f"expected a string, got {value_kind(sname)}")
             axes = dict(common)
             axes.update({k: v for k, v in st.items() if k != "name"})
             stages.append((sname, axes))
@@ -349,7 +337,7 @@ class _Reader:
                 self.fail(f"success.{k}", f"expected a tolerance >= 0, got {x:g}")
         arl = tab.get("allow_rate_limit", False)
         if not isinstance(arl, bool):
-            self.fail("success.allow_rate_limit", f"expected true or false, got {_kind(arl)}")
+            self.fail("success.allow_rate_limit", f"expected true or false, got {value_kind(arl)}")
         return Tolerances(att, ee, arl)
 
 
@@ -461,11 +449,11 @@ class _Expander:
                 for i, q in enumerate(poses):
                     if not isinstance(q, list) or len(q) != base.n:
                         r.fail(f"{w}.deg[{i}]", f"expected {base.n} joint angles (deg), "
-                                                f"got {_kind(q)}")
+                                                f"got {value_kind(q)}")
                     out.append([r.num(f"{w}.deg[{i}][{j}]", x, "deg") for j, x in enumerate(q)])
             else:
                 if "seed" in tab and not isinstance(tab["seed"], int):
-                    r.fail(f"{w}.seed", f"expected a whole number, got {_kind(tab['seed'])}")
+                    r.fail(f"{w}.seed", f"expected a whole number, got {value_kind(tab['seed'])}")
                 n = r.count(f"{w}.random", tab["random"])
                 lo = np.array([x if math.isfinite(x) else -math.pi
                                for x in base.robot.lower_limits])
@@ -530,7 +518,7 @@ class _Expander:
             n = r.count("sweep.sample", self.sw["sample"])
             seed = self.sw.get("seed", 0)
             if not isinstance(seed, int) or isinstance(seed, bool):
-                r.fail("sweep.seed", f"expected a whole number, got {_kind(seed)}")
+                r.fail("sweep.seed", f"expected a whole number, got {value_kind(seed)}")
             if n < len(runs):
                 pick = sorted(np.random.default_rng(seed).choice(len(runs), n, replace=False))
                 runs = [runs[int(k)] for k in pick]
@@ -543,7 +531,7 @@ class _Expander:
         if facet is not None and (facet not in columns or facet == "planner"
                                   or (map_axes and facet in map_axes)):
             r.fail("sweep.facet", f"expected an axis column other than planner and the map "
-                                  f"axes (columns: {', '.join(columns)}), got {_kind(facet)}")
+                                  f"axes (columns: {', '.join(columns)}), got {value_kind(facet)}")
         keep = {x.key for x in runs}
         aliases = [(k, inp) for k, inp in aliases if k in keep]
         return SweepPlan(path=Path(r.src), name=self.name, description=self.desc,
@@ -566,7 +554,7 @@ class _Expander:
         if (not isinstance(m, list) or len(m) != 2 or not all(isinstance(x, str) for x in m)
                 or m[0] == m[1]):
             self.r.fail("sweep.map", f"expected two different axis columns [x, y], "
-                                     f"got {_kind(m)}")
+                                     f"got {value_kind(m)}")
         for x in m:
             if x == "planner":
                 self.r.fail("sweep.map", "planner cannot be a map axis (one map per planner)")
