@@ -3,6 +3,7 @@ paper's timed trajectory at every instant, and the objectives each minimise thei
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -71,3 +72,39 @@ def test_bad_modes_stop_at_the_edge(tmp_path):
         load_scenario(EX1, {"planner.ee_path": "trajectory"})
     with pytest.raises(InputError, match=r"planner.objective: unknown objective 'fast'"):
         load_scenario(EX1, {"planner.objective": "fast"})
+
+
+def _minimum_time(tmp_path, **over):
+    sc = load_scenario(EX1, {"planner.algorithm": "optimal", "planner.objective": "time",
+                             **over})
+    res = plan_scenario(sc, tmp_path / "run.csv")
+    side = json.loads((tmp_path / "run.json").read_text())
+    return sc, res, side, np.loadtxt(tmp_path / "run.csv", delimiter=",", comments="#",
+                                     skiprows=1, usecols=0)
+
+
+def test_minimum_time_under_the_rate_limits_alone(tmp_path):
+    """Example 1 in the shortest duration its 2 rad/s joint rates allow (torques unlimited):
+    at most 0.3 s (issue 20), the run lasting the solved duration in whole control cycles."""
+    sc, res, side, t = _minimum_time(tmp_path, **{"servo.torque_limit_Nm": 1e10})
+    assert res.status == "met", res.reason
+    opt = side["optimal"]
+    T, T_min = opt["duration_s"], opt["minimum_duration_s"]
+    assert T <= 0.3
+    assert T_min <= T < T_min + sc.planner.dt_s + 1e-9
+    assert side["scenario"]["task"]["duration_s"] == pytest.approx(T)
+    assert t[-1] == pytest.approx(T)  # the run used it: its log ends there
+    assert opt["peak_rate_over_limit"] >= 0.98  # no slack left: a rate limit binds
+    assert opt["peak_rate_over_limit"] <= 1.0
+
+
+def test_minimum_time_under_the_urdf_torque_limits(tmp_path):
+    """With the URDF's efforts (200 N m, of which the plan keeps 0.8) the minimum is longer:
+    the torque or the rate limit binds at it, and neither is exceeded."""
+    sc, res, side, t = _minimum_time(tmp_path)
+    assert res.status == "met", res.reason
+    opt = side["optimal"]
+    assert 0.3 < opt["duration_s"] < sc.task.duration_s
+    assert t[-1] == pytest.approx(opt["duration_s"])
+    assert opt["peak_torque_over_limit"] <= 1.0 and opt["peak_rate_over_limit"] <= 1.0
+    assert max(opt["peak_torque_over_limit"], opt["peak_rate_over_limit"]) >= 0.95

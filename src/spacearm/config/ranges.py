@@ -42,6 +42,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "planner.k_ee": (0.0, 1e4, "1/s", "feedback gain; above 1/dt_s it is unstable anyway"),
     "planner.k_att": (0.0, 1e4, "1/s", "feedback gain; above 1/dt_s it is unstable anyway"),
     "planner.limit_avoidance": (0.0, 1e4, "1/s", "null-space pull towards mid-range"),
+    "planner.collision_avoidance": (0.0, 1e4, "1/s", "null-space push apart of near pairs"),
     "planner.dt_s": (1e-6, 10.0, "s", "control cycle from 1 us to 10 s"),
     "planner.attitude_tolerance_deg": (0.0, 360.0, "deg", "optimal: final attitude tolerance"),
     "planner.ee_tolerance_mm": (0.0, 1e5, "mm", "optimal: final end-effector tolerance"),

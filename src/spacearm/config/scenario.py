@@ -20,13 +20,14 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from spacearm.config.ranges import RANGES
+from spacearm.control.central import COLLISION_KEEPS
 from spacearm.errors import InputError
 from spacearm.maths.inverse import METHODS
 from spacearm.model.collision import FRAMES, SHAPES, Obstacle, default_margin
 from spacearm.model.robot import BUILTIN_ROBOTS, SpaceRobot
 from spacearm.planners.base import PlannerParams
 from spacearm.planners.optimal_modes import EE_PATHS as _OPT_EE_PATHS
-from spacearm.planners.optimal_modes import SCENARIO_OBJECTIVES
+from spacearm.planners.optimal_modes import OBJECTIVES as _OPT_OBJECTIVES
 from spacearm.planners.registry import ALGORITHMS as REGISTRY_ALGORITHMS
 
 __all__ = [
@@ -53,10 +54,10 @@ KINEMATIC_MODES: tuple[str, ...] = ("continuous", "sampled")
 TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo")
 #: the array of tables ``[[obstacles]]`` (docs/scenario.md)
 ARRAYS: tuple[str, ...] = ("obstacles",)
-#: ``planner.ee_path`` and ``planner.objective`` (the global planner's; docs/optimal.md). The
-#: solver's ``"time"`` objective is not offered yet: a run's duration is its task's.
+#: ``planner.ee_path`` and ``planner.objective`` (the global planner's; docs/optimal.md). With
+#: ``"time"`` the run's duration is the solved one (``spacearm.runners.plan.timed``).
 EE_PATHS: tuple[str, ...] = _OPT_EE_PATHS
-OBJECTIVES: tuple[str, ...] = SCENARIO_OBJECTIVES
+OBJECTIVES: tuple[str, ...] = _OPT_OBJECTIVES
 
 _PP = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
 #: ``simulation.max_joint_rate_rad_s``: the blow-up bound of every mode (rad/s) is by default
@@ -173,7 +174,8 @@ class PlannerSpec(_Tolerances):
     """``[planner]``, resolved (``sigma0_J`` filled). ``k_ee``, ``k_att`` (1/s): feedback gains
     on the end-effector position and attitude errors, 0 = open loop; ``dt_s``: control cycle;
     ``limit_avoidance`` (1/s): gain of the null-space pull away from the joint limits (0 =
-    off; :class:`~spacearm.control.central.CentralController`)."""
+    off; :class:`~spacearm.control.central.CentralController`); ``collision_avoidance`` (1/s):
+    gain of the null-space push apart of the pairs near their clearance margin (0 = off)."""
 
     algorithm: str
     inverse: str = _PP["inverse"]
@@ -192,11 +194,16 @@ class PlannerSpec(_Tolerances):
     k_att: float = 0.0
     dt_s: float = 0.01
     limit_avoidance: float = 0.0
+    collision_avoidance: float = 0.0
+    #: what the push apart keeps: ``"both"`` tasks, or the ``"attitude"`` task alone
+    collision_avoidance_keeps: str = "both"
     # the global planner (algorithm "optimal"; docs/optimal.md)
     attitude_tolerance_rad: float = math.radians(0.01)
     ee_tolerance_m: float = 1e-4
     ee_path_tolerance_m: float | None = None
-    drift_gain_1_s: float = 3.0
+    #: ``optimal``: the drift feedback of the dynamic runs (1/s; filled from the control period
+    #: and the servo when the file does not give it: :func:`spacearm.control.gains.drift_gain`)
+    drift_gain_1_s: float | None = None
     shape_terms: int | None = None  # None: 4, or 6 for reactionless tasks
     #: the global planner's budget, in solver iterations (deterministic): per round, rounds
     max_iterations: int = 500
@@ -425,6 +432,11 @@ def parse_scenario(
     obstacles = _parse_obstacles(source, data.get("obstacles"))
     if planner.collision_margin_m is None:
         planner = dataclasses.replace(planner, collision_margin_m=default_margin(robot))
+    if planner.drift_gain_1_s is None:
+        from spacearm.control.gains import drift_gain
+
+        planner = dataclasses.replace(planner, drift_gain_1_s=drift_gain(
+            planner.dt_s, servo.bandwidth_rad_s))
     _check_ignored(t_rob, robot_spec, robot, obstacles)
     p = Path(source)
     return Scenario(
@@ -451,7 +463,9 @@ _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_atti
               "reactionless", "attitude_tolerance_deg", "ee_tolerance_mm")
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
-                 "k_ee", "k_att", "dt_s", "limit_avoidance", "attitude_tolerance_deg",
+                 "k_ee", "k_att", "dt_s", "limit_avoidance", "collision_avoidance",
+                 "collision_avoidance_keeps",
+                 "attitude_tolerance_deg",
                  "ee_tolerance_mm", "ee_path_tolerance_mm", "drift_gain_1_s", "shape_terms",
                  "max_iterations", "max_rounds", "time_limit_s", "joint_limit_margin_deg",
                  "collision_margin_mm", "ee_path", "objective")
@@ -700,6 +714,8 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     k_ee = t.number("k_ee", 0.0, "1/s", minimum=0.0)
     k_att = t.number("k_att", 0.0, "1/s", minimum=0.0)
     avoid = t.number("limit_avoidance", 0.0, "1/s", minimum=0.0)
+    repel = t.number("collision_avoidance", 0.0, "1/s", minimum=0.0)
+    keeps = t.choice("collision_avoidance_keeps", COLLISION_KEEPS, "value", default="both")
     dt = t.number("dt_s", 0.01, "s", minimum=0.0, strict=True)
     if dt > task.duration_s:
         t.fail("dt_s", f"expected dt_s <= task.duration_s = {task.duration_s:g} s, got {dt:g}")
@@ -712,7 +728,8 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     tube = None
     if t.get("ee_path_tolerance_mm") is not None:
         tube = t.number("ee_path_tolerance_mm", 0.0, "mm", minimum=0.0, strict=True) / 1000.0
-    drift = t.number("drift_gain_1_s", 3.0, "1/s", minimum=0.0)
+    drift = (None if t.get("drift_gain_1_s") is None
+             else t.number("drift_gain_1_s", 0.0, "1/s", minimum=0.0))
     terms = None
     if t.get("shape_terms") is not None:
         terms = t.number("shape_terms", 4, minimum=0.0)
@@ -738,6 +755,7 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
         clearance = t.number("collision_margin_mm", 0.0, "mm", minimum=0.0) / 1000.0
     return PlannerSpec(algorithm=algorithm, inverse=inverse, sigma0=sigma0, sigma0_J=sigma0_J,
                        k_ee=k_ee, k_att=k_att, dt_s=dt, limit_avoidance=avoid,
+                       collision_avoidance=repel, collision_avoidance_keeps=keeps,
                        attitude_tolerance_rad=math.radians(
                            att_tol), ee_tolerance_m=ee_tol / 1000.0, ee_path_tolerance_m=tube,
                        drift_gain_1_s=drift, shape_terms=terms, max_iterations=iters,

@@ -87,6 +87,12 @@ class ControlGains:
     k_att: float = 0.0
 
 
+#: step 2c pushes a pair apart below this multiple of its margin
+COLLISION_ACTIVATE = 2.0
+#: what step 2c keeps unchanged (``planner.collision_avoidance_keeps``)
+COLLISION_KEEPS: tuple[str, ...] = ("both", "attitude")
+
+
 class CentralController:
     """References + feedback + planner + joint-rate limit. ``step`` returns the cycle's joint
     rates; the cycle's values are then in :attr:`head` (cmd_v, cmd_w, rate_scale, ee_ref,
@@ -105,6 +111,9 @@ class CentralController:
         hold_limits: bool = False,
         dt: float = 0.01,
         limit_avoidance: float = 0.0,
+        collision_avoidance: float = 0.0,
+        collision=None,
+        collision_keeps: str = "both",
     ) -> None:
         self.robot = robot
         self.algorithm = algorithm
@@ -174,6 +183,18 @@ class CentralController:
         self._wavoid = np.where(finite, (h_ref / half) ** 2, 0.0)
         if not np.any(finite):
             self.k_avoid = 0.0
+        # step 2c (``collision_avoidance`` k > 0, 1/s, with a collision model): a push apart of
+        # every checked pair closer than COLLISION_ACTIVATE times its margin (:meth:`_repel`),
+        # in the null space of both tasks (``collision_keeps = "both"``: it changes neither)
+        # or of the attitude task alone (``"attitude"``: the end-effector task yields to it)
+        if collision_keeps not in COLLISION_KEEPS:
+            raise ValueError(f"collision_keeps must be one of {COLLISION_KEEPS}")
+        self.repel_keeps_ee = collision_keeps == "both"
+        self.k_repel = float(collision_avoidance) if collision is not None and len(
+            collision) else 0.0
+        self._cws = collision.workspace() if self.k_repel else None
+        #: cycles in which step 2c pushed a pair apart
+        self.repel_cycles = 0
         #: cycles in which step 5 held a joint at (towards) its limit; the joints held then
         self.limit_held_cycles = 0
         self.limit_held = np.zeros(n, dtype=bool)
@@ -352,6 +373,8 @@ class CentralController:
                 res = self.planner.step(ws, self.cmd_w, self.cmd_v)
                 if self.k_avoid:
                     self._avoid(res.dq, state.q)
+                if self.k_repel:
+                    self._repel(res.dq, state, record)
                 self.result = res
                 if res.dq is self._c_objs[4]:
                     scale = _post_fn(*self._c_post)
@@ -370,21 +393,59 @@ class CentralController:
         res = self.planner.step(ws, self.cmd_w, self.cmd_v)
         if self.k_avoid:
             self._avoid(res.dq, state.q)
+        if self.k_repel:
+            self._repel(res.dq, state, record)
         self.result = res
         return self._finish(res, record)
 
+    def _null_basis(self, ee: bool = True) -> np.ndarray:
+        """An orthonormal basis (rows) of the null space of ``[I_M; J_M]`` (``ee``, else of
+        ``I_M`` alone) at the workspace's configuration (rank from the SVD, relative tolerance
+        1e-9): joint rates that move neither the base attitude nor (``ee``) the
+        end-effector."""
+        ws = self.ws
+        A = ws.I_M / max(np.linalg.norm(ws.I_M), 1e-300)
+        if ee:
+            A = np.vstack([A, ws.J_M / max(np.linalg.norm(ws.J_M), 1e-300)])
+        _, s, Vt = np.linalg.svd(A)
+        return Vt[int(np.sum(s > 1e-9 * s[0])):]
+
     def _avoid(self, dq: np.ndarray, q: np.ndarray) -> None:
         """Step 2b: add ``-k N D (q - q_mid)`` to ``dq`` in place, ``N`` the projector onto the
-        null space of ``[I_M; J_M]`` (rank from the SVD, relative tolerance 1e-9)."""
-        ws = self.ws
-        A = np.vstack([ws.I_M / max(np.linalg.norm(ws.I_M), 1e-300),
-                       ws.J_M / max(np.linalg.norm(ws.J_M), 1e-300)])
-        _, s, Vt = np.linalg.svd(A)
-        r = int(np.sum(s > 1e-9 * s[0]))
-        Z = Vt[r:]
+        null space of ``[I_M; J_M]`` (:meth:`_null_basis`)."""
+        Z = self._null_basis()
         if len(Z):
             z = -self.k_avoid * self._wavoid * (q - self._mid)
             dq += Z.T @ (Z @ z)
+
+    def _repel(self, dq: np.ndarray, state: State, record: bool) -> None:
+        """Step 2c: for each checked pair at distance ``d`` below ``a = COLLISION_ACTIVATE``
+        times its margin ``m``, the joint rate along the gradient ``g`` of ``d`` (m/rad, coal's
+        witness points through Pinocchio's joint Jacobians at the fixed system CoM:
+        :meth:`~spacearm.model.collision.CollisionWorkspace.rows`) that opens it at
+        ``k (a m - d)`` m/s; their sum, projected onto the null space of ``[I_M; J_M]`` (or of
+        ``I_M``: :attr:`repel_keeps_ee`), added to ``dq`` in place (the tasks kept unchanged;
+        the pairs' rates then only what that null space can give)."""
+        cws = self._cws
+        cws.set_configuration(state.base_pos_world, state.base_quat_wxyz, state.q)
+        reach = COLLISION_ACTIVATE * cws.cm.margins
+        d, _ = cws.distances(cutoff=reach)
+        near = np.flatnonzero(d < reach)
+        if not len(near):
+            return
+        Z = self._null_basis(self.repel_keeps_ee)
+        if not len(Z):
+            return
+        cws.exact(near)
+        rq, _ = cws.rows(near)
+        z = np.zeros(self.robot.n)
+        for g, want in zip(rq, self.k_repel * (reach[near] - d[near]), strict=True):
+            gg = float(g @ g)
+            if gg > 1e-12:
+                z += g * (want / gg)
+        dq += Z.T @ (Z @ z)
+        if record:
+            self.repel_cycles += 1
 
     def _finish(self, res, record: bool) -> np.ndarray:
         """Steps 3-4 on the planner's result: joint-rate limit, base twist."""

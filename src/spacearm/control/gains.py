@@ -41,7 +41,8 @@ import numpy as np
 if TYPE_CHECKING:
     from spacearm.model.robot import SpaceRobot
 
-__all__ = ["ServoDesign", "default_bandwidth", "design_servo_gains", "discrete_radius",
+__all__ = ["ServoDesign", "default_bandwidth", "drift_gain", "design_servo_gains",
+           "discrete_radius",
            "fastest_mode", "servo_instability", "workspace_samples", "DEFAULT_DAMPING_RATIO"]
 
 #: default damping ratio of the servo loop (critical damping)
@@ -72,6 +73,18 @@ def default_bandwidth(dt: float, lag_s: float) -> float:
     """``omega_design = omega_fast / 4`` (rad/s) for servo period ``dt`` (s) and actuator lag
     ``lag_s`` (s)."""
     return 0.25 * fastest_mode(dt, lag_s)
+
+
+def drift_gain(control_dt: float, servo_bandwidth_rad_s: float) -> float:
+    """The default drift feedback of the global planner's dynamic runs (1/s,
+    ``planner.drift_gain_1_s``; docs/optimal.md, "Execution"): a quarter of the fastest the
+    loop it closes allows, ``k = min(1 / dt, omega_servo) / 4`` - the error then falls by a
+    quarter per control cycle ``dt`` (s), and the outer loop is four times slower than the
+    joint servo (bandwidth ``omega_servo``, rad/s) that follows its references."""
+    fastest = 1.0 / control_dt
+    if servo_bandwidth_rad_s > 0.0:
+        fastest = min(fastest, servo_bandwidth_rad_s)
+    return 0.25 * fastest
 
 
 def workspace_samples(robot: SpaceRobot, samples: int = DEFAULT_SAMPLES, seed: int = 0,

@@ -7,10 +7,7 @@ which loads scipy on first use; :mod:`spacearm.planners.optimal.solve` uses them
 
 from __future__ import annotations
 
-__all__ = ["EE_PATHS", "OBJECTIVES", "SCENARIO_OBJECTIVES"]
+__all__ = ["EE_PATHS", "OBJECTIVES"]
 
 OBJECTIVES: tuple[str, ...] = ("smooth", "time", "joint_travel", "base_rate")
 EE_PATHS: tuple[str, ...] = ("segment", "trajectory")
-#: the objectives a scenario may name: ``"time"`` is the solver's only (a run's duration is
-#: its task's; the runners do not take a solved one yet)
-SCENARIO_OBJECTIVES: tuple[str, ...] = tuple(o for o in OBJECTIVES if o != "time")

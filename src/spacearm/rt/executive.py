@@ -606,14 +606,20 @@ def _plan(cfg: RtConfig, out_csv: str | Path | None) -> _Plan:
             "whole multiple of the clock rate"
         )
     per_period = int(round(per_period))
-    duration = scen.task.total_s if cfg.duration_s is None else cfg.duration_s
-    if not (math.isfinite(duration) and duration > 0):
-        raise InputError(f"--duration: must be a positive number of seconds, got {duration}")
+    if cfg.duration_s is not None and not (math.isfinite(cfg.duration_s)
+                                           and cfg.duration_s > 0):
+        raise InputError(f"--duration: must be a positive number of seconds, got "
+                         f"{cfg.duration_s}")
     from spacearm.config.ranges import check_value
 
-    check_value("--duration", duration, "task.duration_s")
-    n_ticks = int(round(duration / timing.servo_dt)) + 1
+    if cfg.duration_s is not None:
+        check_value("--duration", cfg.duration_s, "task.duration_s")
     robot = scen.build_robot()
+    from spacearm.runners.plan import timed
+
+    scen = timed(scen, robot)  # objective "time": solved here, and in the central task alike
+    duration = scen.task.total_s if cfg.duration_s is None else cfg.duration_s
+    n_ticks = int(round(duration / timing.servo_dt)) + 1
     if out_csv is not None:
         out_csv = check_output(out_csv, "--out", suffix=".csv")
     if not (isinstance(cfg.ring_rows, int) and 16 <= cfg.ring_rows <= 2**24):

@@ -15,7 +15,13 @@ from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
 from spacearm.runners import tasks_native
 from spacearm.runners.outcome import RunFacts
-from spacearm.runners.plan import RunResult, finish_run, open_run_log, optimal_record
+from spacearm.runners.plan import (
+    RunResult,
+    finish_run,
+    open_run_log,
+    optimal_record,
+    timed,
+)
 from spacearm.runners.tasks import (
     FAULT_RATE,
     TASK_NAMES,
@@ -222,6 +228,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     if algorithm is not None:
         scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
     robot = robot or scenario.build_robot()
+    scenario = timed(scenario, robot)
     timing = Timing(scenario)
     check_log_every_step(timing, log_every_step, str(scenario.path))
     n = robot.n

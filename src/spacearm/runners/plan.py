@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import hashlib
+import json
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -120,6 +123,9 @@ def build_controller(scenario: Scenario, robot: SpaceRobot, *,
         hold_limits=scenario.robot.on_joint_limit == "hold",
         dt=p.dt_s,
         limit_avoidance=p.limit_avoidance,
+        collision_avoidance=p.collision_avoidance,
+        collision=collision_model(scenario, robot) if p.collision_avoidance else None,
+        collision_keeps=p.collision_avoidance_keeps,
     )
     if p.algorithm == "optimal":
         attach_optimal(ctrl, scenario, robot)
@@ -182,9 +188,74 @@ def read_warm_start(path: str | Path, robot: SpaceRobot) -> tuple[np.ndarray, fl
     return C, T
 
 
+#: the last global-planner solves of this process, by scenario and warm start
+#: (:func:`_solve_key`; the solve is deterministic, so the same key gives the same path): a
+#: run whose duration is solved (``objective = "time"``, :func:`timed`) attaches the solve that
+#: fixed its duration, a scenario run again (open loop, then dynamic) its first solve
+_SOLVED: OrderedDict[str, tuple] = OrderedDict()
+_SOLVED_KEEP = 8
+
+
+def _solve_key(scenario: Scenario, robot: SpaceRobot) -> str:
+    settings = _SOLVE.get() or SolveSettings()
+    h = hashlib.sha256(json.dumps(scenario.to_dict(), sort_keys=True).encode())
+    h.update(robot.urdf_text.encode())
+    if settings.warm_start is not None:
+        h.update(np.ascontiguousarray(settings.warm_start[0], dtype=float).tobytes())
+        h.update(repr(float(settings.warm_start[1] or 0.0)).encode())
+    return h.hexdigest()
+
+
+def _remember(key: str, solved: tuple) -> None:
+    _SOLVED[key] = solved
+    _SOLVED.move_to_end(key)
+    while len(_SOLVED) > _SOLVED_KEEP:
+        _SOLVED.popitem(last=False)
+
+
+def timed(scenario: Scenario, robot: SpaceRobot) -> Scenario:
+    """The scenario as it runs. With the global planner's ``objective = "time"`` the task's
+    duration is the solver's: the minimum duration found, rounded up to whole control cycles
+    (``task.duration_s`` is only the solve's start), with the ramps scaled in proportion; the
+    solve is remembered, so the run's controller (:func:`build_controller`) attaches it. Every
+    runner calls this before it reads the task's duration; other scenarios are returned as
+    they are. Deterministic: another process solving the same scenario gets the same
+    duration (the real-time tasks do)."""
+    p, task = scenario.planner, scenario.task
+    if p.algorithm != "optimal" or p.objective != "time":
+        return scenario
+    key = _solve_key(scenario, robot)
+    solved = _SOLVED.get(key)
+    if solved is not None and solved[3]:  # already the scenario as it runs
+        return scenario
+    if solved is None:
+        solved = (*_solve(scenario, robot), False)
+        _remember(key, solved)
+    T = float(solved[1].duration_s)
+    run = replace(scenario, task=replace(task, duration_s=T,
+                                         ramp_s=task.ramp_s * T / task.duration_s))
+    _remember(_solve_key(run, robot), (*solved[:3], True))
+    return run
+
+
 def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobot) -> None:
     """Solve the scenario's task with the global planner and give the path to ``ctrl``
-    (with this process's :class:`SolveSettings`)."""
+    (with this process's :class:`SolveSettings`; a scenario solved before in this process,
+    or from :func:`timed`, attaches that solve)."""
+    key = _solve_key(scenario, robot)
+    solved = _SOLVED.get(key)
+    if solved is None:  # remembered: the same scenario run again (open loop, then dynamic)
+        solved = (*_solve(scenario, robot), True)
+        _remember(key, solved)
+    problem, sol, traj = solved[:3]
+    if abs(sol.duration_s - scenario.task.duration_s) > 1e-9:
+        raise RuntimeError(f"the global planner's path lasts {sol.duration_s} s, the task "
+                           f"{scenario.task.duration_s} s: run the scenario through timed()")
+    ctrl.planner.attach(problem, sol, traj)
+
+
+def _solve(scenario: Scenario, robot: SpaceRobot) -> tuple:
+    """(problem, solution, trajectory) of the scenario's task by the global planner."""
     from spacearm.planners.optimal import OptimalOptions, solve_task
 
     task, p = scenario.task, scenario.planner
@@ -205,8 +276,9 @@ def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobo
         collision=collision_model(scenario, robot), progress=settings.progress,
         torque_limit=scenario.servo.torque_limit_Nm or None,
         warm_start=None if settings.warm_start is None else settings.warm_start[0],
-        warm_duration_s=None if settings.warm_start is None else settings.warm_start[1] or None)
-    ctrl.planner.attach(problem, sol, traj)
+        warm_duration_s=None if settings.warm_start is None else settings.warm_start[1] or None,
+        cycle_s=p.dt_s)
+    return problem, sol, traj
 
 
 def optimal_record(ctrl: CentralController) -> dict[str, Any] | None:
@@ -262,6 +334,7 @@ def plan_scenario(
     if algorithm is not None and algorithm != scenario.planner.algorithm:
         scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
     robot = robot or scenario.build_robot()
+    scenario = timed(scenario, robot)
     ctrl = build_controller(scenario, robot, drift_feedback=False)
     state = robot.state()
     rows = RowBuilder(robot)

@@ -196,8 +196,9 @@ class CentralTask:
     name = "central"
 
     def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
-        from spacearm.runners.plan import build_controller
+        from spacearm.runners.plan import build_controller, timed
 
+        scenario = timed(scenario, robot)  # the solved duration (objective "time")
         self.timing = Timing(scenario)
         self.scenario = scenario
         self.robot = robot

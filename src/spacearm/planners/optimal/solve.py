@@ -266,6 +266,9 @@ class OptimalProblem:
             if np.any(tl < _UNLIMITED):
                 self.tau_lim = np.where(tl < _UNLIMITED, tl, np.inf)
         self.tau_lim_full = self.tau_lim
+        #: the torque bound at the constraint points, as a fraction of the kept share (lowered
+        #: when the fine check finds a torque above it between the points, as the tube's)
+        self.torque_factor = 1.0
         if self.tau_lim is not None:
             self.tau_lim = self.tau_lim * options.torque_fraction
             self.fid = FreeFloatingID(robot)
@@ -562,7 +565,7 @@ class OptimalProblem:
         q = self.zm.joint_path(C, s, 0)
         B0, B1, B2 = (self.basis.values(s, k) for k in (0, 1, 2))
         dqs, ddqs = B1 @ C, B2 @ C
-        lim = self.tau_lim
+        lim = self.tau_lim * self.torque_factor
         g = np.full(2 * n * len(s), CAP)
         G = np.zeros((len(g), self.nx))
         GT = np.zeros(len(g))
@@ -993,6 +996,9 @@ def _refine(pr: OptimalProblem, chk: dict, C: np.ndarray, T: float, s_fine: np.n
         new = _new_points(pr.tau_s, chk["torque_high"], np.zeros(0))
         if len(new):
             pr.tau_s = np.union1d(pr.tau_s, new)
+            again = True
+        if chk["torque_ratio"] > 1.0 and len(pr.tau_s):  # above it between the points
+            pr.torque_factor *= 0.995 / chk["torque_ratio"]
             again = True
     if again:
         pr.invalidate()
