@@ -500,6 +500,9 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--algorithm", metavar="NAME",
                     help=f"override planner.algorithm: {', '.join(ALGORITHMS)}")
     rt.add_argument("--stats", metavar="FILE.json", help="write the timing statistics as JSON")
+    rt.add_argument("--warm-start", metavar="RUN.json",
+                    help="optimal: start the solve from a previous run's solved path (its "
+                         "sidecar)")
     rt.add_argument("--out", metavar="FILE.csv",
                     help="run log CSV to write (and FILE.json, FILE.urdf beside it)")
     rt.add_argument("--lockstep", action="store_true",

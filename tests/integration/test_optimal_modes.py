@@ -108,3 +108,41 @@ def test_minimum_time_under_the_urdf_torque_limits(tmp_path):
     assert t[-1] == pytest.approx(opt["duration_s"])
     assert opt["peak_torque_over_limit"] <= 1.0 and opt["peak_rate_over_limit"] <= 1.0
     assert max(opt["peak_torque_over_limit"], opt["peak_rate_over_limit"]) >= 0.95
+
+
+def test_rt_flies_the_solved_duration_from_a_warm_start(tmp_path):
+    """rt (lock-step) with objective "time" (the URDF torques: the 0.28 s of the rates alone
+    asks for accelerations the servo cannot follow) and --warm-start: the supervisor and the
+    central task solve the same path, the run lasts its duration and is met as the plan is."""
+    import subprocess
+    import sys
+
+    scen = tmp_path / "fast.toml"
+    scen.write_text(EX1.read_text(encoding="utf-8").replace(
+        'algorithm = "tprns"', 'algorithm = "optimal"\nobjective = "time"'), encoding="utf-8")
+    plan = tmp_path / "plan.csv"
+    r = subprocess.run([sys.executable, "-m", "spacearm", "plan", str(scen), "--out",
+                        str(plan)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    T = json.loads(plan.with_suffix(".json").read_text())["optimal"]["duration_s"]
+    warm = str(plan.with_suffix(".json"))
+    logs = {}
+    for name, cmd in (("rt", ["rt", str(scen), "--lockstep"]),
+                      ("dynamic", ["simulate", str(scen), "--dynamic"])):
+        out = tmp_path / f"{name}.csv"
+        r = subprocess.run([sys.executable, "-m", "spacearm", *cmd, "--warm-start", warm,
+                            "--out", str(out)], capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stdout + r.stderr
+        side = json.loads(out.with_suffix(".json").read_text())
+        assert side["status"] == "met"
+        T_run = side["optimal"]["duration_s"]
+        assert T_run <= T + 1e-9  # from the plan's path: as short or shorter
+        logs[name] = np.loadtxt(out, delimiter=",", comments="#", skiprows=1)
+        assert logs[name][-1, 0] == pytest.approx(T_run)  # the run lasted it
+    # the central task's solve is the supervisor's: rt --lockstep equals simulate --dynamic
+    assert logs["rt"].shape == logs["dynamic"].shape
+    assert np.allclose(logs["rt"], logs["dynamic"], rtol=0, atol=1e-9)
+    bad = subprocess.run([sys.executable, "-m", "spacearm", "rt", str(EX1), "--lockstep",
+                          "--warm-start", str(plan.with_suffix(".json"))],
+                         capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and "--warm-start: only for the global planner" in bad.stderr

@@ -377,10 +377,14 @@ def _central_main(cfg: dict, sems: dict, results) -> None:
     tt = _TaskTimes("central", stats, cfg["warmup"] * per_period, lockstep)
     ru0 = machine.rusage()
     try:
+        from spacearm.runners.plan import SolveSettings, solve_settings
         from spacearm.runners.tasks import CentralTask
 
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
-        task = CentralTask(scen.build_robot(), scen)
+        warm = cfg.get("warm_start")  # the parent's, so both solve the same path
+        warm = None if warm is None else (np.array(warm[0], dtype=float), warm[1])
+        with solve_settings(SolveSettings(warm_start=warm)):
+            task = CentralTask(scen.build_robot(), scen)
         cycle = task.timing.cycle_ticks
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"]["central"], cfg["cpu"], lock_memory=True,
@@ -584,6 +588,8 @@ class _Plan:
     n_ticks: int
     periods: int
     out_csv: Path | None
+    #: ``--warm-start``: the global planner's start (coefficients, duration s) or None
+    warm: tuple | None = None
 
     @property
     def servo_hz(self) -> float:
@@ -615,9 +621,17 @@ def _plan(cfg: RtConfig, out_csv: str | Path | None) -> _Plan:
     if cfg.duration_s is not None:
         check_value("--duration", cfg.duration_s, "task.duration_s")
     robot = scen.build_robot()
-    from spacearm.runners.plan import timed
+    from spacearm.runners.plan import SolveSettings, read_warm_start, solve_settings, timed
 
-    scen = timed(scen, robot)  # objective "time": solved here, and in the central task alike
+    warm = None
+    if cfg.extra.get("warm_start"):
+        if scen.planner.algorithm != "optimal":
+            raise InputError(f"--warm-start: only for the global planner (algorithm "
+                             f"'optimal'), not {scen.planner.algorithm!r}")
+        warm = read_warm_start(cfg.extra["warm_start"], robot)
+    with solve_settings(SolveSettings(warm_start=warm)):
+        # objective "time": solved here, and in the central task alike
+        scen = timed(scen, robot)
     duration = scen.task.total_s if cfg.duration_s is None else cfg.duration_s
     n_ticks = int(round(duration / timing.servo_dt)) + 1
     if out_csv is not None:
@@ -625,7 +639,7 @@ def _plan(cfg: RtConfig, out_csv: str | Path | None) -> _Plan:
     if not (isinstance(cfg.ring_rows, int) and 16 <= cfg.ring_rows <= 2**24):
         raise InputError(f"ring_rows {cfg.ring_rows!r}: expected a whole number 16..2**24")
     return _Plan(scen, timing, robot, BusLayout.for_joints(robot.n, ring_rows=cfg.ring_rows),
-                 per_period, duration, n_ticks, -(-n_ticks // per_period), out_csv)
+                 per_period, duration, n_ticks, -(-n_ticks // per_period), out_csv, warm)
 
 
 def _check_watchdog(cfg: RtConfig, scen: Scenario) -> RtConfig:
@@ -691,6 +705,7 @@ def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | Non
         "cpu": place["cpu"], "cpu_why": place["why"],
         "parent_pid": os.getpid(), "stall_misses": int(cfg.stall_misses),
         "on_stall": cfg.on_stall, "defer_log": bool(cfg.defer_log),
+        "warm_start": None if plan.warm is None else (plan.warm[0].tolist(), plan.warm[1]),
     }
 
 
@@ -1025,11 +1040,14 @@ def run_rt(
     opt_record = None
     if scen.planner.algorithm == "optimal":  # solved here for the record (and in the central
         from spacearm.runners.plan import (  # task, deterministically, again)
+            SolveSettings,
             build_controller,
             optimal_record,
+            solve_settings,
         )
 
-        opt_record = optimal_record(build_controller(scen, robot))
+        with solve_settings(SolveSettings(warm_start=plan.warm)):
+            opt_record = optimal_record(build_controller(scen, robot))
     machine0 = machine.snapshot()
     foreign: dict[int, dict] = {}
     affinity = _keep_off(place)  # the supervisor off the real-time CPU while the run lasts
@@ -1276,6 +1294,8 @@ def main_entry(args) -> int:  # used by the CLI
                    on_stall=getattr(args, "on_stall", None))
     if getattr(args, "algorithm", None):
         cfg.extra["overrides"] = {"planner.algorithm": args.algorithm}
+    if getattr(args, "warm_start", None):
+        cfg.extra["warm_start"] = args.warm_start
     ring = os.environ.get("SPACEARM_RT_RING_ROWS")  # a testing hook: a small ring
     if ring:
         try:
