@@ -17,8 +17,10 @@ finite-difference approach it replaces, in the same run.
 conditioning, torques; ``spacearm.runners.plan.build_controller``) and timed against the plain
 Example 1 solve in the same run (the baseline: what the constraints cost): ``obstacle``
 (``scenarios/example1-obstacle.toml``), ``trajectory1`` / ``trajectory2`` (Examples 1
-and 2 within 5 mm of the timed path), ``slew45`` / ``slew90`` (base slews about (1, 1, 0),
-end-effector held, T = 10 s; minutes each). Their lines: ``global_planner CASE solve_s=X
+and 2 within 5 mm of the timed path), ``slew20`` / ``slew45`` / ``slew90``
+(``scenarios/slewNN.toml``: base slews about (1, 1, 0), end-effector held, T = 10 s; the 90 deg
+one takes minutes), ``time`` (Example 1 in minimum time under the URDF's rate and torque
+limits). Their lines: ``global_planner CASE solve_s=X
 met=B baseline_s=Y ratio=Z``.
 
 Both report the final errors from the targets by the same fine check (the project's RK4 at
@@ -130,9 +132,6 @@ def ours(scen, robot, repeats: int):
 
 
 #: issue 20's cases: (scenario, overrides)
-_SLEW = {45: (35.26438968, 30.0, 9.73561032), 90: (90.0, 45.0, 45.0)}  # ZYX of the axis-angle
-
-
 def _case(name: str):
     ex1 = ROOT / "scenarios" / "paper-example1.toml"
     opt = {"planner.algorithm": "optimal"}
@@ -142,8 +141,9 @@ def _case(name: str):
         ex = ROOT / "scenarios" / f"paper-example{name[-1]}.toml"
         return ex, {**opt, "planner.ee_path": "trajectory", "planner.ee_path_tolerance_mm": 5.0}
     if name.startswith("slew"):
-        return ex1, {**opt, "task.ee_displacement_mm": [0.0, 0.0, 0.0],
-                     "task.base_attitude_deg": list(_SLEW[int(name[4:])])}
+        return ROOT / "scenarios" / f"{name}.toml", {}
+    if name == "time":  # Example 1 in minimum time (the URDF's torques)
+        return ex1, {**opt, "planner.objective": "time"}
     if name == "plain":
         return ex1, opt
     raise SystemExit(f"unknown case {name!r}")
@@ -157,14 +157,16 @@ def solve_case(name: str) -> tuple[float, bool, str]:
     scen = load_scenario(path, over)
     robot = scen.build_robot()
     t0 = time.perf_counter()
-    ctrl = build_controller(scen, robot, drift_feedback=False)
+    from spacearm.runners.plan import timed
+
+    ctrl = build_controller(timed(scen, robot), robot, drift_feedback=False)
     elapsed = time.perf_counter() - t0
     sol = ctrl.planner.solution
     chk = sol.check
     info = (f"{math.degrees(sol.final_attitude_error_rad):.2e} deg, "
             f"{sol.final_ee_error_m * 1e3:.2e} mm, min sigma(G) {chk.get('sigma_min', 0):.3g} "
             f"m/rad, min clearance {chk.get('clear_d', math.nan) * 1e3:.3g} mm "
-            f"({chk.get('clear_pair')}), {sol.iterations} iterations")
+            f"({chk.get('clear_pair')}), {sol.iterations} iterations, T = {sol.duration_s:g} s")
     return elapsed, bool(sol.success), info
 
 
@@ -174,7 +176,8 @@ def main() -> None:
     ap.add_argument("--baseline-dt", type=float, default=0.01)
     ap.add_argument("--baseline-cap", type=float, default=60.0)
     ap.add_argument("--cases", nargs="*", default=[],
-                    help="issue 20's cases: obstacle trajectory1 trajectory2 slew45 slew90")
+                    help="issue 20's cases: obstacle trajectory1 trajectory2 slew20 slew45 slew90 "
+                         "time")
     ap.add_argument("--no-examples", action="store_true",
                     help="skip the examples' comparison with the finite-difference baseline")
     ap.add_argument("--quick", action="store_true",
