@@ -6,6 +6,7 @@ PIP     := $(VPY) -m pip
 CONSTR  := requirements/constraints.txt
 STAMP   := $(VENV)/.installed
 TSTAMP  := $(VENV)/.installed-test
+BSTAMP  := $(VENV)/.installed-bench
 PINFAST := $(VENV)/.pinfast
 
 .PHONY: demo test test-native-off install lint bench bench-quick docs clean
@@ -28,6 +29,11 @@ $(PINFAST): $(STAMP) build_pinfast.py src/spacearm/native/pinfast.cpp src/spacea
 
 $(TSTAMP): $(STAMP)
 	$(PIP) install -q -c $(CONSTR) -e '.[test]'
+	touch $@
+
+# the benchmarks' own dependencies (casadi: global_planner.py's casadi + IPOPT baseline)
+$(BSTAMP): $(TSTAMP)
+	$(PIP) install -q -c $(CONSTR) -e '.[bench]'
 	touch $@
 
 install: $(STAMP) $(PINFAST)
@@ -53,10 +59,10 @@ lint: $(TSTAMP)
 # every benchmark (benchmarks/*.py), each timing ours against a baseline in the same run and
 # printing its ratio line (README.md, "Checks"); bench-quick runs each in its --quick mode
 # (CI: none can rot). About half an hour in full on this machine.
-bench: $(TSTAMP) $(PINFAST)
+bench: $(BSTAMP) $(PINFAST)
 	@set -e; for f in benchmarks/*.py; do echo "== $$f"; $(VPY) $$f; done
 
-bench-quick: $(TSTAMP) $(PINFAST)
+bench-quick: $(BSTAMP) $(PINFAST)
 	@set -e; for f in benchmarks/*.py; do echo "== $$f --quick"; $(VPY) $$f --quick; done
 
 # the numbers, tables, maps and screenshot the docs quote, measured again (about half an hour;
