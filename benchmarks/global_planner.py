@@ -13,6 +13,24 @@ finite-difference approach it replaces, in the same run.
   stopped at ``--baseline-cap`` seconds per example (the prototype needed 187 s and 795 s);
   then its figures are a lower bound of its cost and the ratio a lower bound of the speed-up.
 
+* casadi + IPOPT (issue 21; where casadi is installed, a benchmark dependency: ``pip install
+  -e '.[bench]'``, which ``make bench`` does): the same problem as ours written with casadi by
+  ``tests/helpers/casadi_planner.py`` - the same path basis and coefficients, the same
+  zero-momentum attitude integration (4th-order Magnus, 40 intervals), the same final
+  equalities and rate / joint limits on the same grid, the robot's momentum quantities as
+  casadi expressions built from its Pinocchio model (equal to the project's to 1e-13,
+  tests/unit/test_casadi_model.py), cost the smoothness term alone (ours adds a 1e-3 conditioning
+  term) - solved by IPOPT from rest with casadi's exact Hessian, ``--repeats`` times: the median
+  wall time of the solve call (formulating, building the solver and compiling are printed
+  apart, not timed), IPOPT's iterations, and the final errors by the project's own fine check
+  (:meth:`OptimalProblem.check`, 200 intervals). Variants (``--casadi``): ``sx`` (the NLP
+  expanded into casadi's SX virtual machine), ``mx`` (casadi's MX virtual machine over one
+  function per Magnus interval), ``codegen`` (that MX NLP as C by casadi, compiled here by gcc
+  at -O1, about 45 s per example; skipped without a C compiler). Its lines: ``global_planner
+  exampleN casadi_s=X casadi_iterations=I ours_s=Y ratio=Y/X casadi_variant=V casadi_met=B``
+  (``ratio`` below 1: ours is faster); without casadi ``global_planner casadi: not installed
+  (pip install casadi)``.
+
 ``--cases`` adds issue 20's cases, each solved as a scenario run solves it (collision model,
 conditioning, torques; ``spacearm.runners.plan.build_controller``) and timed against the plain
 Example 1 solve in the same run (the baseline: what the constraints cost): ``obstacle``
@@ -26,7 +44,8 @@ met=B baseline_s=Y ratio=Z``.
 Both report the final errors from the targets by the same fine check (the project's RK4 at
 0.01 s for the baseline; our own fine integration for ours, which the tests cross-check in
 MuJoCo). Last lines: ``global_planner exampleN median_s=X integrations=I baseline_s=Y
-baseline_integrations=J ratio>=Z``. ``--quick``: one solve, the baseline capped at 2 s.
+baseline_integrations=J ratio>=Z``. ``--quick``: one solve, the baseline capped at 2 s, casadi's
+``mx`` variant only.
 """
 
 from __future__ import annotations
@@ -34,6 +53,7 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -44,9 +64,18 @@ from scipy.special import comb
 from spacearm.config.scenario import load_scenario
 from spacearm.maths.attitude import attitude_error, quat_from_euler_zyx
 from spacearm.planners.optimal import OptimalOptions, OptimalProblem, solve_optimal
+from spacearm.planners.optimal.basis import PathBasis
+from spacearm.planners.optimal.solve import problems_of
 from spacearm.runners.kinematic import rk4_zero_momentum
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "helpers"))
+try:  # the casadi + IPOPT baseline (a benchmark dependency: pip install -e '.[bench]')
+    import casadi_planner
+except ModuleNotFoundError as exc:
+    if exc.name != "casadi":
+        raise
+    casadi_planner = None
 
 
 class Budget(Exception):
@@ -114,14 +143,18 @@ def baseline(scen, robot, dt: float, cap_s: float):
         np.linalg.norm(ws.p_ee_world - p_target)) * 1e3, capped
 
 
-def ours(scen, robot, repeats: int):
+def problem_args(scen, robot) -> tuple:
+    """The arguments of :class:`OptimalProblem` (and of the casadi planner) for a scenario."""
     task = scen.task
+    return (robot, robot.q0, task.ee_displacement_m,
+            quat_from_euler_zyx(*task.base_attitude_target_rad), task.duration_s,
+            scen.robot.joint_rate_limit_rad_s)
+
+
+def ours(scen, robot, repeats: int):
     times, integ, iters, last = [], [], [], None
     for _ in range(repeats):
-        pr = OptimalProblem(robot, robot.q0, task.ee_displacement_m,
-                            quat_from_euler_zyx(*task.base_attitude_target_rad),
-                            task.duration_s, scen.robot.joint_rate_limit_rad_s,
-                            OptimalOptions())
+        pr = OptimalProblem(*problem_args(scen, robot), OptimalOptions())
         sol = solve_optimal(pr)
         assert sol.success, sol.reason
         times.append(sol.solve_time_s)
@@ -129,6 +162,29 @@ def ours(scen, robot, repeats: int):
         iters.append(sol.iterations)
         last = sol
     return times, integ, iters, last
+
+
+def casadi_baseline(scen, robot, variant: str, repeats: int) -> dict:
+    """The casadi + IPOPT formulation of the same problem (tests/helpers/casadi_planner.py),
+    solved ``repeats`` times from rest: the solve's median wall time, apart from the
+    formulation, the solver's construction and the C compiler; the final errors by the
+    project's own fine check (:meth:`OptimalProblem.check`, 200 intervals)."""
+    args = problem_args(scen, robot)
+    cp = casadi_planner.CasadiPlanner(*args)
+    try:
+        cp.build(variant)
+        runs = [cp.solve() for _ in range(repeats)]
+    finally:
+        cp.close()
+    last = runs[-1]
+    pr = OptimalProblem(*args, OptimalOptions())
+    chk = pr.check(last.C)
+    return {"s": statistics.median(r.solve_s for r in runs), "min": min(r.solve_s for r in runs),
+            "iterations": last.iterations, "status": last.status, "cost": last.cost,
+            "formulate_s": cp.formulate_s, "build_s": cp.build_s, "compile_s": cp.compile_s,
+            "att_deg": math.degrees(chk["e_att"]), "ee_mm": chk["e_ee"] * 1e3,
+            "rate_ratio": chk["rate_ratio"], "met": last.success and not problems_of(pr, chk),
+            "solves": len(runs)}
 
 
 #: issue 20's cases: (scenario, overrides)
@@ -180,12 +236,24 @@ def main() -> None:
                          "time")
     ap.add_argument("--no-examples", action="store_true",
                     help="skip the examples' comparison with the finite-difference baseline")
+    ap.add_argument("--casadi", nargs="*", default=None, choices=("sx", "mx", "codegen"),
+                    help="the casadi + IPOPT variants to time (default: sx and codegen; "
+                         "--quick: mx; none: skip them)")
     ap.add_argument("--quick", action="store_true",
-                    help="1 solve, the baseline capped at 2 s: check that it runs")
+                    help="1 solve, the baseline capped at 2 s, casadi's mx variant: check "
+                         "that it runs")
     args = ap.parse_args()
     if args.quick:
         args.repeats, args.baseline_cap = 1, 2.0
+    if args.casadi is None:
+        args.casadi = ["mx"] if args.quick else ["sx", "codegen"]
+    if casadi_planner is not None and "codegen" in args.casadi \
+            and not casadi_planner.codegen_available():
+        print("global_planner casadi codegen: no C compiler (gcc/cc) found, skipped")
+        args.casadi = [v for v in args.casadi if v != "codegen"]
     lines = []
+    if casadi_planner is None and not args.no_examples and args.casadi:
+        lines.append("global_planner casadi: not installed (pip install casadi)")
     if args.cases:
         base_s, _, _ = solve_case("plain")
         for name in args.cases:
@@ -203,6 +271,22 @@ def main() -> None:
               f"zero-momentum integrations, {statistics.median(iters):.0f} SQP iterations; "
               f"final errors {math.degrees(sol.final_attitude_error_rad):.2e} deg, "
               f"{sol.final_ee_error_m * 1e3:.2e} mm", flush=True)
+        x = sol.C.ravel()
+        smooth = float(x @ np.kron(PathBasis(4).smoothness_hessian(), np.eye(robot.n)) @ x)
+        for variant in args.casadi if casadi_planner is not None else ():
+            cb = casadi_baseline(scen, robot, variant, args.repeats)
+            print(f"example {ex}: casadi + IPOPT ({variant}) median {cb['s']:.3f} s (min "
+                  f"{cb['min']:.3f}, {cb['solves']} solves), {cb['iterations']} iterations "
+                  f"({cb['status']}); formulated in {cb['formulate_s']:.2f} s, solver built in "
+                  f"{cb['build_s']:.2f} s, compiled in {cb['compile_s']:.1f} s (not timed); "
+                  f"fine-check errors {cb['att_deg']:.2e} deg, {cb['ee_mm']:.2e} mm, peak "
+                  f"rate {cb['rate_ratio']:.3f} x its limit, met {cb['met']}; smoothness "
+                  f"{cb['cost']:.6f} rad^2 (ours {smooth:.6f}, plus its conditioning term)",
+                  flush=True)
+            lines.append(f"global_planner example{ex} casadi_s={cb['s']:.3f} "
+                         f"casadi_iterations={cb['iterations']} ours_s={med:.3f} "
+                         f"ratio={med / cb['s']:.2f} casadi_variant={variant} "
+                         f"casadi_met={cb['met']}")
         b_s, b_n, b_att, b_ee, capped = baseline(scen, robot, args.baseline_dt,
                                                  args.baseline_cap)
         cap = f" (stopped at the {args.baseline_cap:g} s cap)" if capped else ""
