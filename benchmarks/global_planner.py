@@ -26,7 +26,7 @@ finite-difference approach it replaces, in the same run.
   (:meth:`OptimalProblem.check`, 200 intervals). Variants (``--casadi``): ``sx`` (the NLP
   expanded into casadi's SX virtual machine), ``mx`` (casadi's MX virtual machine over one
   function per Magnus interval), ``codegen`` (that MX NLP as C by casadi, compiled here by gcc
-  at -O1, about 45 s per example; skipped without a C compiler). Its lines: ``global_planner
+  at -O2, about 80 s per example; skipped without a C compiler). Its lines: ``global_planner
   exampleN casadi_s=X casadi_iterations=I ours_s=Y ratio=Y/X casadi_variant=V casadi_met=B``
   (``ratio`` below 1: ours is faster); without casadi ``global_planner casadi: not installed
   (pip install casadi)``.

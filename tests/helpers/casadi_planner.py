@@ -31,9 +31,13 @@ the project's own fine check.
   mean ``-log det(G G^T)``), which casadi could differentiate only through an SVD-free
   ``log det`` of the symbolic ``G``: left out, the one difference of the two problems.
 
-Variants: ``"sx"`` (casadi's SX virtual machine) and ``"codegen"`` (the NLP's functions written
-as C by casadi, compiled with the system's C compiler, loaded by IPOPT); both with the exact
-Hessian of the Lagrangian by casadi's AD.
+Variants (:meth:`CasadiPlanner.build`): ``"sx"`` (the NLP expanded into one SX graph:
+casadi's SX virtual machine), ``"mx"`` (casadi's MX virtual machine over one function per
+Magnus interval), ``"codegen"`` (that MX NLP's functions written as C by casadi, one
+derivative direction per call so that the file stays compilable - 6.6 MB; with casadi's
+default of 64 it is 29 MB, which gcc had not compiled after 8 minutes and 4.8 GB -, compiled
+by gcc -O2 -march=native, loaded by IPOPT); all with the exact Hessian of the Lagrangian by
+casadi's AD.
 """
 
 from __future__ import annotations
@@ -322,7 +326,10 @@ class CasadiPlanner:
         so = self._tmp / "casadi_planner_nlp.so"
         cc = shutil.which("gcc") or shutil.which("cc") or "cc"
         t1 = time.perf_counter()
-        subprocess.run([cc, "-O1", "-fPIC", "-shared", str(self._tmp / src), "-o", str(so)],
+        # built and loaded on this machine: -march=native is safe (-O1: 45 s to compile, the
+        # solve ~20 % slower)
+        subprocess.run([cc, "-O2", "-march=native", "-fPIC", "-shared", str(self._tmp / src),
+                        "-o", str(so)],
                        check=True, capture_output=True)
         self.compile_s = time.perf_counter() - t1
         t2 = time.perf_counter()
