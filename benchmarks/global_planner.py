@@ -184,7 +184,8 @@ def casadi_baseline(scen, robot, variant: str, repeats: int) -> dict:
             "formulate_s": cp.formulate_s, "build_s": cp.build_s, "compile_s": cp.compile_s,
             "att_deg": math.degrees(chk["e_att"]), "ee_mm": chk["e_ee"] * 1e3,
             "rate_ratio": chk["rate_ratio"], "met": last.success and not problems_of(pr, chk),
-            "solves": len(runs)}
+            "solves": len(runs),
+            "hessian_pct": 100.0 * statistics.median(r.hessian_s / r.solve_s for r in runs)}
 
 
 #: issue 20's cases: (scenario, overrides)
@@ -277,7 +278,8 @@ def main() -> None:
             cb = casadi_baseline(scen, robot, variant, args.repeats)
             print(f"example {ex}: casadi + IPOPT ({variant}) median {cb['s']:.3f} s (min "
                   f"{cb['min']:.3f}, {cb['solves']} solves), {cb['iterations']} iterations "
-                  f"({cb['status']}); formulated in {cb['formulate_s']:.2f} s, solver built in "
+                  f"({cb['status']}), {cb['hessian_pct']:.0f} % of it the Hessian; "
+                  f"formulated in {cb['formulate_s']:.2f} s, solver built in "
                   f"{cb['build_s']:.2f} s, compiled in {cb['compile_s']:.1f} s (not timed); "
                   f"fine-check errors {cb['att_deg']:.2e} deg, {cb['ee_mm']:.2e} mm, peak "
                   f"rate {cb['rate_ratio']:.3f} x its limit, met {cb['met']}; smoothness "

@@ -181,7 +181,8 @@ class SymbolicModel:
 @dataclass
 class CasadiResult:
     """One IPOPT solve: ``C`` (m, n, rad), ``solve_s`` (wall time of the solve call alone),
-    ``iterations``, IPOPT's ``status`` and ``success``, the cost (rad^2)."""
+    ``iterations``, IPOPT's ``status`` and ``success``, the cost (rad^2), ``hessian_s`` the
+    time of the Hessian evaluations within the solve (IPOPT's statistics)."""
 
     C: np.ndarray
     solve_s: float
@@ -189,6 +190,7 @@ class CasadiResult:
     status: str
     success: bool
     cost: float
+    hessian_s: float = 0.0
 
 
 def codegen_available() -> bool:
@@ -357,7 +359,8 @@ class CasadiPlanner:
                             solve_s=elapsed, iterations=int(st.get("iter_count", -1)),
                             status=str(st.get("return_status", "")),
                             success=bool(st.get("success", False)),
-                            cost=float(res["f"]))
+                            cost=float(res["f"]),
+                            hessian_s=float(st.get("t_wall_nlp_hess_l", 0.0)))
 
     def final(self, C: np.ndarray) -> dict[str, np.ndarray]:
         """The discrete kinematics the NLP constrains, at a path ``C``: the base attitude
