@@ -13,18 +13,18 @@ finite-difference approach it replaces, in the same run.
   stopped at ``--baseline-cap`` seconds per example (the prototype needed 187 s and 795 s);
   then its figures are a lower bound of its cost and the ratio a lower bound of the speed-up.
 
-* casadi + IPOPT (issue 21; where casadi is installed, a benchmark dependency: ``pip install
-  -e '.[bench]'``, which ``make bench`` does): the same problem as ours written with casadi by
+* casadi + IPOPT (issue 21; where casadi is installed, a benchmark dependency: ``pip install -e
+  '.[bench]'``, which ``make bench`` does): the same problem as ours written with casadi by
   ``tests/helpers/casadi_planner.py`` - the same path basis and coefficients, the same
-  zero-momentum attitude integration (4th-order Magnus, 40 intervals), the same final
-  equalities and rate / joint limits on the same grid, the robot's momentum quantities as
-  casadi expressions built from its Pinocchio model (equal to the project's to 1e-13,
-  tests/unit/test_casadi_model.py), cost the smoothness term alone (ours adds a 1e-3 conditioning
-  term) - solved by IPOPT from rest with casadi's exact Hessian, ``--repeats`` times: the median
-  wall time of the solve call (formulating, building the solver and compiling are printed
-  apart, not timed), IPOPT's iterations, and the final errors by the project's own fine check
-  (:meth:`OptimalProblem.check`, 200 intervals). Variants (``--casadi``): ``sx`` (the NLP
-  expanded into casadi's SX virtual machine), ``mx`` (casadi's MX virtual machine over one
+  zero-momentum attitude integration (4th-order Magnus, 40 intervals), the same final equalities
+  and rate / joint limits on the same grid, the robot's momentum quantities as casadi
+  expressions built from its Pinocchio model (equal to the project's to 2.3e-15 of their size,
+  tests/unit/test_casadi_model.py), cost the smoothness term alone (ours adds a 1e-3
+  conditioning term) - solved by IPOPT from rest with casadi's exact Hessian, ``--repeats``
+  times: the median wall time of the solve call (formulating, building the solver and compiling
+  are printed apart, not timed), IPOPT's iterations, and the final errors by the project's own
+  fine check (:meth:`OptimalProblem.check`, 200 intervals). Variants (``--casadi``): ``sx`` (the
+  NLP expanded into casadi's SX virtual machine), ``mx`` (casadi's MX virtual machine over one
   function per Magnus interval), ``codegen`` (that MX NLP as C by casadi, compiled here by gcc
   at -O2, about 80 s per example; skipped without a C compiler). Its lines: ``global_planner
   exampleN casadi_s=X casadi_iterations=I ours_s=Y ratio=Y/X casadi_variant=V casadi_met=B``
@@ -53,6 +53,7 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -275,7 +276,13 @@ def main() -> None:
         x = sol.C.ravel()
         smooth = float(x @ np.kron(PathBasis(4).smoothness_hessian(), np.eye(robot.n)) @ x)
         for variant in args.casadi if casadi_planner is not None else ():
-            cb = casadi_baseline(scen, robot, variant, args.repeats)
+            try:
+                cb = casadi_baseline(scen, robot, variant, args.repeats)
+            except subprocess.CalledProcessError as exc:  # the generated C did not compile
+                err = (exc.stderr or b"").decode(errors="replace").strip().splitlines()
+                print(f"global_planner example{ex} casadi {variant}: the generated C did not "
+                      f"compile ({err[-1] if err else exc})", flush=True)
+                continue
             print(f"example {ex}: casadi + IPOPT ({variant}) median {cb['s']:.3f} s (min "
                   f"{cb['min']:.3f}, {cb['solves']} solves), {cb['iterations']} iterations "
                   f"({cb['status']}), {cb['hessian_pct']:.0f} % of it the Hessian; "
