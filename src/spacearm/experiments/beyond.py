@@ -115,15 +115,20 @@ def run_all(out: Path, scen_dir: Path | None = None, algorithms=ALGORITHMS,
 TUBES_MM = (5.0, 4.0, 3.0, 2.5, 2.0, 1.5, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1)
 
 
-def tube_sweep(path: Path, tubes_mm=TUBES_MM) -> dict[str, Any]:
-    """Solve the scenario at ``path`` with the global planner for every tube tolerance; the
-    smallest at which both tasks are met. The solver is local: success need not be monotone
-    in the tolerance, so every value is tried (no bisection)."""
+#: what the tube is around (``planner.ee_path``): the straight segment, the timed reference
+TUBE_PATHS = ("segment", "trajectory")
+
+
+def tube_sweep(path: Path, tubes_mm=TUBES_MM, ee_path: str = "segment") -> dict[str, Any]:
+    """Solve the scenario at ``path`` with the global planner for every tube tolerance around
+    ``ee_path``; the smallest at which both tasks are met. The solver is local: success need
+    not be monotone in the tolerance, so every value is tried (no bisection)."""
     from spacearm.runners.plan import build_controller
 
     tried = []
     for tol in tubes_mm:
         scen = load_scenario(path, overrides={"planner.algorithm": "optimal",
+                                              "planner.ee_path": ee_path,
                                               "planner.ee_path_tolerance_mm": tol})
         ctrl = build_controller(scen, scen.build_robot(), drift_feedback=False)
         sol = ctrl.planner.solution
@@ -131,17 +136,19 @@ def tube_sweep(path: Path, tubes_mm=TUBES_MM) -> dict[str, Any]:
                       "deviation_mm": sol.max_path_deviation_m * 1e3,
                       "solve_time_s": sol.solve_time_s, "reason": sol.reason})
     ok = [t["tolerance_mm"] for t in tried if t["success"]]
-    return {"scenario": path.name, "smallest_mm": min(ok) if ok else None, "tried": tried}
+    return {"scenario": path.name, "ee_path": ee_path, "smallest_mm": min(ok) if ok else None,
+            "tried": tried}
 
 
 def format_tubes(results: list[dict[str, Any]]) -> str:
-    lines = ["| scenario | " + " | ".join(f"{t:g}" for t in TUBES_MM) + " | smallest (mm) |",
-             "|---|" + "---|" * len(TUBES_MM) + "---:|"]
+    lines = ["| scenario | around | " + " | ".join(f"{t:g}" for t in TUBES_MM)
+             + " | smallest (mm) |", "|---|---|" + "---|" * len(TUBES_MM) + "---:|"]
     for r in results:
         cells = []
         for t in r["tried"]:
             cells.append(f"yes ({t['solve_time_s']:.1f} s)" if t["success"] else "no")
-        lines.append(f"| `{r['scenario']}` | " + " | ".join(cells) + f" | {r['smallest_mm']} |")
+        lines.append(f"| `{r['scenario']}` | {r.get('ee_path', 'segment')} | "
+                     + " | ".join(cells) + f" | {r['smallest_mm']} |")
     return "\n".join(lines)
 
 
@@ -180,13 +187,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results-beyond", help="output directory")
     ap.add_argument("--scenarios", help="directory of paper-exampleN*.toml files")
     ap.add_argument("--tube", action="store_true",
-                    help="instead: the tube tolerances met in examples 1 and 2 (tube_sweep)")
+                    help="instead: the tube tolerances met in examples 1 and 2, around the "
+                         "segment and the timed reference (tube_sweep)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.tube:
         scen_dir = Path(args.scenarios) if args.scenarios else default_scenario_dir()
-        res = [tube_sweep(scen_dir / f"paper-example{k}.toml") for k in (1, 2)]
+        res = [tube_sweep(scen_dir / f"paper-example{k}.toml", ee_path=mode)
+               for mode in TUBE_PATHS for k in (1, 2)]
         write_text(out / "tube.json", json.dumps(res, indent=1), "the tube results")
         md = format_tubes(res)
         write_text(out / "tube.md", md, "the tube table")

@@ -295,12 +295,14 @@ def _measure_tube(out: Path, m: dict) -> None:
                                       str(d)], "tube")
     m["blocks"]["tube_table"] = (d / "tube.md").read_text(encoding="utf-8")
     res = json.loads((d / "tube.json").read_text(encoding="utf-8"))
-    ok = [{t["tolerance_mm"] for t in r["tried"] if t["success"]} for r in res]
-    for k, r in enumerate(res, 1):
-        m["numbers"][f"tube_smallest_ex{k}"] = (f"{r['smallest_mm']:g} mm"
-                                               if r["smallest_mm"] is not None else "none")
-    both = set.intersection(*ok) if ok else set()
-    m["numbers"]["tube_smallest_both"] = f"{min(both):g} mm" if both else "none"
+    for mode, tag in (("segment", ""), ("trajectory", "timed_")):
+        rs = [r for r in res if r.get("ee_path", "segment") == mode]
+        ok = [{t["tolerance_mm"] for t in r["tried"] if t["success"]} for r in rs]
+        for k, r in enumerate(rs, 1):
+            m["numbers"][f"tube_{tag}smallest_ex{k}"] = (
+                f"{r['smallest_mm']:g} mm" if r["smallest_mm"] is not None else "none")
+        both = set.intersection(*ok) if ok else set()
+        m["numbers"][f"tube_{tag}smallest_both"] = f"{min(both):g} mm" if both else "none"
 
 
 def screenshot(results: Path, dest: Path = SCREENSHOT, t: float = SCREENSHOT_T) -> Path:
