@@ -22,15 +22,18 @@ from typing import Any, NoReturn
 from spacearm.config.ranges import RANGES
 from spacearm.errors import InputError
 from spacearm.maths.inverse import METHODS
-from spacearm.model.robot import BUILTIN_ROBOTS, SpaceRobot
+from spacearm.model.robot import BUILTIN_ROBOTS, SpaceRobot, State
 from spacearm.planners.base import PlannerParams
 from spacearm.planners.registry import ALGORITHMS as REGISTRY_ALGORITHMS
+from spacearm.plant.perturbation import LinkPlant, PlantSpec
 
 __all__ = [
     "ALGORITHMS",
     "INTEGRATORS",
     "TABLES",
+    "LinkPlant",
     "PlannerSpec",
+    "PlantSpec",
     "RobotSpec",
     "Scenario",
     "ServoSpec",
@@ -46,8 +49,8 @@ ALGORITHMS: tuple[str, ...] = REGISTRY_ALGORITHMS
 INTEGRATORS: tuple[str, ...] = ("rk4",)
 #: Kinematic integration modes of ``[simulation] kinematic``.
 KINEMATIC_MODES: tuple[str, ...] = ("continuous", "sampled")
-#: Top-level tables, in file order; ``simulation`` and ``servo`` are optional.
-TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo")
+#: Top-level tables, in file order; ``simulation``, ``servo`` and ``plant`` are optional.
+TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo", "plant")
 
 _PP = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
 #: ``simulation.max_joint_rate_rad_s``: the blow-up bound of every mode (rad/s) is by default
@@ -127,6 +130,21 @@ class TaskSpec:
     #: within this geodesic angle of its target, the end-effector within this distance
     attitude_tolerance_rad: float = math.radians(0.05)
     ee_tolerance_m: float = 1e-3
+    #: the base's angular velocity (world axes, rad/s) and the linear velocity of its frame
+    #: origin (world, m/s) at t = 0, the joints at rest: the system's momentum, conserved
+    #: from then on (docs/paper-notes.md, "Nonzero momentum")
+    base_rate_rad_s: Vec3 = (0.0, 0.0, 0.0)
+    base_velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+
+    @property
+    def base_rate_deg_s(self) -> Vec3:
+        """``base_rate_rad_s`` in the file's unit (deg/s)."""
+        return _vec3([math.degrees(w) for w in self.base_rate_rad_s])
+
+    @property
+    def at_rest(self) -> bool:
+        """The robot starts at rest (zero momentum, the paper's case)."""
+        return not any(self.base_rate_rad_s) and not any(self.base_velocity_m_s)
 
     @property
     def attitude_tolerance_deg(self) -> float:
@@ -186,6 +204,15 @@ class PlannerSpec:
     time_limit_s: float = 0.0
     #: how far inside the URDF position limits the global planner keeps the joints (rad)
     joint_limit_margin_rad: float = math.radians(0.5)
+    #: the global planner re-solves from the measured state every this many seconds of a
+    #: dynamic run (0 = never); ``replan_iterations``: the re-solve's budget in SLSQP
+    #: iterations (None: derived from the period, planners/optimal/replan.py)
+    replan_period_s: float = 0.0
+    replan_iterations: int | None = None
+    #: the dynamic runs' attitude estimate: the complementary filter's time constant (s; 0:
+    #: the star tracker's measurement as it is; None: derived from ``[plant]``'s sensor
+    #: noise, control/estimator.py)
+    attitude_filter_s: float | None = None
 
     @property
     def attitude_tolerance_deg(self) -> float:
@@ -252,6 +279,7 @@ class ServoSpec:
     coupling: float = 1.0
 
 
+
 @dataclass(frozen=True)
 class Scenario:
     """A validated scenario. ``raw``: the TOML as read (before overrides), for the run log;
@@ -265,11 +293,21 @@ class Scenario:
     simulation: SimulationSpec
     servo: ServoSpec
     raw: dict[str, Any] = field(repr=False, compare=False)
+    #: ``[plant]``: the simulated robot and its sensors (nominal: the model itself)
+    plant: PlantSpec = field(default_factory=PlantSpec)
     overrides: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def build_robot(self) -> SpaceRobot:
         """The robot, with ``q0`` from ``robot.q0_deg`` (rad)."""
         return self.robot.build()
+
+    def initial_state(self, robot: SpaceRobot) -> State:
+        """The state of every run at t = 0: the joints at ``robot.q0`` and at rest, the base
+        frame at the world origin with the identity attitude (the world frame is the base
+        frame at t = 0, notes E1), its twist ``task.base_velocity_m_s`` and
+        ``task.base_rate_deg_s`` (world axes; zero: the paper's start at rest)."""
+        return robot.state(base_vel_world=self.task.base_velocity_m_s,
+                           base_omega_world=self.task.base_rate_rad_s)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved values (defaults filled, SI, paths absolute), JSON-serialisable."""
@@ -390,6 +428,7 @@ def parse_scenario(
     t_plan = _Table(source, "planner", data.get("planner"), _PLANNER_KEYS)
     t_sim = _Table(source, "simulation", data.get("simulation"), _SIM_KEYS)
     t_servo = _Table(source, "servo", data.get("servo"), _SERVO_KEYS)
+    t_plant = _Table(source, "plant", data.get("plant"), _PLANT_KEYS)
 
     task = _parse_task(t_task)
     planner = _parse_planner(t_plan, task)
@@ -398,6 +437,7 @@ def parse_scenario(
     _warn_rank(source, robot, task)
     simulation = _parse_simulation(t_sim, task, n, robot_spec, robot)
     servo = _parse_servo(t_servo, n, robot, robot_spec.q0_rad)
+    plant = _parse_plant(t_plant, robot)
     p = Path(source)
     return Scenario(
         path=p,
@@ -407,6 +447,7 @@ def parse_scenario(
         planner=planner,
         simulation=simulation,
         servo=servo,
+        plant=plant,
         raw=copy.deepcopy(data if raw is None else raw),
         overrides=dict(overrides or {}),
     )
@@ -419,16 +460,22 @@ _ROBOT_KEYS = ("builtin", "urdf", "base_link", "ee_link", "ee_offset_m", "q0_deg
 #: ``robot.on_joint_limit``: stop the run (exit 1) or hold the joint at its limit and go on
 ON_JOINT_LIMIT: tuple[str, ...] = ("stop", "hold")
 _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_attitude_deg",
-              "reactionless", "attitude_tolerance_deg", "ee_tolerance_mm")
+              "reactionless", "attitude_tolerance_deg", "ee_tolerance_mm", "base_rate_deg_s",
+              "base_velocity_m_s")
 _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", "lambda_max",
                  "epsilon", "lambda_b", "lambda_x", "rank_tol", "ctp_lambda_max", "ctp_epsilon",
                  "k_ee", "k_att", "dt_s", "limit_avoidance", "attitude_tolerance_deg",
                  "ee_tolerance_mm", "ee_path_tolerance_mm", "drift_gain_1_s", "shape_terms",
-                 "max_iterations", "max_rounds", "time_limit_s", "joint_limit_margin_deg")
+                 "max_iterations", "max_rounds", "time_limit_s", "joint_limit_margin_deg",
+                 "replan_period_s", "replan_iterations", "attitude_filter_s")
 _SIM_KEYS = ("dynamics_dt_s", "integrator", "kinematic", "max_joint_rate_rad_s", "kp", "kd",
              "base_force_N", "base_torque_Nm", "stall_misses", "on_stall")
 _SERVO_KEYS = ("rate_hz", "kp", "kd", "torque_limit_Nm", "lag_s", "bandwidth_rad_s",
                "damping_ratio")
+_PLANT_KEYS = ("seed", "base_inertia_scale", "arm_inertia_scale", "com_offset_mm",
+               "attitude_noise_deg", "rate_noise_deg_s", "joint_noise_deg", "torque_noise_Nm",
+               "links")
+_PLANT_LINK_KEYS = ("inertia_scale", "com_offset_mm")
 
 
 def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
@@ -566,6 +613,8 @@ def _parse_task(t: _Table) -> TaskSpec:
                        minimum=0.0, strict=True)
     ee_tol = t.number("ee_tolerance_mm", DEFAULT_EE_TOLERANCE_MM, "mm", minimum=0.0,
                       strict=True)
+    rate = t.vector("base_rate_deg_s", 3, "deg/s") or (0.0, 0.0, 0.0)
+    vel = t.vector("base_velocity_m_s", 3, "m/s") or (0.0, 0.0, 0.0)
     return TaskSpec(
         duration_s=duration,
         ramp_s=ramp,
@@ -575,6 +624,8 @@ def _parse_task(t: _Table) -> TaskSpec:
         reactionless=reactionless,
         attitude_tolerance_rad=math.radians(att_tol),
         ee_tolerance_m=ee_tol / 1000.0,
+        base_rate_rad_s=_vec3([math.radians(w) for w in rate]),
+        base_velocity_m_s=_vec3(vel),
     )
 
 
@@ -621,13 +672,34 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     guard = t.number("time_limit_s", 0.0, "s", minimum=0.0)
     margin = t.number("joint_limit_margin_deg", math.degrees(PlannerSpec.joint_limit_margin_rad),
                       "deg", minimum=0.0)
+    replan = t.number("replan_period_s", 0.0, "s", minimum=0.0)
+    if replan:
+        k = replan / dt
+        if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 2:
+            t.fail("replan_period_s", f"expected 0 (no re-planning) or a whole multiple of "
+                                      f"planner.dt_s = {dt:g} s, at least twice it, got "
+                                      f"{replan:g}")
+        if replan >= task.duration_s:
+            t.fail("replan_period_s", f"expected a period shorter than task.duration_s = "
+                                      f"{task.duration_s:g} s (0: no re-planning), got "
+                                      f"{replan:g}")
+    replan_iters = None
+    if t.get("replan_iterations") is not None:
+        replan_iters = t.whole("replan_iterations", 1, "iterations")
+        if replan_iters < 1:
+            t.fail("replan_iterations", f"expected a whole number >= 1, got "
+                                        f"{t.get('replan_iterations')!r}")
+    filt = None
+    if t.get("attitude_filter_s") is not None:
+        filt = t.number("attitude_filter_s", 0.0, "s", minimum=0.0)
     return PlannerSpec(algorithm=algorithm, inverse=inverse, sigma0=sigma0, sigma0_J=sigma0_J,
                        k_ee=k_ee, k_att=k_att, dt_s=dt, limit_avoidance=avoid,
                        attitude_tolerance_rad=math.radians(
                            att_tol), ee_tolerance_m=ee_tol / 1000.0, ee_path_tolerance_m=tube,
                        drift_gain_1_s=drift, shape_terms=terms, max_iterations=iters,
                        max_rounds=rounds, time_limit_s=guard,
-                       joint_limit_margin_rad=math.radians(margin), **vals)
+                       joint_limit_margin_rad=math.radians(margin), replan_period_s=replan,
+                       replan_iterations=replan_iters, attitude_filter_s=filt, **vals)
 
 
 def default_blow_up_bound(robot: SpaceRobot, rate_limits: tuple[float, ...] | None) -> float:
@@ -691,6 +763,58 @@ def _parse_servo(t: _Table, n: int, robot: SpaceRobot, q0: tuple[float, ...]) ->
         design_inertia_kg_m2=design.inertia_kg_m2,
         coupling=design.coupling,
     )
+
+
+def _parse_plant(t: _Table, robot: SpaceRobot) -> PlantSpec:
+    d = PlantSpec()
+    seed = t.whole("seed", d.seed)
+    if seed < 0:
+        t.fail("seed", f"expected a whole number >= 0, got {t.get('seed')!r}")
+    vals: dict[str, float] = {}
+    for key, strict in (("base_inertia_scale", True), ("arm_inertia_scale", True),
+                        ("com_offset_mm", False), ("attitude_noise_deg", False),
+                        ("rate_noise_deg_s", False), ("joint_noise_deg", False),
+                        ("torque_noise_Nm", False)):
+        unit = key.rsplit("_", 1)[-1] if not key.endswith("scale") else ""
+        unit = {"mm": "mm", "deg": "deg", "s": "deg/s", "Nm": "N m"}.get(unit, "")
+        vals[key] = t.number(key, getattr(d, key), unit, minimum=0.0, strict=strict)
+    links: dict[str, LinkPlant] = {}
+    raw = t.get("links")
+    if raw is not None:
+        if not isinstance(raw, dict):
+            t.fail("links", f"expected a table of links ([plant.links.NAME] with "
+                            f"inertia_scale, com_offset_mm), got {value_kind(raw)}")
+        from spacearm.model.variant import urdf_links
+
+        known = urdf_links(robot.urdf_text)
+        for name, tab in raw.items():
+            if name not in known:
+                t.fail(f"links.{name}", f"unknown link{_hint(name, tuple(known))} (the "
+                                        f"robot's links: {', '.join(known)})")
+            lt = _Table(t.source, f"plant.links.{name}", tab if isinstance(tab, dict) else None,
+                        _PLANT_LINK_KEYS)
+            if not isinstance(tab, dict):
+                t.fail(f"links.{name}", f"expected a table (inertia_scale, com_offset_mm), "
+                                        f"got {value_kind(tab)}")
+            scale = None
+            if lt.get("inertia_scale") is not None:
+                scale = lt.number("inertia_scale", 1.0, minimum=0.0, strict=True)
+                _check_range(lt, "inertia_scale", scale, "plant.links.inertia_scale")
+            off = lt.vector("com_offset_mm", 3, "mm")
+            if off is not None:
+                for x in off:
+                    _check_range(lt, "com_offset_mm", x, "plant.links.com_offset_mm")
+            links[name] = LinkPlant(scale, None if off is None else _vec3(
+                [x / 1000.0 for x in off]))
+    return PlantSpec(seed=seed, links=links, **vals)
+
+
+def _check_range(t: _Table, key: str, x: float, range_key: str) -> None:
+    r = RANGES[range_key]
+    if not r[0] <= x <= r[1]:
+        ru = f" {r[2]}" if r[2] else ""
+        t.fail(key, f"{x:g} is outside the physical range [{r[0]:g}, {r[1]:g}]{ru} "
+                    f"(docs/scenario.md, Physical ranges)")
 
 
 # ------------------------------------------------------------------------------ helpers

@@ -8,9 +8,11 @@ Each control cycle at time ``t`` and measured state:
    held (reactionless, ``w_b = 0``);
 2. feedback (gains 0 = open loop, the paper's default): ``x_dot = v_ref + k_ee (p_ref - p)``,
    ``w_b = w_ref + k_att e`` with ``e`` the quaternion attitude error (world);
-3. the planner gives ``dq``; if it exceeds a joint-rate limit the whole vector is scaled by
-   one factor ``rate_scale <= 1`` (direction kept);
-4. the base twist from momentum conservation for that ``dq`` (eq. 6, L0 = P = 0).
+3. the planner gives ``dq`` (with the run's momentum ``L0``, ``x0_dot = P0 / M``: zero for a
+   start at rest, the paper's case; docs/paper-notes.md, "Nonzero momentum"); if it exceeds a
+   joint-rate limit the whole vector is scaled by one factor ``rate_scale <= 1`` (direction
+   kept);
+4. the base twist from momentum conservation for that ``dq`` (eq. 6 with ``L0``, ``P0``).
 
 The same object serves the kinematic, the dynamic and the real-time simulations.
 """
@@ -179,6 +181,17 @@ class CentralController:
         self.limit_held = np.zeros(n, dtype=bool)
         #: the planner supplies the task references (the global planner; set by reset)
         self.own_paths = False
+        #: the code of the global planner's re-plan taking effect this cycle (the log's
+        #: ``replan`` column; set by the dynamic runs' central task, 0 otherwise)
+        self.replan_event = 0.0
+        #: the system's momentum, conserved: ``P0`` (kg m/s) and ``L0`` about the CoM (kg m^2/s),
+        #: world, from the state :meth:`reset` anchors at (the model's); ``x0_dot = P0 / M``
+        self.P0 = np.zeros(3)
+        self.L0 = np.zeros(3)
+        self.x0_dot = np.zeros(3)
+        #: the momentum is nonzero (the planners get ``L0``, ``x0_dot``; else None, eq. 6 at
+        #: rest)
+        self.moving = False
 
     def write_result(self, r: np.ndarray, at) -> None:
         """This cycle's planner diagnostics and task errors into a log row ``r``: the fields
@@ -194,11 +207,14 @@ class CentralController:
         r[at["inverse_engaged"]] = 1.0 if res.inverse_engaged else 0.0
         r[at["att_err_deg"]] = math.degrees(self.att_err_rad)
         r[at["ee_err_mm"]] = self.ee_err_m * 1e3
+        r[at["replan"]] = self.replan_event
 
     def reset(self, state: State) -> None:
-        """Anchor the references at the initial state (end-effector point, base attitude)."""
+        """Anchor the references at the initial state (end-effector point, base attitude) and
+        take the system's momentum from it (conserved from then on)."""
         ws = self.ws
-        ws.compute(state)
+        P, L = ws.momentum(state)  # computes ws at the state
+        self.set_momentum(P, L)
         p0 = ws.p_ee_world.copy()
         self.ee_path = LinearPath(p0, np.array(self.task.ee_displacement_m), self.profile)
         q0 = state.base_quat_wxyz.copy()
@@ -209,10 +225,34 @@ class CentralController:
 
             target = quat_mul(quat_from_euler_zyx(*self.task.base_attitude_rad), q0)
             self.att_path = SlerpAttitudePath(q0, target, self.profile)
+        self.follow_planner_paths()
+
+    def follow_planner_paths(self) -> None:
+        """Take the planner's own task trajectories as the references, if it has them (the
+        global planner; again after a re-plan replaced its path)."""
         paths = getattr(self.planner, "reference_paths", None)
         self.own_paths = paths is not None
-        if paths is not None:  # a planner with its own task trajectories (the global one)
+        if paths is not None:
             self.ee_path, self.att_path = paths()
+
+    def set_momentum(self, P: np.ndarray, L: np.ndarray) -> None:
+        """The system's linear momentum ``P`` (kg m/s) and angular momentum ``L`` about its CoM
+        (kg m^2/s), world axes, for every cycle from now on."""
+        self.P0[:] = P
+        self.L0[:] = L
+        self.x0_dot[:] = self.P0 / self.robot.total_mass
+        self.moving = bool(np.any(self.P0) or np.any(self.L0))
+        self._c_objs = ()  # rebind the kernels' arguments
+
+    def _momentum_args(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``(L0, x0_dot)`` for the planner: None at rest (eq. 6 with L0 = 0, the paper's)."""
+        return (self.L0, self.x0_dot) if self.moving else (None, None)
+
+    def _base_twist(self, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Step 4: the base twist (world) for ``dq`` from momentum conservation."""
+        if self.moving:
+            return self.ws.base_velocity(dq, self.P0, self.L0)
+        return self.ws.base_velocity_zero(dq)
 
     def set_params(self, params: PlannerParams, gains: ControlGains | None = None) -> None:
         """Change the planner parameters (and gains) at a cycle boundary."""
@@ -297,9 +337,10 @@ class CentralController:
         self._c_refs = (P(par), *(P(a) for a in arrays), P(ws.p_ee_world), P(q_meas),
                         P(self.head), P(self._c_err))
         lim = None if self.rate_limit is None else P(self.rate_limit)
+        P0, L0 = (self.P0, self.L0) if self.moving else (_ZERO3, _ZERO3)
         self._c_post = (ctypes.c_int(self.robot.n), P(res.dq), lim, P(self.dq),
                         P(ws.I_S_inv), P(ws.I_M), P(ws.J_Tw), P(ws.A_vw),
-                        ctypes.c_double(ws._M), P(_ZERO3), P(self.v_b), P(self.w_b),
+                        ctypes.c_double(ws._M), P(P0), P(L0), P(self.v_b), P(self.w_b),
                         P(self.head))
         self._c_keep = (arrays, q_meas)
         return True
@@ -329,7 +370,7 @@ class CentralController:
         if not self.limit_held.any():
             return
         np.clip(dq, np.minimum(rlo, 0.0), np.maximum(rhi, 0.0), out=dq)
-        v, w = self.ws.base_velocity_zero(dq)
+        v, w = self._base_twist(dq)
         self.v_b[:] = v
         self.w_b[:] = w
         if record:
@@ -349,7 +390,7 @@ class CentralController:
             par[5] = g.k_att
             if _refs_fn(ctypes.c_double(t), *self._c_refs) == 0:
                 self.ee_err_m, self.att_err_rad = self._c_err.tolist()
-                res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+                res = self.planner.step(ws, self.cmd_w, self.cmd_v, *self._momentum_args())
                 if self.k_avoid:
                     self._avoid(res.dq, state.q)
                 self.result = res
@@ -367,7 +408,7 @@ class CentralController:
             self._references_f(t, state)
         else:
             self._references(t, state)
-        res = self.planner.step(ws, self.cmd_w, self.cmd_v)
+        res = self.planner.step(ws, self.cmd_w, self.cmd_v, *self._momentum_args())
         if self.k_avoid:
             self._avoid(res.dq, state.q)
         self.result = res
@@ -388,7 +429,6 @@ class CentralController:
 
     def _finish(self, res, record: bool) -> np.ndarray:
         """Steps 3-4 on the planner's result: joint-rate limit, base twist."""
-        ws = self.ws
         dq = self.dq
         dq[:] = res.dq
         scale = 1.0
@@ -408,7 +448,7 @@ class CentralController:
                     self.rate_limit_engaged_cycles += 1
         self.rate_scale = scale
         self.head[_head("rate_scale")] = scale
-        v, w = ws.base_velocity_zero(dq)
+        v, w = self._base_twist(dq)
         self.v_b[:] = v
         self.w_b[:] = w
         if self.task.reactionless:

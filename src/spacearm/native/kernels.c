@@ -252,12 +252,12 @@ int sa_central_refs(double t, const double *par, const double *p0, const double 
 
 /* sa_central_post: steps 3-4. dq = dq_plan; with a rate limit (lim != NULL) the factor
  * scale = 1 / max_i(|dq_i| / lim_i) when that maximum exceeds 1 (a NaN wins, as np.max) and
- * dq_i *= scale; then the base twist for zero momentum (sa_base_velocity) into v, w. Writes
- * head[6] = scale and returns it. */
+ * dq_i *= scale; then the base twist for the momentum (P, L: world; zero for a run that
+ * starts at rest) (sa_base_velocity) into v, w. Writes head[6] = scale and returns it. */
 double sa_central_post(int n, const double *dq_plan, const double *lim, double *dq,
                        const double *ISinv, const double *IM, const double *JTw,
-                       const double *Avw, double M, const double *zero3, double *v, double *w,
-                       double *head) {
+                       const double *Avw, double M, const double *P, const double *L,
+                       double *v, double *w, double *head) {
     double scale = 1.0;
     for (int i = 0; i < n; ++i) dq[i] = dq_plan[i];
     if (lim) {
@@ -275,7 +275,7 @@ double sa_central_post(int n, const double *dq_plan, const double *lim, double *
         }
     }
     head[6] = scale;
-    sa_base_velocity(n, ISinv, IM, JTw, Avw, M, zero3, zero3, dq, v, w);
+    sa_base_velocity(n, ISinv, IM, JTw, Avw, M, P, L, dq, v, w);
     return scale;
 }
 

@@ -50,6 +50,7 @@ from spacearm.runners.tasks import (
     Timing,
     default_params,
     fault_reason,
+    plant_of,
 )
 from spacearm.telemetry import lifeline
 from spacearm.telemetry.budget import check_log_size, check_memory
@@ -224,7 +225,7 @@ def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
             t0 = time.monotonic_ns()
             if kind == "dynamics":
                 if k == 0:
-                    state0 = robot.state()
+                    state0 = scen.initial_state(robot)
                     task.start(bus, state0)
                     fault = 0
                 else:
@@ -878,6 +879,7 @@ def run_rt(
                     "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
             if opt_record is not None:
                 meta["optimal"] = opt_record
+            meta["plant"] = plant_of(robot, scen).record()
             writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
                                                  meta=meta)
         _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)

@@ -5,6 +5,7 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 from __future__ import annotations
 
 import contextlib
+import math
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +24,9 @@ from spacearm.runners.tasks import (
     Timing,
     default_params,
     fault_detail,
+    plant_of,
 )
-from spacearm.runners.watch import LimitWatch, ServoWatch
+from spacearm.runners.watch import NOISE_SIGMAS, LimitWatch, ServoWatch
 from spacearm.telemetry.bus import Bus, BusLayout
 from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.runlog import MemoryRunLog
@@ -47,18 +49,22 @@ class TaskSet:
                  log_every_step: bool = False) -> None:
         self.bus = bus
         self.timing = Timing(scenario)
-        self.dynamics = DynamicsTask(robot, scenario)
+        plant = plant_of(robot, scenario)
+        self.dynamics = DynamicsTask(robot, scenario, plant)
         self.central = CentralTask(robot, scenario)
-        self.joint = JointTask(robot, scenario, log_every_step)
-        # one process: the rows of planning ticks reuse the plan's workspace (same state)
-        self.joint.shared = self.central
+        self.joint = JointTask(robot, scenario, log_every_step, plant=plant)
+        # one process: the rows of planning ticks reuse the plan's workspace (same state, same
+        # model: not when the plant differs from the model or is measured with noise)
+        self.joint.shared = self.central if scenario.plant.nominal else None
         self._args: tuple | None = None
         bus.set_params(default_params(scenario))
 
     @property
     def can_fuse(self) -> bool:
-        """:meth:`run_to_cycle` applies: C++ dynamics, and log rows only on cycle ticks."""
-        return self.dynamics.dyn.fast and not self.joint.log_every_step
+        """:meth:`run_to_cycle` applies: C++ dynamics, log rows only on cycle ticks, nothing
+        drawn between them (no joint or torque noise)."""
+        return (self.dynamics.dyn.fast and not self.joint.log_every_step
+                and not self.dynamics.sensors.servo_noise)
 
     def start(self, state0) -> int:
         self._args = None
@@ -127,7 +133,11 @@ def servo_watch(robot: SpaceRobot, scenario: Scenario) -> ServoWatch:
     """The servo watcher of a dynamic run (offline or real time) of ``scenario``."""
     lim = np.array(scenario.servo.torque_limit_Nm, dtype=float)
     lim[lim <= 0.0] = np.inf
-    return ServoWatch(robot, lim)
+    floor = None
+    sig = scenario.plant.joint_noise_rad
+    if sig > 0.0:  # the encoders' dither through the servo's stiffness is not chatter
+        floor = NOISE_SIGMAS * math.sqrt(2.0) * np.array(scenario.servo.kp, dtype=float) * sig
+    return ServoWatch(robot, lim, floor)
 
 
 def verdict_facts(facts: RunFacts, watch: ServoWatch, robot: SpaceRobot, scenario: Scenario,
@@ -190,6 +200,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                 "log_every_step": log_every_step}
         if record is not None:
             meta["optimal"] = record
+        meta["plant"] = tasks.dynamics.plant.record()
         writer = open_run_log(out_csv, robot, scenario, dynamic=True, meta=meta)
     summ = RunSummary(n, "dynamic")
     watch = servo_watch(robot, scenario)
@@ -216,7 +227,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
 
     k = 0
     try:
-        task, fault = tasks.start(robot.state())
+        task, fault = tasks.start(scenario.initial_state(robot))
         fuse = fused and tasks.can_fuse
         while not fault and k < timing.ticks:
             drain(False)

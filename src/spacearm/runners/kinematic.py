@@ -1,4 +1,6 @@
-"""Kinematic simulation under zero momentum (paper sec. 2.1; notes E1, E15).
+"""Kinematic simulation under momentum conservation (paper sec. 2.1; notes E1, E15): zero
+momentum for a start at rest, else the initial momentum (docs/paper-notes.md, "Nonzero
+momentum").
 
 The planners are continuous-time laws (``dq = planner(pose, t)``); the kinematic simulation
 integrates that closed loop with RK4 at the control cycle ``dt``: every stage re-plans at the
@@ -41,9 +43,12 @@ def limit_policy(stop: bool) -> str:
             f"{HOLD_TOLERANCE_RAD:g} rad")
 
 
-def rk4_zero_momentum(ws, state: State, dq: np.ndarray, dt: float) -> None:
+def rk4_zero_momentum(ws, state: State, dq: np.ndarray, dt: float,
+                      P: np.ndarray | None = None, L: np.ndarray | None = None) -> None:
     """Advance ``state``'s pose by ``dt`` with the joint rates ``dq`` held (zero-order hold),
-    the base twist from zero momentum at every RK4 stage (eq. 6; world frame)."""
+    the base twist from momentum conservation at every RK4 stage (eq. 6; world frame): the
+    linear momentum ``P`` (kg m/s) and the angular momentum ``L`` about the CoM (kg m^2/s),
+    world; None: zero (a start at rest)."""
     n = state.n
     x0 = state.pose.copy()
     stage = State(n)
@@ -51,7 +56,7 @@ def rk4_zero_momentum(ws, state: State, dq: np.ndarray, dt: float) -> None:
 
     def f() -> tuple[np.ndarray, np.ndarray]:
         ws.compute(stage)
-        return ws.base_velocity(dq)
+        return ws.base_velocity(dq, P, L)
 
     def set_stage(h: float, v: np.ndarray, w: np.ndarray) -> None:
         stage.x[0:3] = x0[0:3] + h * v
@@ -159,7 +164,8 @@ def run_kinematic(
         k1 = (state.base_vel_world.copy(), state.base_omega_world.copy(), dq.copy())
         try:
             if mode == "sampled":
-                rk4_zero_momentum(ctrl.ws, state, k1[2], dt)
+                P, L = (ctrl.P0, ctrl.L0) if ctrl.moving else (None, None)
+                rk4_zero_momentum(ctrl.ws, state, k1[2], dt, P, L)
             else:
                 rk4_closed_loop(ctrl, state, t, dt, k1)
         except (np.linalg.LinAlgError, FloatingPointError) as exc:

@@ -26,6 +26,10 @@ from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.runlog import MemoryRunLog, RunLogWriter
 from spacearm.telemetry.summary import RunSummary
 
+#: the note of a kinematic run whose scenario has a ``[plant]`` (docs/scenario.md)
+PLANT_NOT_KINEMATIC = ("[plant] applies to the dynamic runs (simulate --dynamic, rt): this "
+                       "kinematic run simulates the model itself, measured perfectly")
+
 
 @dataclass
 class RunResult:
@@ -124,21 +128,35 @@ def build_controller(scenario: Scenario, robot: SpaceRobot, *,
 
 def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobot) -> None:
     """Solve the scenario's task with the global planner and give the path to ``ctrl``."""
-    from spacearm.planners.optimal import OptimalOptions, solve_task
+    from spacearm.planners.optimal import PathStart, solve_task
 
     task, p = scenario.task, scenario.planner
-    opts = OptimalOptions(attitude_tolerance_rad=p.attitude_tolerance_rad,
+    opts = optimal_options(scenario)
+    start = None
+    if not task.at_rest:  # the initial momentum (the model's), conserved: the path's
+        P, L = robot.workspace().momentum(scenario.initial_state(robot))
+        start = PathStart(L=L, v_g=P / robot.total_mass)
+    problem, sol, traj = solve_task(
+        robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
+        reactionless=task.reactionless, duration_s=task.duration_s,
+        rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s,
+        start=start)
+    ctrl.planner.attach(problem, sol, traj)
+
+
+def optimal_options(scenario: Scenario):
+    """The global planner's :class:`~spacearm.planners.optimal.OptimalOptions` of a
+    scenario."""
+    from spacearm.planners.optimal import OptimalOptions
+
+    task, p = scenario.task, scenario.planner
+    return OptimalOptions(attitude_tolerance_rad=p.attitude_tolerance_rad,
                           ee_tolerance_m=p.ee_tolerance_m, path_tolerance_m=p.ee_path_tolerance_m,
                           shape_terms=p.shape_terms if p.shape_terms is not None else (
                               6 if task.reactionless else 4),
                           max_iterations=p.max_iterations, max_rounds=p.max_rounds,
                           time_limit_s=p.time_limit_s,
                           joint_limit_margin_rad=p.joint_limit_margin_rad)
-    problem, sol, traj = solve_task(
-        robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
-        reactionless=task.reactionless, duration_s=task.duration_s,
-        rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s)
-    ctrl.planner.attach(problem, sol, traj)
 
 
 def optimal_record(ctrl: CentralController) -> dict[str, Any] | None:
@@ -195,7 +213,7 @@ def plan_scenario(
         scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
     robot = robot or scenario.build_robot()
     ctrl = build_controller(scenario, robot, drift_feedback=False)
-    state = robot.state()
+    state = scenario.initial_state(robot)
     rows = RowBuilder(robot)
     stats = RunSummary(robot.n, "kinematic")
     writer = None
@@ -222,6 +240,8 @@ def plan_scenario(
             writer.write_row(row)
 
     facts = RunFacts(t_task_s=scenario.task.total_s, stop="stopped by an error")
+    if not scenario.plant.nominal:
+        facts.notes.append(PLANT_NOT_KINEMATIC)
     try:
         ended, why = run_kinematic(
             ctrl, state, scenario.planner.dt_s, scenario.task.total_s, on_row,

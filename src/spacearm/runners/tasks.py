@@ -31,6 +31,7 @@ from spacearm.control.servo import JointServo
 from spacearm.model.robot import SpaceRobot, State
 from spacearm.native import kernels
 from spacearm.plant.dynamics_native import make_dynamics, servo_tick
+from spacearm.plant.perturbation import PlantModel, Sensors, build_plant
 from spacearm.telemetry import schema
 from spacearm.telemetry.bus import PARAM_NAMES, PROC_NAMES, Bus
 
@@ -133,22 +134,80 @@ def _ratio(a: float, b: float, what_a: str, what_b: str) -> int:
 
 
 def default_params(scenario: Scenario) -> dict[str, float]:
-    p = scenario.planner
+    p, task = scenario.planner, scenario.task
+    rpy = task.base_attitude_target_rad
+    disp = task.ee_displacement_m
     return {"sigma0": p.sigma0, "nu": p.nu, "k_ee": p.k_ee, "k_att": p.k_att,
             "lambda_b": p.lambda_b, "lambda_x": p.lambda_x, "servo_kp_scale": 1.0,
-            "servo_kd_scale": 1.0}
+            "servo_kd_scale": 1.0,
+            "target_roll_deg": math.degrees(rpy[0]), "target_pitch_deg": math.degrees(rpy[1]),
+            "target_yaw_deg": math.degrees(rpy[2]), "target_ee_x_mm": 1000.0 * disp[0],
+            "target_ee_y_mm": 1000.0 * disp[1], "target_ee_z_mm": 1000.0 * disp[2]}
+
+
+def targets_of(params: dict[str, float]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The targets among the tunables: (end-effector displacement from its start, world, m;
+    base attitude ZYX, rad)."""
+    disp = tuple(params[f"target_ee_{c}_mm"] / 1000.0 for c in "xyz")
+    rpy = tuple(math.radians(params[f"target_{a}_deg"]) for a in ("roll", "pitch", "yaw"))
+    return disp, rpy
+
+
+def attitude_filter(scenario: Scenario):
+    """The central task's attitude estimate (:mod:`spacearm.control.estimator`): the time
+    constant ``planner.attitude_filter_s``, or derived from ``[plant]``'s sensor noise."""
+    from spacearm.control.estimator import AttitudeFilter, filter_time_constant
+
+    p, pl = scenario.planner, scenario.plant
+    tau = p.attitude_filter_s
+    if tau is None:
+        tau = filter_time_constant(pl.attitude_noise_rad, pl.rate_noise_rad_s, p.dt_s,
+                                   scenario.task.total_s)
+    return AttitudeFilter(tau, p.dt_s)
+
+
+def make_replanner(ctrl, scenario: Scenario):
+    """The re-planner of a dynamic run of the global planner (None for the other planners):
+    periodic with ``planner.replan_period_s``, and on a new target
+    (:mod:`spacearm.planners.optimal.replan`). ``ctrl`` is reset (its momentum known)."""
+    if scenario.planner.algorithm != "optimal" or getattr(ctrl.planner, "problem", None) is None:
+        return None
+    from spacearm.planners.optimal.replan import Replanner, ReplanPolicy
+    from spacearm.runners.plan import optimal_options
+
+    p, task = scenario.planner, scenario.task
+    pr = ctrl.planner.problem
+    policy = ReplanPolicy.of(p.replan_period_s, p.dt_s, ctrl.robot.n, p.replan_iterations)
+    from spacearm.maths.attitude import quat_from_euler_zyx
+
+    return Replanner(ctrl.planner, policy, dt_s=p.dt_s,
+                     rate_limit=scenario.robot.joint_rate_limit_rad_s,
+                     options=optimal_options(scenario), ee_target_m=pr.p_target,
+                     attitude_target_wxyz=quat_from_euler_zyx(*task.base_attitude_target_rad),
+                     reactionless=task.reactionless, momentum=(ctrl.P0, ctrl.L0))
+
+
+def plant_of(robot: SpaceRobot, scenario: Scenario) -> PlantModel:
+    """The robot a dynamic run of ``scenario`` simulates (``[plant]``; the model itself when
+    the table is absent), built the same way in every process."""
+    return build_plant(robot, scenario.plant)
 
 
 class DynamicsTask:
-    """Forward dynamics: owns the plant state ``(q_pin, v_pin, t)``."""
+    """Forward dynamics of the plant (``[plant]``: the simulated robot, its sensors and
+    actuators; :mod:`spacearm.plant.perturbation`): owns the plant state ``(q_pin, v_pin,
+    t)``; publishes the true state ``x`` and the measured one ``x_meas``."""
 
     name = "dynamics"
 
-    def __init__(self, robot: SpaceRobot, scenario: Scenario) -> None:
+    def __init__(self, robot: SpaceRobot, scenario: Scenario,
+                 plant: PlantModel | None = None) -> None:
         self.timing = Timing(scenario)
         self.n = robot.n
+        self.plant = plant if plant is not None else plant_of(robot, scenario)
+        self.sensors = Sensors(scenario.plant, robot.n)
         # the C++ step when spacearm.native._pinfast is built (rt and offline alike), else Python
-        self.dyn = make_dynamics(robot, dt=self.timing.dyn_dt)
+        self.dyn = make_dynamics(self.plant.robot, dt=self.timing.dyn_dt)
         sim = scenario.simulation
         F = np.array([*sim.base_force_N, *sim.base_torque_Nm], dtype=float)
         self.F_b = F if np.any(F != 0.0) else None
@@ -164,7 +223,7 @@ class DynamicsTask:
 
     def step(self, bus: Bus) -> int:
         """Advance one servo tick; returns a fault code (0 = none)."""
-        tau = bus.tau
+        tau = self.sensors.torque(bus.tau)  # the command, plus the actuators' noise
         for _ in range(self.timing.substeps):
             self.dyn.advance(tau, self.F_b)
         self.tick += 1
@@ -175,9 +234,11 @@ class DynamicsTask:
             fault = self.dyn.publish(bus.x, self.max_rate2, self.max_rate)
             bus.dyn_t[0] = self.tick * self.timing.servo_dt
             bus.dyn_tick[0] = self.tick
+            self.sensors.measure(bus.x, bus.x_meas, self.tick % self.timing.cycle_ticks == 0)
             return fault
         x = self.dyn.get_state(self.state).x
         bus.x[:] = x
+        self.sensors.measure(x, bus.x_meas, self.tick % self.timing.cycle_ticks == 0)
         bus.dyn_t[0] = self.tick * self.timing.servo_dt
         bus.dyn_tick[0] = self.tick
         if not math.isfinite(float(x @ x)):
@@ -202,6 +263,7 @@ class CentralTask:
         self.robot = robot
         n = robot.n
         self.ctrl = build_controller(scenario, robot)
+        self.att_filter = attitude_filter(scenario)
         sim = scenario.simulation
         self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd), use_fast=True)
         self.state = State(n)
@@ -215,6 +277,9 @@ class CentralTask:
         self.params = default_params(scenario)
         self.row = np.zeros(_C.stop - _C.start)
         self.tau_ff = np.zeros(n)
+        #: the global planner's re-plans (set by :meth:`start`; None for the others)
+        self.replanner = None
+        self._target_request = False
         #: the tick of the last successful plan: ``ctrl.ws`` then holds the momentum
         #: quantities at that tick's state (offline, the joint task's row reuses them)
         self.ws_tick = -1
@@ -236,6 +301,9 @@ class CentralTask:
         self.q_ref[:] = self.state.q
         self.cycle = 0
         self.params_seq = float(bus.params_seq[0])
+        self.replanner = make_replanner(self.ctrl, self.scenario)
+        self._target_request = False
+        self.att_filter.reset(self.state.base_quat_wxyz, self.state.base_omega_world)
 
     def _apply_params(self, bus: Bus) -> None:
         from dataclasses import replace
@@ -247,6 +315,12 @@ class CentralTask:
         params = replace(p, sigma0=new["sigma0"], sigma0_J=new["sigma0"], nu=new["nu"],
                          lambda_b=new["lambda_b"], lambda_x=new["lambda_x"])
         self.ctrl.set_params(params, ControlGains(k_ee=new["k_ee"], k_att=new["k_att"]))
+        rp = self.replanner
+        if rp is not None and targets_of(new) != targets_of(self.params):
+            # a new target (through the monitor): re-plan to it from this cycle
+            disp, rpy = targets_of(new)
+            rp.set_target(rp.segment_start + np.array(disp), rpy)
+            self._target_request = True
         self.params = new
 
     def step(self, bus: Bus, tick: int) -> int:
@@ -258,13 +332,24 @@ class CentralTask:
             self._apply_params(bus)
         t = tick * self.timing.servo_dt
         s = self.state
-        s.x[:] = bus.x
+        s.x[:] = bus.x_meas  # what the sensors measure (the true state for perfect ones)
+        if self.att_filter.active:  # the gyro and the star tracker fused
+            s.x[3:7] = self.att_filter.update(s.base_quat_wxyz, s.base_omega_world)
         ctrl = self.ctrl
         tm = self.timing
+        rp = self.replanner
+        if rp is not None:  # a re-plan whose time has come: its path from this cycle on
+            done = rp.take(t)
+            ctrl.replan_event = 0.0 if done is None else float(done.code)
+            if done is not None and done.trajectory is not None:
+                ctrl.follow_planner_paths()
         if self.cycle > 0:  # q_ref += dq_ref dt (the rates of the last cycle)
             np.multiply(self.dq_ref, tm.control_dt, out=self._tmp)
             self.q_ref += self._tmp
-        if self._check_limits and (self._beyond_limits(s.q) or self._beyond_limits(self.q_ref)):
+        n = self.robot.n
+        q_true = bus.x[7 : 7 + n]  # a limit is the plant's joint beyond it, not a noisy reading
+        if self._check_limits and (self._beyond_limits(q_true)
+                                   or self._beyond_limits(self.q_ref)):
             bus.q_ref[:] = self.q_ref
             return FAULT_LIMIT
         try:  # holding a joint at its limit: from the command q_ref, which the servo tracks
@@ -283,6 +368,11 @@ class CentralTask:
         self._fill_row(ctrl)
         bus.central_row[:] = self.row
         bus.t_cycle[0] = t
+        if rp is not None and rp.pending is None and (
+                rp.due(self.cycle) or (self._target_request and rp.room(t))):
+            # solved now (deterministic, in iterations), followed from t + the latency on
+            self._target_request = False
+            rp.request(t, s.base_quat_wxyz, ctrl.ws.r_com_world, self.q_ref, self.dq_ref)
         self.cycle += 1
         bus.cycle[0] = self.cycle
         return FAULT_NONE if ok else FAULT_NONFINITE
@@ -300,7 +390,7 @@ class JointTask:
     name = "joint"
 
     def __init__(self, robot: SpaceRobot, scenario: Scenario, log_every_step: bool = False,
-                 defer_log: bool = False) -> None:
+                 defer_log: bool = False, plant: PlantModel | None = None) -> None:
         self.timing = Timing(scenario)
         #: leave the log-only columns (ee position, momentum) to the logger (:class:`RowCompleter`)
         self.defer_log = defer_log
@@ -311,11 +401,15 @@ class JointTask:
                                 torque_limit=np.array(sv.torque_limit_Nm, dtype=float),
                                 lag_s=sv.lag_s, dt=self.timing.servo_dt)
         self.n = robot.n
-        self.ws = robot.workspace()
-        self.M = robot.total_mass
-        self.state = State(robot.n)
-        self._q = self.state.q  # views of the measured state
-        self._dq = self.state.dq
+        # the log's momentum is the plant's (its true, conserved momentum), the end-effector
+        # point the same in both (the plant's geometry is the model's)
+        self.plant = plant if plant is not None else plant_of(robot, scenario)
+        self.ws = self.plant.robot.workspace()
+        self.M = self.plant.robot.total_mass
+        self.state = State(robot.n)  # the true state (the log row's)
+        self.meas = State(robot.n)  # the measured one (the servo's)
+        self._q = self.meas.q  # views of the measured state
+        self._dq = self.meas.dq
         self.q_cmd = np.zeros(robot.n)
         self.layout = schema.layout(robot.n)
         self.row = np.zeros(self.layout.width)
@@ -328,8 +422,9 @@ class JointTask:
         x = self.state.x
         # row[1:14 + 2n] = [p, quat, base v, w, q, dq] of the State vector
         self._row_take = np.r_[0:7, 7 + n : 13 + n, 7 : 7 + n, 13 + n : 13 + 2 * n]
-        self._v_b = x[7 + n : 10 + n]
+        self._v_b = x[7 + n : 10 + n]  # the true state's (the log's momentum)
         self._w_b = x[10 + n : 13 + n]
+        self._dq_b = x[13 + n : 13 + 2 * n]
         self._m3 = np.zeros(3)
         self._mom_args: dict[int, tuple] = {}
 
@@ -345,6 +440,7 @@ class JointTask:
             self.servo.kd = self.kd0 * p["servo_kd_scale"]
         s = self.state
         s.x[:] = bus.x
+        self.meas.x[:] = bus.x_meas
         t = tick * self.timing.servo_dt
         sv = self.servo
         if servo_tick is not None:  # the C++ servo that the fused offline loop runs
@@ -396,13 +492,13 @@ class JointTask:
                 args = self._bind_momentum(ws, r[L.group("momentum")])
             _sa_momentum_PL(*args[1])
         else:
-            ws.momentum_into(self._v_b, self._w_b, self._dq, P, Lm, self._m3)
+            ws.momentum_into(self._v_b, self._w_b, self._dq_b, P, Lm, self._m3)
 
     def _bind_momentum(self, ws, out: np.ndarray) -> tuple:
         """The ``sa_momentum_PL`` arguments for ``ws`` (its arrays, the measured state's
         views, the row's momentum columns ``out``), kept for the next rows."""
         P = kernels.ptr
-        arrays = (ws.A_vw, ws.J_Tw, ws.I_S, ws.I_M, self._v_b, self._w_b, self._dq, out)
+        arrays = (ws.A_vw, ws.J_Tw, ws.I_S, ws.I_M, self._v_b, self._w_b, self._dq_b, out)
         for a in arrays:
             assert a.dtype == np.float64 and a.flags.c_contiguous
         entry = (ws.I_M, (ctypes.c_int(self.n), ctypes.c_double(self.M),

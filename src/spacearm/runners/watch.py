@@ -25,6 +25,7 @@ from spacearm.telemetry.schema import layout
 __all__ = [
     "CHATTER_FRACTION",
     "HOLD_TOLERANCE_RAD",
+    "NOISE_SIGMAS",
     "POSITION_TOLERANCE_RAD",
     "VELOCITY_TOLERANCE",
     "LimitWatch",
@@ -58,6 +59,11 @@ CHATTER_STEP = 1e-4
 #: the smallest planned-rate change counted as a turn (fraction of the velocity limit, or of
 #: 1 rad/s for an unlimited joint)
 PLANNED_STEP = 1e-3
+#: with noisy joint encoders (``[plant] joint_noise_deg``), a torque change no larger than this
+#: many standard deviations of the encoder noise's own change between two rows through the
+#: servo's stiffness (``sqrt(2) kp sigma_q``) is that noise's dither, not a turn of chatter;
+#: an unstable servo's turns grow to its torque limit
+NOISE_SIGMAS = 5.0
 
 
 def position_tolerance(on_joint_limit: str) -> float:
@@ -173,13 +179,18 @@ class ServoWatch:
     the planned rates (``dq_ref``) chatter with it: then the planner, not the servo, is the
     cause (:meth:`chatter_reason`)."""
 
-    def __init__(self, robot: SpaceRobot, torque_limit: np.ndarray) -> None:
+    def __init__(self, robot: SpaceRobot, torque_limit: np.ndarray,
+                 noise_floor: np.ndarray | None = None) -> None:
+        """``noise_floor`` (n, N m): the torque changes that the measurement noise explains
+        (:data:`NOISE_SIGMAS`); smaller ones are not counted."""
         n = robot.n
         L = layout(n, dynamic=True)
         self.n = n
         self.i_tau, self.i_ref = L["tau"], L["dq_ref"]
         self.tau_limit = np.asarray(torque_limit, dtype=float)
         self.chatter_step = CHATTER_STEP * np.minimum(self.tau_limit, 1e4)
+        if noise_floor is not None:
+            self.chatter_step = np.maximum(self.chatter_step, noise_floor)
         v = np.asarray(robot.velocity_limits, dtype=float)
         self.ref_step = PLANNED_STEP * np.where(v < UNBOUNDED, v, 1.0)
         self.names = robot.joint_names

@@ -2,14 +2,16 @@
 
 The same layout lives in a numpy array for the offline simulation and in a
 ``multiprocessing.shared_memory`` segment for the real-time executive, so both run the very
-same task code. Layout version 1, for ``n`` joints, ``W`` log-row width and ``R`` ring rows
+same task code. Layout version 2, for ``n`` joints, ``W`` log-row width and ``R`` ring rows
 (offsets in float64 slots, all values SI):
 
 =================  ==========  =====================================================
 block              size        content
 =================  ==========  =====================================================
 header             16          magic, version, n, W, R, P, back-pressure, 0...
-dyn                2 + S       tick, t (s), state x (S = 13 + 2n; see model.State)
+dyn                2 + 2S      tick, t (s), state x (S = 13 + 2n; see model.State), then the
+                               measured state x_meas (what the controllers read: x itself
+                               for perfect sensors; plant/perturbation.py)
 central            4 + 3n + C  cycle, t_cycle (s), 0, 0, q_ref, dq_ref, tau_ff, row part
 joint              2 + n       tick, 0, tau (N m, held over the next dynamics steps)
 params             2 + P       seq, 0, P parameter values (see PARAM_NAMES)
@@ -42,12 +44,16 @@ import numpy as np
 from spacearm.telemetry import schema
 
 MAGIC = 0x5350_4152_4D42  # "SPARMB"
-VERSION = 1
+VERSION = 2
 HEADER = 16
 #: Tunable parameters carried on the bus (issue: monitor), in slot order.
 PARAM_NAMES = (
     "sigma0", "nu", "k_ee", "k_att", "lambda_b", "lambda_x", "servo_kp_scale", "servo_kd_scale",
+    "target_roll_deg", "target_pitch_deg", "target_yaw_deg", "target_ee_x_mm",
+    "target_ee_y_mm", "target_ee_z_mm",
 )
+#: the task's targets among the tunables: a change re-plans (the global planner only)
+TARGET_PARAMS = PARAM_NAMES[8:14]
 CONTROL = 8
 #: Slots of the control block (READY: the current period's deadline in ns, set by the clock).
 STOP, FAULT, FAULT_TASK, FINISHED, TICKS, PERIODS, MISSES, READY = range(CONTROL)
@@ -68,6 +74,15 @@ PARAM_SPECS: dict[str, tuple[float, float, str, str]] = {
     "lambda_x": (1e-6, 1e6, "float", "EJ weight of the end-effector task (eq. 18)"),
     "servo_kp_scale": (0.01, 10.0, "float", "scale on the joint servos' stiffness kp"),
     "servo_kd_scale": (0.01, 10.0, "float", "scale on the joint servos' damping kd"),
+    # the targets (task.base_attitude_deg, task.ee_displacement_mm; their ranges): a change
+    # makes the global planner re-plan to them (docs/monitor.md, "A new target")
+    "target_roll_deg": (-360.0, 360.0, "float", "base attitude target: roll (deg, absolute)"),
+    "target_pitch_deg": (-360.0, 360.0, "float", "base attitude target: pitch (deg)"),
+    "target_yaw_deg": (-360.0, 360.0, "float", "base attitude target: yaw (deg)"),
+    "target_ee_x_mm": (-1e5, 1e5, "float",
+                       "end-effector target: x from its start (mm, world)"),
+    "target_ee_y_mm": (-1e5, 1e5, "float", "end-effector target: y from its start (mm)"),
+    "target_ee_z_mm": (-1e5, 1e5, "float", "end-effector target: z from its start (mm)"),
 }
 assert tuple(PARAM_SPECS) == PARAM_NAMES
 
@@ -97,7 +112,7 @@ class BusLayout:
         n, S, C = self.n, self.state_size, self.central_row
         blocks = [
             ("header", HEADER),
-            ("dyn", 2 + S),
+            ("dyn", 2 + 2 * S),
             ("central", 4 + 3 * n + C),
             ("joint", 2 + n),
             ("params", 2 + len(PARAM_NAMES)),
@@ -147,6 +162,8 @@ class Bus:
             )
         d = blk("dyn")
         self.dyn_tick, self.dyn_t, self.x = d[0:1], d[1:2], d[2 : 2 + S]
+        #: the state as the controllers measure it (the dynamics task's sensors)
+        self.x_meas = d[2 + S : 2 + 2 * S]
         c = blk("central")
         self.cycle, self.t_cycle = c[0:1], c[1:2]  # c[2:4] reserved (0)
         self.q_ref = c[4 : 4 + n]

@@ -134,6 +134,10 @@ FIELDS: tuple[Field, ...] = (
           "`base_ref_q*` and `base_q*`, in [0, 180]", "central"),
     Field("ee_err_mm", "mm", "world",
           "end-effector position error: the distance between `ee_ref_*` and `ee_*`", "central"),
+    Field("replan", "1", "-", "the global planner's re-plan that takes effect on this row "
+          "(docs/optimal.md, \"Re-planning\"): `0` none, `1` applied (its path followed from "
+          "here), `2` overran its iteration budget, `3` missed its tolerances (both: the path "
+          "kept)", "central"),
     # -- momentum ---------------------------------------------------------------------------
     Field("mom_P", "kg m/s", "world", "total linear momentum of the system, world", "momentum",
           _XYZ),

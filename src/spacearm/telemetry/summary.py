@@ -25,6 +25,9 @@ max_R1_norm                      x           x          max ``|R1|``
 min_sv_J_M_P                     x           x          min ``sv_JMP_3``
 rows                             x           x          rows logged
 peaks_from                       x           x          ``"logged rows"``
+replans_applied                  x           x          rows with ``replan`` 1
+replans_overrun                  x           x          rows with ``replan`` 2
+replans_rejected                 x           x          rows with ``replan`` 3
 ===============================  ==========  =========  ==============================
 
 :data:`ALIASES` are the 0.1.0 development names, still written (same value) for one version:
@@ -71,6 +74,9 @@ class RunSummary:
         self._R1 = L["R1"]
         self._svjmp = L["sv_JMP"].stop - 1
         self._t = L["t"].start
+        self._replan = L["replan"].start
+        #: the global planner's re-plans by outcome (the ``replan`` column's codes 1, 2, 3)
+        self.replans = {1: 0, 2: 0, 3: 0}
         self.max_att = self.max_ee = self.final_att = self.final_ee = 0.0
         self.peak_rate = self.peak_tau = 0.0
         self.min_scale = 1.0
@@ -110,6 +116,10 @@ class RunSummary:
         for r in rows[:, self._R1]:
             self.max_R1 = max(self.max_R1, float(np.linalg.norm(r)))
         self.min_sv_JMP = min(self.min_sv_JMP, float(rows[:, self._svjmp].min()))
+        rp = rows[:, self._replan]
+        if rp.any():
+            for k in self.replans:
+                self.replans[k] += int(np.sum(rp == k))
         self.rows += len(rows)
 
     @property
@@ -141,6 +151,9 @@ class RunSummary:
             # the peaks are over the logged rows; in a dynamic run, between control cycles
             # only --log-every-step sees every dynamics step (the servo's can be higher there)
             "peaks_from": "logged rows",
+            "replans_applied": self.replans[1],
+            "replans_overrun": self.replans[2],
+            "replans_rejected": self.replans[3],
         })
         for old, new in ALIASES.items():
             out[old] = out[new]

@@ -21,7 +21,6 @@ import json
 import math
 import tempfile
 import tomllib
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NoReturn
@@ -741,26 +740,15 @@ def scenario_toml(doc: dict[str, dict[str, Any]]) -> str:
 def variant_urdf_text(text: str, base_link: str, link_factor: float, base_factor: float,
                       label: str = "robot") -> str:
     """A URDF with every arm link's mass and inertia x ``link_factor`` and the base link's
-    x ``base_factor``. Geometry (joints, axes, CoM positions) is untouched."""
-    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-    root = ET.fromstring(text, parser=parser)
-    for link in root.iter("link"):
-        inertial = link.find("inertial")
-        if inertial is None:
-            continue
-        f = base_factor if link.get("name") == base_link else link_factor
-        mass = inertial.find("mass")
-        if mass is not None:
-            mass.set("value", repr(float(mass.get("value")) * f))
-        inertia = inertial.find("inertia")
-        if inertia is not None:
-            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-                if inertia.get(key) is not None:
-                    inertia.set(key, repr(float(inertia.get(key)) * f))
-    root.insert(0, ET.Comment(
-        f" spacearm sweep variant of {label}: link masses and inertias x {link_factor:g}, "
-        f"base ({base_link}) mass and inertia x {base_factor:g}; geometry unchanged "))
-    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    x ``base_factor`` (:func:`spacearm.model.variant.urdf_variant`). Geometry (joints, axes,
+    CoM positions) is untouched."""
+    from spacearm.model.variant import urdf_links, urdf_variant
+
+    scales = {name: (base_factor if name == base_link else link_factor)
+              for name in urdf_links(text)}
+    return urdf_variant(text, scales, comment=(
+        f"spacearm sweep variant of {label}: link masses and inertias x {link_factor:g}, "
+        f"base ({base_link}) mass and inertia x {base_factor:g}; geometry unchanged"))
 
 
 __all__ = ["MODES", "Column", "Run", "SweepPlan", "Tolerances", "load_sweep", "run_key",

@@ -9,6 +9,13 @@ polynomials. Every basis function has zero first and second derivative at ``s = 
 ``s = 1``: the path starts and ends at rest with zero acceleration, and ``a_j`` is the net
 joint displacement. The coefficients are a ``(m, n)`` matrix ``C`` (row 0: ``a``, rows 1..K:
 ``b_k``), ``m = 1 + K``; the path is linear in ``C``: ``q(t) = q0 + phi(s) C``.
+
+A path that starts in motion (a re-plan from a running state, :mod:`.replan`) adds the fixed
+terms ``T dq0 g(s) + T^2 ddq0 k(s)`` with ``g(s) = s (1 - s)^3 (1 + 3 s)`` and
+``k(s) = s^2 (1 - s)^3 / 2`` (:func:`start_values`): ``g`` has slope 1, ``k`` curvature 1 at
+``s = 0``, both vanish with their first two derivatives at ``s = 1`` and with the other's
+first two at ``s = 0``; so the path starts at ``q0`` with rate ``dq0`` and acceleration
+``ddq0`` and still ends at rest with zero acceleration.
 """
 
 from __future__ import annotations
@@ -17,7 +24,20 @@ import numpy as np
 from numpy.polynomial import legendre as L
 from numpy.polynomial import polynomial as P
 
-__all__ = ["PathBasis"]
+__all__ = ["PathBasis", "start_values"]
+
+#: ``g(s) = s - 6 s^3 + 8 s^4 - 3 s^5`` and ``k(s) = s^2 / 2 - 3 s^3 / 2 + 3 s^4 / 2 - s^5 / 2``
+#: (module doc), coefficients in powers of ``s``
+_START = (np.array([0.0, 1.0, 0.0, -6.0, 8.0, -3.0]),
+          np.array([0.0, 0.0, 0.5, -1.5, 1.5, -0.5]))
+
+
+def start_values(s, order: int = 0) -> np.ndarray:
+    """The start-motion terms ``g``, ``k`` (or their ``order``-th derivative in ``s``) at
+    ``s``: (len(s), 2)."""
+    s = np.atleast_1d(np.asarray(s, dtype=float))
+    return np.stack([P.polyval(s, P.polyder(p, order) if order else p) for p in _START],
+                    axis=1)
 
 
 class PathBasis:

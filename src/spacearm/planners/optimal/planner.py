@@ -10,6 +10,13 @@ errors from the path, sec. "Execution" of docs/optimal.md):
 ``G = [-I_S^-1 I_M; J_G]`` (world; eqs. 6-7 at zero momentum) with a damped least-squares
 inverse ``G^#`` (attitude rows scaled by the arm's length so both rows are in m/s). On the
 path and without feedback the bracket is zero and ``dq = dq*(t)`` exactly.
+
+With a nonzero momentum (``L0``, ``x0_dot``; docs/paper-notes.md, "Nonzero momentum") the base
+turns at ``I_S^-1 L0 + G_w dq`` and the end-effector moves at ``xhat0_dot + J_G dq``
+(``xhat0_dot = x0_dot + J_S I_S^-1 L0``, notes E5), so ``G`` maps the joints' part alone: the
+bracket is ``[w_b - I_S^-1 L0 - w_j*(t); x_dot - xhat0_dot - v_j*(t)]`` with the path's joint
+parts ``w_j*``, ``v_j*`` (:meth:`~.reference.OptimalTrajectory.joint_rates`). After the path
+(``dq* = 0``) that holds the attitude against a remaining tumble.
 """
 
 from __future__ import annotations
@@ -61,8 +68,14 @@ class OptimalPlanner(Planner):
         dq = tr.dq(t)
         d = self._d
         L = self.length_m
-        d[0:3] = (w_b - tr.omega(t)) * L
-        d[3:6] = x_dot - tr.velocity(t)
+        if L0 is self._zero3 and x0_dot is self._zero3 and tr.wj is tr.w:  # at rest (eq. 6)
+            d[0:3] = (w_b - tr.omega(t)) * L
+            d[3:6] = x_dot - tr.velocity(t)
+        else:
+            wj, vj = tr.joint_rates(t)
+            wL = ws.I_S_inv @ L0  # the momentum's own base rate (world)
+            d[0:3] = (w_b - wL - wj) * L
+            d[3:6] = x_dot - (x0_dot + ws.J_S @ wL) - vj
         if not d.any():
             return dq, False
         G = self._G

@@ -9,6 +9,12 @@ time of the reference stay bounded) and the end-effector point and velocities fo
 grid points (``p = r_g0 + R d(q)``, ``v = R J_G^b dq``, ``w = R w_b``;
 :mod:`.zero_momentum`). Between grid points: cubic Hermite for the point, SLERP for the
 attitude, linear for the rates. Before ``0`` and after ``T`` the references hold.
+
+A path that starts at ``t0`` (a re-plan, :mod:`.replan`) is a reference from ``t0`` on, on
+the run's clock. With a nonzero momentum (:class:`.solve.PathStart`) the base and end-effector
+rates are the totals (``w = R I_S^-1 (R^T L - I_M dq)``, ``v = v_g + w x (R d) + R J_d dq``)
+and :meth:`OptimalTrajectory.joint_rates` gives the joints' part alone (what the execution's
+feedback inverts).
 """
 
 from __future__ import annotations
@@ -19,7 +25,8 @@ import numpy as np
 
 from spacearm.maths.attitude import matrix_to_quat, quat_conj, quat_exp, quat_log, quat_mul
 
-from .zero_momentum import ZeroMomentumPath, skew
+from .basis import start_values
+from .zero_momentum import skew
 
 __all__ = ["MAX_INTERVALS", "OptimalTrajectory", "reference_bytes", "reference_intervals"]
 
@@ -47,21 +54,27 @@ def reference_bytes(n_joints: int, m_coefficients: int, intervals: int) -> float
 class OptimalTrajectory:
     """References along the path ``C`` of ``problem`` (an :class:`.solve.OptimalProblem`)."""
 
-    def __init__(self, problem, C: np.ndarray, step_s: float) -> None:
+    def __init__(self, problem, C: np.ndarray, step_s: float,
+                 intervals: int | None = None) -> None:
+        """``intervals``: the grid's intervals (default :func:`reference_intervals` of the
+        duration and ``step_s``)."""
         pr = problem
         self.T = pr.T
+        self.t0 = pr.t0
+        self.t_end = pr.t0 + pr.T
         self.C = np.asarray(C, dtype=float)
         self.q0 = pr.q0
         self.basis = pr.basis
-        N = reference_intervals(pr.T, step_s)
+        self.F = pr.start_motion
+        N = reference_intervals(pr.T, step_s) if intervals is None else int(intervals)
         from spacearm.telemetry.budget import check_bytes
 
         check_bytes(reference_bytes(pr.robot.n, pr.basis.m, N),
                     f"the global planner's reference ({N} intervals)")
-        zm = ZeroMomentumPath(pr.robot, pr.basis, pr.q0, pr.T, N)
+        zm = pr.path(N)
         ev = zm.evaluate(self.C, derivs=False)
         s = zm.s_nodes
-        self.t = s * pr.T
+        self.t = s * pr.T if pr.t0 == 0.0 else pr.t0 + s * pr.T
         self.h = pr.T / N
         q = zm.joint_path(self.C, s, 0)
         dq = zm.joint_path(self.C, s, 1)
@@ -72,40 +85,73 @@ class OptimalTrajectory:
         self.p = np.empty((N + 1, 3))
         self.v = np.empty((N + 1, 3))
         self.w = np.empty((N + 1, 3))
+        moving = pr.L_world is not None or bool(np.any(pr.v_g))
+        #: the system moves by its momentum (the rates at the first instant are not zero)
+        self.momentum = moving
+        #: the joints' part of the rates (world): the totals without momentum
+        self.wj, self.vj = (np.empty((N + 1, 3)), np.empty((N + 1, 3))) if moving else (
+            self.w, self.v)
+        rg = pr.r_g(s)
         for k in range(N + 1):
             R = ev.R[k]
             G = zm.generalized(q[k])
             d = zm.ee_offset(q[k], jac=False)
-            self.p[k] = pr.r_g0 + R @ d
+            self.p[k] = rg[k] + R @ d if moving else pr.r_g0 + R @ d
             self.w[k] = R @ (G[0:3] @ dq[k])
             self.v[k] = R @ (G[3:6] @ dq[k])
+            if moving:  # the joints' parts, then the totals with the momentum
+                self.wj[k], self.vj[k] = self.w[k], self.v[k].copy()
+                w = R @ zm.body_rate(q[k], dq[k], R)
+                self.w[k] = w
+                self.v[k] = pr.v_g + np.cross(w - self.wj[k], R @ d) + self.vj[k]
         self.p_start = pr.p0
         self._skew = skew
 
     # -- joint path ------------------------------------------------------------------------
     def _s(self, t: float) -> float:
-        return min(max(t / self.T, 0.0), 1.0)
+        return min(max((t - self.t0) / self.T, 0.0), 1.0)
+
+    def _moving(self, t: float) -> bool:
+        """The path moves at ``t`` (on ``[t0, t_end]`` for a start in motion or with momentum,
+        whose rates at the ends are not zero; strictly inside for a path from rest, the
+        paper's). Outside, the references hold."""
+        if self.t0 < t < self.t_end:
+            return True
+        # at its two instants (the rates there are the path's: not zero with momentum), to the
+        # rounding of a run's clock (k dt)
+        eps = 1e-9 * self.T
+        return (abs(t - self.t0) <= eps or abs(t - self.t_end) <= eps) and (
+            self.F is not None or self.momentum)
+
+    def _path(self, s: float, order: int) -> np.ndarray:
+        """The joint path's ``order``-th time derivative at ``s`` (without ``q0``)."""
+        out = self.basis.values([s], order)[0] @ self.C
+        if order:
+            out = out / self.T**order
+        if self.F is not None:
+            out = out + start_values([s], order)[0] @ self.F / self.T**order
+        return out
 
     def q(self, t: float) -> np.ndarray:
-        return self.q0 + self.basis.values([self._s(t)], 0)[0] @ self.C
+        return self.q0 + self._path(self._s(t), 0)
 
     def dq(self, t: float) -> np.ndarray:
-        if t <= 0.0 or t >= self.T:
+        if not self._moving(t):
             return np.zeros(self.C.shape[1])
-        return self.basis.values([t / self.T], 1)[0] @ self.C / self.T
+        return self._path((t - self.t0) / self.T, 1)
 
     def ddq(self, t: float) -> np.ndarray:
-        if t <= 0.0 or t >= self.T:
+        if not self._moving(t):
             return np.zeros(self.C.shape[1])
-        return self.basis.values([t / self.T], 2)[0] @ self.C / self.T**2
+        return self._path((t - self.t0) / self.T, 2)
 
     # -- task references -------------------------------------------------------------------
     def _where(self, t: float) -> tuple[int, float]:
-        if t <= 0.0:
+        if t <= self.t0:
             return 0, 0.0
-        if t >= self.T:
+        if t >= self.t_end:
             return len(self.t) - 2, 1.0
-        k = min(int(t / self.h), len(self.t) - 2)
+        k = min(int((t - self.t0) / self.h), len(self.t) - 2)
         return k, (t - self.t[k]) / self.h
 
     def position(self, t: float) -> np.ndarray:
@@ -121,10 +167,20 @@ class OptimalTrajectory:
 
     def velocity(self, t: float) -> np.ndarray:
         """End-effector velocity (world, m/s)."""
-        if t <= 0.0 or t >= self.T:
+        if not self._moving(t):
             return np.zeros(3)
         k, u = self._where(t)
         return (1 - u) * self.v[k] + u * self.v[k + 1]
+
+    def joint_rates(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The joints' part of the base's angular velocity and of the end-effector velocity
+        (world, rad/s and m/s): :meth:`omega` and :meth:`velocity` without the momentum's
+        (the same arrays' values when the momentum is zero)."""
+        if not self._moving(t):
+            return np.zeros(3), np.zeros(3)
+        k, u = self._where(t)
+        return ((1 - u) * self.wj[k] + u * self.wj[k + 1],
+                (1 - u) * self.vj[k] + u * self.vj[k + 1])
 
     def attitude(self, t: float) -> np.ndarray:
         """Base attitude (scalar-first quaternion, world from base)."""
@@ -136,7 +192,7 @@ class OptimalTrajectory:
 
     def omega(self, t: float) -> np.ndarray:
         """Base angular velocity (world, rad/s)."""
-        if t <= 0.0 or t >= self.T:
+        if not self._moving(t):
             return np.zeros(3)
         k, u = self._where(t)
         return (1 - u) * self.w[k] + u * self.w[k + 1]

@@ -35,7 +35,7 @@ from spacearm.maths.attitude import quat_to_matrix
 from spacearm.model.robot import SpaceRobot
 
 from ._blas import single_thread_blas
-from .basis import PathBasis
+from .basis import PathBasis, start_values
 from .zero_momentum import (
     ZeroMomentumPath,
     skew,
@@ -43,7 +43,7 @@ from .zero_momentum import (
     so3_log,
 )
 
-__all__ = ["OptimalOptions", "OptimalProblem", "OptimalSolution", "solve_optimal"]
+__all__ = ["OptimalOptions", "OptimalProblem", "OptimalSolution", "PathStart", "solve_optimal"]
 
 _UNLIMITED = 1e9
 
@@ -133,12 +133,45 @@ class OptimalSolution:
         }
 
 
+@dataclass(frozen=True)
+class PathStart:
+    """How a path starts, in the world frame (the base frame at t = 0, notes E1): the base
+    attitude ``R`` (world from base), the system CoM ``r_g`` (m; None: that of ``q0`` with the
+    base frame at the origin), its velocity ``v_g = P / M`` (m/s), the angular momentum ``L``
+    about it (kg m^2/s; both conserved), the joint rates ``dq`` (rad/s) and accelerations
+    ``ddq`` (rad/s^2) at the start (None: at rest) and the start's time ``t0`` on the run's
+    clock (s). The default is every run's start: at rest, at the origin, zero momentum."""
+
+    R: np.ndarray | None = None
+    r_g: np.ndarray | None = None
+    v_g: np.ndarray | None = None
+    L: np.ndarray | None = None
+    dq: np.ndarray | None = None
+    ddq: np.ndarray | None = None
+    t0: float = 0.0
+
+    def start_motion(self, T: float, n: int) -> np.ndarray | None:
+        """``[T dq; T^2 ddq]`` (2 x n) for :class:`.zero_momentum.ZeroMomentumPath`."""
+        if self.dq is None and self.ddq is None:
+            return None
+        z = np.zeros(n)
+        return np.vstack([T * (z if self.dq is None else np.asarray(self.dq, dtype=float)),
+                          T * T * (z if self.ddq is None else np.asarray(self.ddq,
+                                                                         dtype=float))])
+
+
 class OptimalProblem:
-    """The NLP for one robot, start configuration and task (world = base frame at t = 0)."""
+    """The NLP for one robot, start and task (world = base frame at t = 0).
+
+    ``start`` (:class:`PathStart`): the path's start (default: at rest at the origin, zero
+    momentum); ``p_target`` (m, world): the end-effector target (default: the start point
+    plus ``ee_displacement_m``); ``segment_start`` (m, world): the start of the straight
+    segment of the tube (default: the start point)."""
 
     def __init__(self, robot: SpaceRobot, q0, ee_displacement_m, attitude_target_wxyz,
                  duration_s: float, rate_limit, options: OptimalOptions,
-                 reactionless: bool = False) -> None:
+                 reactionless: bool = False, *, start: PathStart | None = None,
+                 p_target=None, segment_start=None) -> None:
         self.robot = robot
         self.opt = options
         self.n = n = robot.n
@@ -147,15 +180,29 @@ class OptimalProblem:
         self.reactionless = bool(reactionless)
         self.basis = PathBasis(options.shape_terms)
         self.m = self.basis.m
-        self.zm = ZeroMomentumPath(robot, self.basis, self.q0, self.T, options.intervals)
+        st = start or PathStart()
+        self.start = st
+        self.t0 = float(st.t0)
+        self.R0 = np.eye(3) if st.R is None else np.asarray(st.R, dtype=float)
+        self.v_g = np.zeros(3) if st.v_g is None else np.asarray(st.v_g, dtype=float)
+        self.L_world = None if st.L is None or not np.any(st.L) else np.asarray(st.L,
+                                                                                dtype=float)
+        self.start_motion = st.start_motion(self.T, n)
+        self.zm = self.path(options.intervals)
         d0 = self.zm.ee_offset(self.q0, jac=False).copy()
         self.zm._set_q(self.q0)
         import pinocchio as pin
 
-        self.r_g0 = pin.centerOfMass(robot.model, self.zm.data, self.zm._qpin, False).copy()
-        self.p0 = self.r_g0 + d0
+        if st.r_g is None:
+            self.r_g0 = pin.centerOfMass(robot.model, self.zm.data, self.zm._qpin, False).copy()
+        else:
+            self.r_g0 = np.asarray(st.r_g, dtype=float).copy()
+        self.p0 = self.r_g0 + self.R0 @ d0
         self.D = np.asarray(ee_displacement_m, dtype=float)
-        self.p_target = self.p0 + self.D
+        self.p_target = self.p0 + self.D if p_target is None else np.asarray(p_target,
+                                                                             dtype=float)
+        self.seg0 = self.p0 if segment_start is None else np.asarray(segment_start, dtype=float)
+        self.seg_d = self.p_target - self.seg0
         self.R_target = quat_to_matrix(np.asarray(attitude_target_wxyz, dtype=float))
         self.L = max(float(np.linalg.norm(d0)), 0.1)  # a length scale of the arm (m)
         H = self.basis.smoothness_hessian()
@@ -177,8 +224,23 @@ class OptimalProblem:
         #: the fine check finds the path outside between nodes)
         self.tube_factor = 0.97
         self.hold_factor = 0.97
+        #: the smoothness cost of the departure from these coefficients (flattened ``C``)
+        #: instead of the path's own (a re-plan: the smallest smooth change of the path it
+        #: replaces, :mod:`.replan`); None: the path's own
+        self.cost_reference: np.ndarray | None = None
         self._cache_key: bytes | None = None
         self._cache: dict = {}
+
+    def path(self, intervals: int) -> ZeroMomentumPath:
+        """The path's integration on ``intervals`` intervals (this problem's start)."""
+        return ZeroMomentumPath(self.robot, self.basis, self.q0, self.T, intervals,
+                                start_motion=self.start_motion, R0=self.R0,
+                                L_world=self.L_world)
+
+    def r_g(self, s) -> np.ndarray:
+        """The system CoM (m, world) at ``s`` (moving at ``v_g``): (3,) or (len(s), 3)."""
+        s = np.asarray(s, dtype=float)
+        return self.r_g0 + (s[..., None] * self.T) * self.v_g
 
     # -- evaluation --------------------------------------------------------------------------
     def _eval(self, x: np.ndarray) -> dict:
@@ -191,7 +253,7 @@ class OptimalProblem:
         RT = ev.R[-1]
         e_att = so3_log(RT @ self.R_target.T)
         J_att = so3_left_jacobian_inv(e_att) @ ev.dphi[-1]
-        p_T = self.r_g0 + RT @ ev.d_T
+        p_T = self.r_g0 + self.T * self.v_g + RT @ ev.d_T
         e_ee = p_T - self.p_target
         BT = self.basis.values([1.0])[0]
         J_ee = -skew(RT @ ev.d_T) @ ev.dphi[-1] + np.kron(BT, RT @ ev.J_d_T)
@@ -222,15 +284,16 @@ class OptimalProblem:
                 Jd.append(J)
             else:
                 d = self.zm.ee_offset(qs[k], jac=False)
-            P.append(self.r_g0 + R[k] @ d)
+            P.append(self.r_g(s[k]) + R[k] @ d)
         return np.array(P), Jd
 
     def _segment(self, P: np.ndarray) -> np.ndarray:
-        """Vectors from the straight segment p0 -> p_target to the points ``P`` (m)."""
-        dd = float(self.D @ self.D)
-        rel = P - self.p0
-        u = np.clip(rel @ self.D / dd, 0.0, 1.0) if dd > 0 else np.zeros(len(P))
-        return rel - u[:, None] * self.D
+        """Vectors from the straight segment (its start -> p_target) to the points ``P`` (m)."""
+        D = self.seg_d
+        dd = float(D @ D)
+        rel = P - self.seg0
+        u = np.clip(rel @ D / dd, 0.0, 1.0) if dd > 0 else np.zeros(len(P))
+        return rel - u[:, None] * D
 
     def _tube(self, C, ev):
         """``(tol'^2 - |e|^2) / (2 tol' L) >= 0`` at the interior interval ends (``e``: from
@@ -244,8 +307,9 @@ class OptimalProblem:
         g = (tol * tol - np.einsum("ka,ka->k", E, E)) * sc
         B = self.basis.values(s)
         G = np.empty((len(s), self.m * self.n))
+        rg = self.r_g(s)
         for k in range(len(s)):
-            Rd = P[k] - self.r_g0
+            Rd = P[k] - rg[k]
             Jp = -skew(Rd) @ ev.dphi[k + 1] + np.kron(B[k], R[k] @ Jd[k])
             G[k] = -2.0 * sc * (E[k] @ Jp)
         return g, G
@@ -254,7 +318,7 @@ class OptimalProblem:
         """``(tol'^2 - |phi|^2) / (2 tol') >= 0``: the base attitude (rotation vector from the
         initial one, rad) held at the interval ends (``tol' = hold_factor tol``)."""
         tol = self.hold_factor * self.opt.attitude_tolerance_rad
-        phis = np.array([so3_log(Rk) for Rk in ev.R[1:-1]])
+        phis = np.array([so3_log(Rk @ self.R_target.T) for Rk in ev.R[1:-1]])
         sc = 1.0 / (2.0 * tol)
         g = (tol * tol - np.einsum("ka,ka->k", phis, phis)) * sc
         G = np.empty((len(phis), self.m * self.n))
@@ -297,14 +361,16 @@ class OptimalProblem:
         return val / k, g / k
 
     def cost(self, x):
-        f = float(x @ self.Hx @ x)
+        r = self.cost_reference
+        f = float(x @ self.Hx @ x) if r is None else float((x - r) @ self.Hx @ (x - r))
         w = self.opt.singularity_weight
         if w > 0:
             f += w * self.singularity_cost(x, grad=False)[0]
         return f
 
     def cost_grad(self, x):
-        g = 2.0 * (self.Hx @ x)
+        r = self.cost_reference
+        g = 2.0 * (self.Hx @ x) if r is None else 2.0 * (self.Hx @ (x - r))
         w = self.opt.singularity_weight
         if w > 0:
             g = g + w * self.singularity_cost(x, grad=True)[1]
@@ -317,16 +383,24 @@ class OptimalProblem:
         n = self.n
         rows, rhs = [], []
         I = np.eye(n)
+        F = self.start_motion  # a start in motion: the fixed terms' rates and angles
         if self.vlim is not None:
             inner = s_grid[(s_grid > 0.0) & (s_grid < 1.0)]
             A1 = np.kron(self.basis.values(inner, 1) / self.T, I)
             lim = np.tile(self.vlim * self.opt.rate_margin, len(inner))
             keep = np.isfinite(lim)
-            rows += [-A1[keep], A1[keep]]
-            rhs += [lim[keep], lim[keep]]
+            if F is None:
+                rows += [-A1[keep], A1[keep]]
+                rhs += [lim[keep], lim[keep]]
+            else:  # -lim <= A1 x + off <= lim
+                off = (start_values(inner, 1) @ F / self.T).ravel()
+                rows += [-A1[keep], A1[keep]]
+                rhs += [lim[keep] - off[keep], lim[keep] + off[keep]]
         B0 = self.basis.values(s_grid, 0)
         A0 = np.kron(B0, I)
         q0t = np.tile(self.q0, len(B0))
+        if F is not None:
+            q0t = q0t + (start_values(s_grid, 0) @ F).ravel()
         lo = np.tile(self.lo_kept, len(B0))
         up = np.tile(self.up_kept, len(B0))
         kl, ku = np.isfinite(lo), np.isfinite(up)
@@ -361,12 +435,11 @@ class OptimalProblem:
     # -- the check ---------------------------------------------------------------------------
     def check(self, C: np.ndarray) -> dict:
         """Final errors and the constraints on a fine grid (control-cycle resolution)."""
-        fine = ZeroMomentumPath(self.robot, self.basis, self.q0, self.T,
-                                max(4 * self.opt.intervals, 200))
+        fine = self.path(max(4 * self.opt.intervals, 200))
         ev = fine.evaluate(C, derivs=False)
         RT = ev.R[-1]
         e_att = so3_log(RT @ self.R_target.T)
-        e_ee = self.r_g0 + RT @ ev.d_T - self.p_target
+        e_ee = self.r_g0 + self.T * self.v_g + RT @ ev.d_T - self.p_target
         s = fine.s_nodes
         out = {"e_att": float(np.linalg.norm(e_att)), "e_ee": float(np.linalg.norm(e_ee)),
                "integrations": 1}
@@ -379,8 +452,9 @@ class OptimalProblem:
         P, _ = self.ee_positions(C, ev.R, s, jac=False)
         E = self._segment(P)
         out["path_dev"] = float(np.max(np.linalg.norm(E, axis=1)))
-        out["reach"] = float(np.max(np.linalg.norm(P - self.r_g0, axis=1)))
-        out["att_dev"] = float(max(np.linalg.norm(so3_log(Rk)) for Rk in ev.R))
+        out["reach"] = float(np.max(np.linalg.norm(P - self.r_g(s), axis=1)))
+        out["att_dev"] = float(max(np.linalg.norm(so3_log(Rk @ self.R_target.T))
+                                   for Rk in ev.R))
         return out
 
 
@@ -511,7 +585,7 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None) -> OptimalSolu
         problems.append("the joint-rate limits bind: the motion may be too large for the "
                         "duration and the limits")
     if not ok and chk["e_ee"] > opt.ee_tolerance_m:
-        reach = float(np.linalg.norm(pr.p_target - pr.r_g0))
+        reach = float(np.linalg.norm(pr.p_target - pr.r_g(1.0)))
         farthest = chk["reach"]
         if reach > farthest + opt.ee_tolerance_m:
             problems.append(f"the end-effector target is {reach:.3f} m from the system CoM, the "

@@ -1,4 +1,4 @@
-"""Zero-momentum kinematics of a joint path, with exact first-order sensitivities.
+"""Momentum-conserving kinematics of a joint path, with exact first-order sensitivities.
 
 With zero total momentum the system CoM stays where it started and the base angular velocity
 follows from the joint rates alone (paper eq. 6, L0 = 0). In the *base* frame (base link at
@@ -18,6 +18,17 @@ derivative of ``L = 0`` gives ``delta_w_b = -I_S^-1 (dL/dq delta_q + I_M delta_d
 ``dL/dq`` the angular rows of Pinocchio's centroidal momentum derivative
 (``computeCentroidalDynamicsDerivatives``, exact, analytical). The same quadrature turns it into
 the Jacobians of the attitude at every interval end with respect to the path coefficients.
+
+**Nonzero momentum** (docs/paper-notes.md, "Nonzero momentum"). With a total angular momentum
+``L`` (world, about the system CoM, conserved) the base-frame momentum is ``R^T L``, so
+``w_b = I_S^-1 (R^T L - I_M dq)``: the attitude's rate now depends on the attitude. The
+integration is then the two-stage Gauss-Legendre collocation on SO(3) (Munthe-Kaas form:
+``R(t_k + c_i h) = R_k exp(u_i)``, ``u_i = h sum_j a_ij Jr^-1(u_j) w_b(t_j, R_k exp(u_j))``,
+solved by fixed-point iteration; order 4 like the Magnus method it replaces), and a
+perturbation obeys ``delta_phi' = I_Sw^-1 [L]x delta_phi + R delta_w_b|_R`` (``I_Sw = R I_S
+R^T``): the same collocation, linear, gives the Jacobians. ``L = 0`` takes the Magnus path
+above. The system CoM moves at ``v_g = P / M`` (linear momentum, conserved), which shifts the
+end-effector point and nothing else.
 """
 
 from __future__ import annotations
@@ -30,10 +41,18 @@ import pinocchio as pin
 
 from spacearm.model.robot import SpaceRobot
 
+from .basis import start_values
+
 __all__ = ["ZeroMomentumPath", "PathEval", "so3_exp", "so3_log", "so3_left_jacobian_inv",
            "skew"]
 
 _G = math.sqrt(3.0) / 6.0  # Gauss-Legendre points at 1/2 -+ sqrt(3)/6 of each interval
+#: the two-stage Gauss-Legendre tableau (Butcher's a_ij; weights 1/2, 1/2)
+_GL_A = np.array([[0.25, 0.25 - _G], [0.25 + _G, 0.25]])
+#: the fixed-point iteration of the collocation stops when an update is below this (rad), or
+#: after _GL_ITER iterations (deterministic either way)
+_GL_TOL = 1e-15
+_GL_ITER = 50
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -58,6 +77,12 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     if th < 1e-6:
         return 0.5 * w
     return (th / (2.0 * math.sin(th))) * w
+
+
+def so3_right_jacobian_inv(v: np.ndarray) -> np.ndarray:
+    """``Jr^-1(v) = Jl^-1(-v)``: ``log(exp(v) exp(dphi)) = v + Jr^-1(v) dphi`` to first
+    order; the rate of ``u`` in ``R = R_k exp(u)`` is ``Jr^-1(u) w`` for ``dR/dt = R [w]x``."""
+    return so3_left_jacobian_inv(-np.asarray(v, dtype=float))
 
 
 def so3_left_jacobian_inv(v: np.ndarray) -> np.ndarray:
@@ -88,7 +113,12 @@ class ZeroMomentumPath:
     """Integrates the attitude of joint paths ``q(t) = q0 + phi(t/T) C`` of a robot."""
 
     def __init__(self, robot: SpaceRobot, basis, q0: np.ndarray, duration_s: float,
-                 intervals: int) -> None:
+                 intervals: int, *, start_motion: np.ndarray | None = None,
+                 R0: np.ndarray | None = None, L_world: np.ndarray | None = None) -> None:
+        """``start_motion``: the fixed start terms ``[T dq0; T^2 ddq0]`` (2 x n, rad; None: the
+        path starts at rest, :func:`.basis.start_values`); ``R0``: the attitude at the start
+        (world from base; identity); ``L_world``: the total angular momentum (kg m^2/s, world,
+        about the CoM; None or zero: the zero-momentum Magnus path)."""
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
@@ -106,6 +136,15 @@ class ZeroMomentumPath:
         self.s_nodes = np.linspace(0.0, 1.0, N + 1)
         self.B0g = basis.values(s_g, 0)  # (2N, m)
         self.B1g = basis.values(s_g, 1) / self.T  # d/dt
+        self.D = None if start_motion is None else np.asarray(start_motion, dtype=float)
+        if self.D is not None and not np.any(self.D):
+            self.D = None
+        if self.D is not None:  # the start motion's joint angles and rates at the Gauss points
+            self.F0g = start_values(s_g, 0) @ self.D
+            self.F1g = start_values(s_g, 1) @ self.D / self.T
+        self.R0 = np.eye(3) if R0 is None else np.asarray(R0, dtype=float)
+        L = None if L_world is None else np.asarray(L_world, dtype=float)
+        self.L = None if L is None or not np.any(L) else L
         self._qpin = pin.neutral(self.model)
         self._v = np.zeros(self.model.nv)
         self._a = np.zeros(self.model.nv)
@@ -169,7 +208,16 @@ class ZeroMomentumPath:
         out = B @ C
         if order == 0:
             out = out + self.q0
+        if self.D is not None:
+            out = out + start_values(s, order) @ self.D / self.T**order
         return out
+
+    def final_q(self, C: np.ndarray) -> np.ndarray:
+        """The joint angles at ``s = 1`` (rad)."""
+        q = self.q0 + self.basis.values([1.0])[0] @ C
+        if self.D is not None:
+            q = q + start_values([1.0])[0] @ self.D
+        return q
 
     def evaluate(self, C: np.ndarray, derivs: bool = True) -> PathEval:
         """Integrate the attitude along the path ``C`` (m, n); with ``derivs`` the Jacobians."""
@@ -178,6 +226,11 @@ class ZeroMomentumPath:
         mC = C.shape[0]
         qg = self.B0g @ C + self.q0
         dqg = self.B1g @ C
+        if self.D is not None:
+            qg = qg + self.F0g
+            dqg = dqg + self.F1g
+        if self.L is not None:
+            return self._evaluate_momentum(C, qg, dqg, derivs)
         m, d, a = self.model, self.data, self._a
         qp, v = self._qpin, self._v
         IS = np.empty((2 * N, 3, 3))
@@ -200,7 +253,7 @@ class ZeroMomentumPath:
             Sdq = S_dq
         h = self.T / N
         R = np.empty((N + 1, 3, 3))
-        R[0] = np.eye(3)
+        R[0] = self.R0
         Rg = np.empty((2 * N, 3, 3))
         c_mag = math.sqrt(3.0) / 12.0 * h * h
         for k in range(N):
@@ -213,7 +266,7 @@ class ZeroMomentumPath:
             if derivs:
                 Rg[2 * k] = R[k] @ so3_exp((0.5 - _G) * th)
                 Rg[2 * k + 1] = R[k] @ so3_exp((0.5 + _G) * th)
-        d_T, J_d_T = self.ee_offset(self.q0 + self.basis.values([1.0])[0] @ C)
+        d_T, J_d_T = self.ee_offset(self.final_q(C))
         if not derivs:
             return PathEval(R, np.zeros((0,)), d_T, J_d_T)
         # delta_phi contribution of each Gauss point: (h/2) R_g (S_q B0 + S_dq B1) per coeff
@@ -225,3 +278,94 @@ class ZeroMomentumPath:
         dphi = np.zeros((N + 1, 3, mC * n))
         np.cumsum(per_int, axis=0, out=dphi[1:])
         return PathEval(R, dphi, d_T, J_d_T)
+
+    # -- nonzero angular momentum ------------------------------------------------------------
+    def _evaluate_momentum(self, C: np.ndarray, qg: np.ndarray, dqg: np.ndarray,
+                           derivs: bool) -> PathEval:
+        """:meth:`evaluate` with the angular momentum ``L`` (module doc: Gauss-Legendre
+        collocation on SO(3) for the attitude, the same collocation for the Jacobians)."""
+        N, n = self.N, self.n
+        mC = C.shape[0]
+        m, d, a = self.model, self.data, self._a
+        qp, v = self._qpin, self._v
+        L = self.L
+        IS = np.empty((2 * N, 3, 3))
+        IM = np.empty((2 * N, 3, n))
+        for g in range(2 * N):
+            qp[7:] = qg[g]
+            Ag = pin.computeCentroidalMap(m, d, qp)
+            IS[g] = Ag[3:6, 3:6]
+            IM[g] = Ag[3:6, 6:]
+        ISinv = np.linalg.inv(IS)
+        S_dq = -np.einsum("gab,gbj->gaj", ISinv, IM)
+        W0 = np.einsum("gaj,gj->ga", S_dq, dqg)  # the joints' part of w_b (base frame)
+        h = self.T / N
+        A = _GL_A * h
+        R = np.empty((N + 1, 3, 3))
+        R[0] = self.R0
+        Rg = np.empty((2 * N, 3, 3))
+        Wg = np.empty((2 * N, 3))  # w_b at the Gauss points (base frame, rad/s)
+        u = np.zeros((2, 3))
+        for k in range(N):
+            g1, g2 = 2 * k, 2 * k + 1
+            Rk = R[k]
+            u[0] = A[0].sum() * (W0[g1] + ISinv[g1] @ (Rk.T @ L))  # a first guess
+            u[1] = A[1].sum() * (W0[g2] + ISinv[g2] @ (Rk.T @ L))
+            for _ in range(_GL_ITER):
+                R1, R2 = Rk @ so3_exp(u[0]), Rk @ so3_exp(u[1])
+                w1 = W0[g1] + ISinv[g1] @ (R1.T @ L)
+                w2 = W0[g2] + ISinv[g2] @ (R2.T @ L)
+                f1 = so3_right_jacobian_inv(u[0]) @ w1
+                f2 = so3_right_jacobian_inv(u[1]) @ w2
+                new = np.array([A[0, 0] * f1 + A[0, 1] * f2, A[1, 0] * f1 + A[1, 1] * f2])
+                step = float(np.max(np.abs(new - u)))
+                u = new
+                if step <= _GL_TOL:
+                    break
+            R1, R2 = Rk @ so3_exp(u[0]), Rk @ so3_exp(u[1])
+            w1 = W0[g1] + ISinv[g1] @ (R1.T @ L)
+            w2 = W0[g2] + ISinv[g2] @ (R2.T @ L)
+            f1 = so3_right_jacobian_inv(u[0]) @ w1
+            f2 = so3_right_jacobian_inv(u[1]) @ w2
+            R[k + 1] = Rk @ so3_exp(0.5 * h * (f1 + f2))
+            Rg[g1], Rg[g2] = R1, R2
+            Wg[g1], Wg[g2] = w1, w2
+        d_T, J_d_T = self.ee_offset(self.final_q(C))
+        if not derivs:
+            return PathEval(R, np.zeros((0,)), d_T, J_d_T)
+        dh = np.empty((2 * N, 3, n))
+        for g in range(2 * N):
+            qp[7:] = qg[g]
+            v[3:6] = Wg[g]
+            v[6:] = dqg[g]
+            dh[g] = pin.computeCentroidalDynamicsDerivatives(m, d, qp, v, a)[0][3:6, 6:]
+        Sq = -np.einsum("gab,gbj->gaj", ISinv, dh)
+        # the forcing per coefficient at each Gauss point: R_g (S_q B0 + S_dq B1) (3, m n)
+        M = np.einsum("gab,gbj->gaj", Rg, Sq)
+        Pm = np.einsum("gab,gbj->gaj", Rg, S_dq)
+        F = (np.einsum("gk,gaj->gakj", self.B0g, M)
+             + np.einsum("gk,gaj->gakj", self.B1g, Pm)).reshape(2 * N, 3, mC * n)
+        # the world matrix of delta_phi' = A delta_phi + F: (R I_S^-1 R^T) [L]x
+        Amat = np.einsum("gab,gbc,gdc->gad", Rg, ISinv, Rg) @ skew(L)
+        dphi = np.zeros((N + 1, 3, mC * n))
+        I6 = np.eye(6)
+        for k in range(N):
+            g1, g2 = 2 * k, 2 * k + 1
+            A1, A2 = Amat[g1], Amat[g2]
+            Mk = I6 - np.block([[A[0, 0] * A1, A[0, 1] * A2], [A[1, 0] * A1, A[1, 1] * A2]])
+            y = dphi[k]
+            rhs = np.vstack([y + A[0, 0] * F[g1] + A[0, 1] * F[g2],
+                             y + A[1, 0] * F[g1] + A[1, 1] * F[g2]])
+            Y = np.linalg.solve(Mk, rhs)
+            dphi[k + 1] = y + 0.5 * h * (A1 @ Y[:3] + F[g1] + A2 @ Y[3:] + F[g2])
+        return PathEval(R, dphi, d_T, J_d_T)
+
+    def body_rate(self, q: np.ndarray, dq: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """The base's angular velocity (base frame, rad/s) at joint angles ``q``, rates
+        ``dq`` and attitude ``R``: ``I_S^-1 (R^T L - I_M dq)``."""
+        m, d = self.model, self.data
+        Ag = pin.computeCentroidalMap(m, d, self._set_q(q))
+        b = -Ag[3:6, 6:] @ dq
+        if self.L is not None:
+            b = b + R.T @ self.L
+        return np.linalg.solve(Ag[3:6, 3:6], b)
