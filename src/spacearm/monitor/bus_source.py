@@ -33,6 +33,7 @@ from spacearm.telemetry.bus import (
     PROC_NAMES,
     STATS_FIELDS,
     STOP,
+    TARGET_PARAMS,
     Bus,
     BusLayout,
     detach,
@@ -52,7 +53,7 @@ class BusSource:
     def __init__(self, bus: Bus, stats: np.ndarray, scenario: dict[str, Any],
                  servo_dt: float, *, completer=None, servo: dict | None = None,
                  stall_misses: int | None = None, expect_verdict: bool = False,
-                 on_lost=None) -> None:
+                 on_lost=None, targets: dict | None = None) -> None:
         self.bus = bus
         self.stats = stats
         self._scenario = scenario
@@ -64,6 +65,9 @@ class BusSource:
         self.finished_reason = ""
         self._completer = completer
         self._servo = servo
+        #: ``{"algorithm", "reactionless"}``: whether a new target can be set (the global
+        #: planner re-plans to it; docs/monitor.md, "A new target"); None: not checked
+        self._targets = targets
         self._stall_misses = stall_misses
         #: the run's verdict, from the supervisor once the run is over (None: not yet); a
         #: source without a supervisor (``expect_verdict`` False) ends "finished"/"failed"
@@ -92,8 +96,21 @@ class BusSource:
         return rows
 
     def check_params(self, changes: dict[str, float]) -> str | None:
-        """Why ``changes`` (already in range one by one) must not be applied, or None: servo
-        gains whose discrete closed loop diverges on some joint (``control/servo_stability.py``)."""
+        """Why ``changes`` (already in range one by one) must not be applied, or None: a new
+        target for a planner that cannot re-plan to it (only the global planner does; a
+        reactionless task holds its attitude), servo gains whose discrete closed loop diverges
+        on some joint (``control/servo_stability.py``)."""
+        tg = self._targets
+        asked = [k for k in TARGET_PARAMS if k in changes]
+        if tg is not None and asked:
+            if tg["algorithm"] != "optimal":
+                return (f"{', '.join(asked)}: a new target is planned for by the global planner "
+                        f"only (planner.algorithm = \"optimal\"); this run's is "
+                        f"{tg['algorithm']!r}")
+            att = [k for k in asked if k.endswith("_deg")]
+            if att and tg["reactionless"]:
+                return (f"{', '.join(att)}: the task is reactionless (task.reactionless = true: "
+                        "the base attitude is held); only the end-effector target can change")
         sv = self._servo
         if sv is None or not ({"servo_kp_scale", "servo_kd_scale"} & set(changes)):
             return None
@@ -219,7 +236,9 @@ def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, event
     source = BusSource(bus, stats, scenario, cfg["servo_dt"],
                        completer=RowCompleter(robot, scen) if cfg.get("defer_log", True)
                        else None, servo=servo,
-                       stall_misses=cfg.get("stall_misses"), expect_verdict=verdicts is not None)
+                       stall_misses=cfg.get("stall_misses"), expect_verdict=verdicts is not None,
+                       targets={"algorithm": scen.planner.algorithm,
+                                "reactionless": scen.task.reactionless})
     if opts.get("record"):  # a recording with a gap is not the run's recording
         source.on_lost = lambda n: events.put((
             "error", f"{opts['record']}: the recording lost {n} rows (the monitor fell more "

@@ -62,7 +62,10 @@ def _fake_params() -> dict[str, tuple[Any, Any, Any, str, str]]:
     pp = PlannerParams()
     values = {"sigma0": pp.sigma0, "nu": pp.nu, "k_ee": PlannerSpec.k_ee,
               "k_att": PlannerSpec.k_att, "lambda_b": pp.lambda_b, "lambda_x": pp.lambda_x,
-              "servo_kp_scale": 1.0, "servo_kd_scale": 1.0}
+              "servo_kp_scale": 1.0, "servo_kd_scale": 1.0,
+              # the targets: a fake run's (no re-plan behind them)
+              "target_roll_deg": 3.0, "target_pitch_deg": 3.0, "target_yaw_deg": 0.0,
+              "target_ee_x_mm": -35.0, "target_ee_y_mm": 105.0, "target_ee_z_mm": 70.0}
     out: dict[str, tuple[Any, Any, Any, str, str]] = {
         k: (values[k], lo, hi, ty, desc) for k, (lo, hi, ty, desc) in PARAM_SPECS.items()}
     out["log_every"] = (1, 1, 1000, "int", "log one row every N control cycles")

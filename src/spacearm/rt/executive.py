@@ -805,9 +805,30 @@ def _verdict(plan: _Plan, bus: Bus, drain: _Drain, stats: dict, clock_watch,
                               f"deadlines (on_stall = {cfg.on_stall}): {ev}")
     verdict_facts(facts, drain.servo, robot, scen, s)
     final = State(robot.n, bus.x.copy())
-    out = finish_run(scen, robot, s, facts, final, robot.workspace(), drain.limits, opt_record,
+    judged = _with_final_targets(scen, bus, facts, s)
+    out = finish_run(judged, robot, s, facts, final, robot.workspace(), drain.limits, opt_record,
                      t_end=float(bus.dyn_t[0]), has_rows=drain.rows > 0)
     return s, out
+
+
+def _with_final_targets(scen: Scenario, bus: Bus, facts, summary: dict) -> Scenario:
+    """The scenario the run is judged by: with the targets last set through the monitor (the
+    global planner re-planned to them), noted in the result, else the scenario itself."""
+    from spacearm.runners.tasks import targets_of
+
+    disp, rpy = targets_of(bus.get_params())
+    task = scen.task
+    if scen.planner.algorithm != "optimal" or (disp, rpy) == targets_of(default_params(scen)):
+        return scen
+    new_task = replace(task, ee_displacement_m=disp,
+                       base_attitude_rad=None if task.reactionless else rpy)
+    summary["targets_set_through_monitor"] = {
+        "ee_displacement_mm": [1000.0 * v for v in disp],
+        "base_attitude_deg": [math.degrees(v) for v in rpy]}
+    facts.notes.append("judged against the targets last set through the monitor "
+                       f"(end-effector displacement {[round(1000.0 * v, 3) for v in disp]} mm, "
+                       f"base attitude {[round(math.degrees(v), 4) for v in rpy]} deg)")
+    return replace(scen, task=new_task)
 
 
 def run_rt(

@@ -344,6 +344,164 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], maps: dict[str, P
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------ Monte Carlo
+
+
+def is_monte_carlo(meta: dict[str, Any]) -> bool:
+    """The sweep has a ``[monte_carlo]`` table (its draws are input columns)."""
+    from spacearm.experiments.sweep.spec import MC_RUN
+
+    return any(c["name"] == MC_RUN for c in meta["columns"])
+
+
+def _mc_groups(meta: dict[str, Any], rows: list[dict[str, Any]]
+               ) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The rows by the inputs that are not drawn (scenario, planner, mode, ...): one set of
+    draws each, labelled by the inputs that differ between the groups."""
+    from spacearm.experiments.sweep.spec import is_mc_column
+
+    fixed = [c["name"] for c in meta["columns"] if not is_mc_column(c["name"])]
+    for c in ("mode", "planner"):
+        if c not in fixed:
+            fixed.append(c)
+    varying = [c for c in fixed if len({str(r.get(c)) for r in rows}) > 1]
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(str(r.get(c)) for c in fixed), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        label = ", ".join(f"{c} = {v}" for c, v in zip(fixed, key, strict=True) if c in varying)
+        out.append((label or "all runs", sorted(rs, key=lambda r: r.get("mc_run", 0))))
+    return sorted(out)
+
+
+def _badness(r: dict[str, Any], tol: Tolerances) -> float:
+    """How far a run is from success: the larger of its final errors over their tolerances
+    (inf for a run with no final state)."""
+    a, e = r.get("final_att_err_deg"), r.get("final_ee_err_mm")
+    if a is None or e is None or not (math.isfinite(a) and math.isfinite(e)):
+        return math.inf
+    return max(a / max(tol.attitude_tol_deg, 1e-300), e / max(tol.ee_tol_mm, 1e-300))
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success probability from ``k`` of ``n``."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    d = 1.0 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def _pct(vals: list[float], q: float) -> float:
+    vals = sorted(vals)
+    if not vals:
+        return math.nan
+    k = (len(vals) - 1) * q
+    lo, hi = math.floor(k), math.ceil(k)
+    return vals[lo] + (vals[hi] - vals[lo]) * (k - lo)
+
+
+def mc_markdown(meta: dict[str, Any], rows: list[dict[str, Any]], figure: Path | None,
+                out: Path, worst: int = 5) -> str:
+    """The Monte Carlo section of ``summary.md``: per set of draws the success rate (with its
+    95 % interval), the final errors' percentiles and the worst runs (their draws, to re-run
+    alone)."""
+    from spacearm.experiments.sweep.spec import is_mc_column
+
+    tol = Tolerances(**meta["tolerances"])
+    drawn = [c["name"] for c in meta["columns"] if is_mc_column(c["name"])
+             and c["name"] != "mc_run"]
+    lines = ["## Monte Carlo", "",
+             f"Success: {tol.text()}. Each set draws the same dispersions (draw `i` of every "
+             "set has the same values), so the sets compare run by run.", ""]
+    if figure is not None:
+        lines += [f"![final errors, cumulative]({figure.relative_to(out).as_posix()})", ""]
+    lines += ["| set | runs | succeed | success rate (95 % interval) | final attitude error "
+              "p50 / p90 / max (deg) | final EE error p50 / p90 / max (mm) |",
+              "|---|---|---|---|---|---|"]
+    groups = _mc_groups(meta, rows)
+    for label, rs in groups:
+        k = sum(bool(r["success"]) for r in rs)
+        lo, hi = wilson_interval(k, len(rs))
+        att = [r["final_att_err_deg"] if r.get("final_att_err_deg") is not None else math.inf
+               for r in rs]
+        ee = [r["final_ee_err_mm"] if r.get("final_ee_err_mm") is not None else math.inf
+              for r in rs]
+        lines.append(f"| {label} | {len(rs)} | {k} | {100 * k / max(len(rs), 1):.0f} % "
+                     f"({100 * lo:.0f}-{100 * hi:.0f} %) | {_pct(att, .5):.3g} / "
+                     f"{_pct(att, .9):.3g} / {max(att):.3g} | {_pct(ee, .5):.3g} / "
+                     f"{_pct(ee, .9):.3g} / {max(ee):.3g} |")
+    lines.append("")
+    for label, rs in groups:
+        ranked = sorted(rs, key=lambda r: -_badness(r, tol))[:worst]
+        lines += [f"### Worst runs: {label}", "",
+                  "| key | draw | " + " | ".join(f"`{c}`" for c in drawn)
+                  + " | status | final attitude (deg) | final EE (mm) | reason |",
+                  "|---|---|" + "---|" * len(drawn) + "---|---|---|---|"]
+        for r in ranked:
+            vals = " | ".join(_fmt(r.get(c)) for c in drawn)
+            a, e = r.get("final_att_err_deg"), r.get("final_ee_err_mm")
+            lines.append(f"| `{r['key']}` | {r.get('mc_run')} | {vals} | {r['status']} | "
+                         f"{'-' if a is None else f'{a:.3g}'} | "
+                         f"{'-' if e is None else f'{e:.3g}'} | "
+                         f"{(r.get('reason') or '')[:120]} |")
+        lines.append("")
+    lines += ["A run's `scenario_toml` (its drawn values in `[plant]` and `[task]`, its plant "
+              "seed) re-runs it alone: `spacearm simulate FILE --dynamic` gives its numbers.",
+              ""]
+    return "\n".join(lines)
+
+
+def mc_figure(meta: dict[str, Any], rows: list[dict[str, Any]], dest: Path) -> Path:
+    """The empirical cumulative distribution of the final errors per set of draws (two
+    panels: attitude, end-effector; log scale), the tolerance as a red line; a run with no
+    final state counts and keeps its curve below 1."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    tol = Tolerances(**meta["tolerances"])
+    groups = _mc_groups(meta, rows)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    panels = (("final_att_err_deg", "final base attitude error (deg)", tol.attitude_tol_deg),
+              ("final_ee_err_mm", "final end-effector error (mm)", tol.ee_tol_mm))
+    for ax, (col, title, tv) in zip(axes, panels, strict=True):
+        lo = math.inf
+        for label, rs in groups:
+            vals = [r[col] for r in rs if r.get(col) is not None and math.isfinite(r[col])]
+            n = len(rs)
+            if not vals:
+                continue
+            v = np.sort(np.maximum(np.array(vals), 1e-12))
+            lo = min(lo, float(v[0]))
+            y = np.arange(1, len(v) + 1) / n
+            ok = sum(bool(r["success"]) for r in rs)
+            ax.step(np.concatenate([[v[0]], v]), np.concatenate([[0.0], y]), where="post",
+                    label=f"{label}: {ok}/{n} succeed")
+        ax.axvline(tv, color="#e6194b", linewidth=1.8, label=f"tolerance {tv:g}")
+        ax.set_xscale("log")
+        ax.set_ylim(0.0, 1.02)
+        ax.set_xlabel(title)
+        ax.set_ylabel("fraction of the runs")
+        ax.grid(True, which="major", alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle(_wrap(f"{meta['name']}: Monte Carlo, {len(rows)} runs; cumulative "
+                       f"distribution of the final errors from the targets", 10.0, _HEAD_PT),
+                 fontsize=_HEAD_PT)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with atomic_file(dest, "the Monte Carlo figure") as fh:
+            fig.savefig(fh, dpi=MAP_DPI, format="png")
+    finally:
+        plt.close(fig)
+    return dest
+
+
 def _median(rows, col) -> float:
     vals = sorted(r[col] for r in rows if r.get(col) is not None and math.isfinite(r[col]))
     if not vals:
@@ -366,6 +524,10 @@ def write_report(out: str | Path) -> list[Path]:
             maps[p] = planner_map(meta, rs, p, out / "maps" / f"{p}.png", norms)
             written.append(maps[p])
     text = markdown(meta, rows, maps, out)
+    if is_monte_carlo(meta) and rows:
+        fig = mc_figure(meta, rows, out / "maps" / "montecarlo.png")
+        written.append(fig)
+        text += "\n" + mc_markdown(meta, rows, fig, out)
     if meta.get("claims") == "zhou2017" and rows:
         from spacearm.experiments.sweep.paper_claims import claims_markdown
 
@@ -378,4 +540,5 @@ def write_report(out: str | Path) -> list[Path]:
     return written
 
 
-__all__ = ["load_dir", "map_figure", "markdown", "planner_map", "write_report"]
+__all__ = ["is_monte_carlo", "load_dir", "map_figure", "markdown", "mc_figure", "mc_markdown",
+           "planner_map", "wilson_interval", "write_report"]

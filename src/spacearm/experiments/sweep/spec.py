@@ -35,7 +35,7 @@ from spacearm.telemetry.budget import MAX_SWEEP_RUNS, SWEEP_RUN_BYTES, check_byt
 #: Modes: how a run is simulated (``spacearm plan`` or ``spacearm simulate --dynamic``).
 MODES: tuple[str, ...] = ("kinematic", "dynamic")
 #: Top-level tables of a sweep file.
-TABLES: tuple[str, ...] = ("sweep", "success", "axes", "stage")
+TABLES: tuple[str, ...] = ("sweep", "success", "axes", "stage", "monte_carlo")
 _SWEEP_KEYS = ("name", "description", "base", "map", "facet", "sample", "seed", "claims")
 _SUCCESS_KEYS = ("attitude_tol_deg", "ee_tol_mm", "allow_rate_limit")
 #: Scalar axes: name -> (unit, kind, label for a person).
@@ -49,6 +49,7 @@ SCALAR_AXES: dict[str, tuple[str, str, str]] = {
     "k_att": ("1/s", "float", "attitude gain k_att (1/s)"),
     "link_mass_factor": ("", "float", "link masses and inertias (x shipped)"),
     "base_mass_factor": ("", "float", "base mass and inertia (x shipped)"),
+    "replan_period_s": ("s", "float", "re-planning period (s; 0 = none)"),
 }
 #: Grouped axes (sub-tables of [axes]): name -> allowed keys.
 GROUP_AXES: dict[str, tuple[str, ...]] = {
@@ -74,7 +75,22 @@ MASS_FACTOR_RANGE = (1e-6, 1e6)
 #: A base rotation angle about an axis (deg): the scenario's attitude range.
 ANGLE_RANGE_DEG = RANGES["task.base_attitude_deg"][:2]
 _NAMED_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
-_SCEN_TABLES = ("robot", "task", "planner", "simulation", "servo")
+_SCEN_TABLES = ("robot", "task", "planner", "simulation", "servo", "plant")
+#: ``[monte_carlo]``: the keys of a scenario a draw may set, per table (value kind: "float",
+#: "int" or "vec3"); ``[plant]`` keys need mode = "dynamic" (the kinematic run simulates the
+#: model itself)
+MC_KEYS: dict[str, dict[str, str]] = {
+    "plant": {"seed": "int", "base_inertia_scale": "float", "arm_inertia_scale": "float",
+              "com_offset_mm": "float", "attitude_noise_deg": "float",
+              "rate_noise_deg_s": "float", "joint_noise_deg": "float",
+              "torque_noise_Nm": "float"},
+    "task": {"duration_s": "float", "ee_displacement_mm": "vec3",
+             "base_attitude_deg": "vec3", "base_rate_deg_s": "vec3",
+             "base_velocity_m_s": "vec3"},
+}
+_MC_TOP = ("runs", "seed", "plant", "task")
+#: the column of a draw's index
+MC_RUN = "mc_run"
 
 
 @dataclass(frozen=True)
@@ -95,6 +111,70 @@ class Tolerances:
 
     def success(self, status: str, limited: int | None) -> bool:
         return status == "met" and (self.allow_rate_limit or not limited)
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """``[monte_carlo]``: ``runs`` draws seeded by ``seed`` of the ``specs`` (table, key,
+    kind, distribution); draw ``i`` uses the generator ``default_rng([seed, i])``, the keys in
+    the file's order (so a draw is the same whatever ``runs``, ``--limit`` or the other axes),
+    and, without a fixed ``plant.seed``, its own plant seed (the noise and CoM directions)."""
+
+    runs: int
+    seed: int
+    specs: tuple[tuple[str, str, str, Any], ...]
+
+    @property
+    def plant_keys(self) -> bool:
+        return any(t == "plant" for t, *_ in self.specs)
+
+    def columns(self) -> list[str]:
+        """The input columns of the draws: the index, each key (a vector: its components),
+        and the plant seed drawn when no fixed one is given."""
+        out = [MC_RUN]
+        for table, key, kind, _ in self.specs:
+            if kind == "vec3":
+                out += [f"{table}.{key}.{c}" for c in "xyz"]
+            else:
+                out.append(f"{table}.{key}")
+        if self.plant_keys and not any(t == "plant" and k == "seed" for t, k, *_ in self.specs):
+            out.append("plant.seed")
+        return out
+
+    def draws(self) -> list[dict[str, Any]]:
+        """One setting per draw: its columns and the scenario keys it sets (``_mc``)."""
+        out = []
+        for i in range(self.runs):
+            rng = np.random.default_rng([self.seed, i])
+            cols: dict[str, Any] = {MC_RUN: i}
+            keys: dict[tuple[str, str], Any] = {}
+            for table, key, kind, spec in self.specs:
+                if kind == "vec3":
+                    vals = [_draw(rng, d) for d in spec]
+                    cols.update({f"{table}.{key}.{c}": x for c, x in zip("xyz", vals,
+                                                                         strict=True)})
+                    keys[(table, key)] = vals
+                else:
+                    x = _draw(rng, spec)
+                    if kind == "int":
+                        x = int(x)
+                    cols[f"{table}.{key}"] = x
+                    keys[(table, key)] = x
+            if "plant.seed" in self.columns() and ("plant", "seed") not in keys:
+                sd = int(np.random.SeedSequence([self.seed, i, 1]).generate_state(1)[0])
+                cols["plant.seed"] = sd
+                keys[("plant", "seed")] = sd
+            out.append({**cols, "_mc": keys})
+        return out
+
+
+def _draw(rng: np.random.Generator, spec: tuple[str, Any]) -> float:
+    form, p = spec
+    if form == "value":
+        return float(p)
+    if form == "uniform":
+        return float(round(float(rng.uniform(p[0], p[1])), 12))
+    return float(round(float(rng.normal(p[0], p[1])), 12))
 
 
 @dataclass(frozen=True)
@@ -364,7 +444,97 @@ class _Reader:
             axes = dict(common)
             axes.update({k: v for k, v in st.items() if k != "name"})
             stages.append((sname, axes))
+        mc = None
+        if "monte_carlo" in doc:
+            mc = self.monte_carlo(doc["monte_carlo"])
+            for _, axes in stages:
+                modes = axes.get("mode", ["kinematic"])
+                modes = [modes] if isinstance(modes, str) else modes
+                if mc.plant_keys and "kinematic" in modes:
+                    self.fail("monte_carlo.plant", "[plant] dispersions act on the dynamic "
+                                                   "runs: set axes.mode = [\"dynamic\"] (the "
+                                                   "kinematic run simulates the model itself)")
+                axes["monte_carlo"] = mc
         return _Expander(self, name, desc, tol, claims, bases, stages, sw).expand()
+
+    # -- [monte_carlo] -------------------------------------------------------------------------
+    def monte_carlo(self, tab: Any) -> MonteCarlo:
+        """``[monte_carlo]``: ``runs`` draws seeded by ``seed`` of the ``[plant]`` and
+        ``[task]`` keys given, each a value or a distribution (docs/sweep.md)."""
+        self.keys("monte_carlo", tab, _MC_TOP)
+        if "runs" not in tab:
+            self.fail("monte_carlo.runs", "missing (expected runs = N, the number of draws)")
+        runs = self.budget("monte_carlo.runs", self.count("monte_carlo.runs", tab["runs"]),
+                           "Monte Carlo runs")
+        seed = self.seed("monte_carlo.seed", tab.get("seed", 0))
+        specs: list[tuple[str, str, str, Any]] = []  # (table, key, kind, spec)
+        for table in ("plant", "task"):
+            sub = tab.get(table)
+            if sub is None:
+                continue
+            sub = self.keys(f"monte_carlo.{table}", sub, tuple(MC_KEYS[table]))
+            for key, v in sub.items():
+                where = f"monte_carlo.{table}.{key}"
+                kind = MC_KEYS[table][key]
+                specs.append((table, key, kind, self.dispersion(where, v, kind,
+                                                                f"{table}.{key}")))
+        if not specs:
+            self.fail("monte_carlo", "expected [monte_carlo.plant] or [monte_carlo.task] keys "
+                                     "to draw")
+        return MonteCarlo(runs, seed, tuple(specs))
+
+    def dispersion(self, where: str, v: Any, kind: str, key: str) -> Any:
+        """A value or a distribution of ``kind`` (per component for a vector: a list of 3,
+        or one distribution for every component)."""
+        if kind == "vec3":
+            if isinstance(v, list):
+                if len(v) != 3:
+                    self.fail(where, f"expected 3 values or distributions, got {len(v)}")
+                return [self.distribution(f"{where}[{i}]", x, key) for i, x in enumerate(v)]
+            d = self.distribution(where, v, key)
+            return [d, d, d]
+        if kind == "int":
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                self.fail(where, f"expected a whole number >= 0 (a fixed seed; without it each "
+                                 f"draw has its own), got {value_kind(v)}")
+            return ("value", float(v))
+        return self.distribution(where, v, key)
+
+    def distribution(self, where: str, v: Any, key: str) -> tuple[str, Any]:
+        """``("value", x)``, ``("uniform", (a, b))`` or ``("normal", (mean, sigma))``, checked
+        against the key's physical range (the bounds, the mean)."""
+        r = RANGES.get(key)
+
+        def in_range(w: str, x: float) -> None:
+            if r is not None and not r[0] <= x <= r[1]:
+                self.fail(w, f"{x:g} is outside the physical range of {key} [{r[0]:g}, "
+                             f"{r[1]:g}] {r[2]}")
+
+        if _is_num(v):
+            x = self.num(where, v)
+            in_range(where, x)
+            return ("value", x)
+        if isinstance(v, dict) and len(v) == 1 and set(v) <= {"uniform", "normal"}:
+            (form, pair), = v.items()
+            w = f"{where}.{form}"
+            if not isinstance(pair, list) or len(pair) != 2:
+                what = "low, high" if form == "uniform" else "mean, sigma"
+                self.fail(w, f"expected [{what}], got {value_kind(pair)}")
+            a, b = self.num(f"{w}[0]", pair[0]), self.num(f"{w}[1]", pair[1])
+            if form == "uniform":
+                if b < a:
+                    self.fail(w, f"expected high >= low = {a:g}, got {b:g}")
+                in_range(f"{w}[0]", a)
+                in_range(f"{w}[1]", b)
+            else:
+                if b < 0:
+                    self.fail(w, f"expected sigma >= 0, got {b:g}")
+                in_range(f"{w}[0]", a)
+            if not math.isfinite(b - a) or not math.isfinite(a + b):
+                self.fail(w, "the distribution's span is not a finite number")
+            return (form, (a, b))
+        self.fail(where, f"expected a number, {{uniform = [low, high]}} or {{normal = [mean, "
+                         f"sigma]}}, got {value_kind(v)}")
 
     def tolerances(self, tab: Any) -> Tolerances:
         self.keys("success", tab, _SUCCESS_KEYS)
@@ -433,6 +603,8 @@ class _Expander:
     def settings(self, stage: str, axis: str, v: Any) -> list[Setting]:
         r = self.r
         w = f"{stage}{axis}"
+        if axis == "monte_carlo":
+            return v.draws()
         if axis == "scenario":
             paths = r.strings(w, v)
             return [{"scenario": self.base(w, p).stem, "_base": p} for p in paths]
@@ -446,6 +618,8 @@ class _Expander:
             return [{axis: x} for x in r.values(w, v, "s", minimum=0.0, strict=True)]
         if axis in ("gain", "k_ee", "k_att"):
             return [{axis: x} for x in r.values(w, v, "1/s", minimum=0.0)]
+        if axis == "replan_period_s":
+            return [{axis: x} for x in r.values(w, v, "s", minimum=0.0)]
         if axis in ("link_mass_factor", "base_mass_factor"):
             lo, hi = MASS_FACTOR_RANGE
             return [{axis: x} for x in r.values(w, v, "", minimum=lo, maximum=hi)]
@@ -592,12 +766,19 @@ class _Expander:
     def column_meta(self, c: str) -> tuple[str, str]:
         if c in SCALAR_AXES:
             return SCALAR_AXES[c][1], SCALAR_AXES[c][2]
+        if c == MC_RUN:
+            return "int", "Monte Carlo draw (index)"
+        if c == "plant.seed":
+            return "int", "plant.seed (the draw's noise and CoM directions)"
+        if c.startswith(("plant.", "task.")):
+            return "float", f"{c} (drawn)"
         return GROUP_COLUMNS[c]
 
     def map_axes(self, cols: tuple[Column, ...]) -> tuple[str, str] | None:
         names = [c.name for c in cols]
         if "map" not in self.sw:
-            cand = [c for c in names if c not in ("planner", "mode", "scenario", "q0_deg")]
+            cand = [c for c in names if c not in ("planner", "mode", "scenario", "q0_deg")
+                    and not is_mc_column(c)]
             return (cand[0], cand[1]) if len(cand) >= 2 else None
         m = self.sw["map"]
         if (not isinstance(m, list) or len(m) != 2 or not all(isinstance(x, str) for x in m)
@@ -633,6 +814,8 @@ class _Expander:
             task["ramp_s"] = float(round(ramp0 * s["duration_s"] / t0, 12))
         if "gain" in s:
             plan["k_ee"] = plan["k_att"] = s["gain"]
+        if "replan_period_s" in s:
+            plan["replan_period_s"] = s["replan_period_s"]
         for k in ("k_ee", "k_att"):
             if k in s:
                 plan[k] = s[k]
@@ -653,6 +836,8 @@ class _Expander:
                 task["ee_displacement_mm"] = disp
         if "_q0" in s:
             rob["q0_deg"] = list(s["_q0"])
+        for (table, key), value in s.get("_mc", {}).items():  # a Monte Carlo draw
+            doc.setdefault(table, {})[key] = value
         lf = s.get("link_mass_factor", 1.0)
         bf = s.get("base_mass_factor", 1.0)
         files: tuple[str, ...] = ()
@@ -721,7 +906,15 @@ def _toml_value(v: Any) -> str:
         return json.dumps(v)
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table (plant.links), keys sorted
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v[k])}"
+                               for k in sorted(v)) + "}"
     raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def is_mc_column(name: str) -> bool:
+    """An input column of a Monte Carlo draw (:class:`MonteCarlo`)."""
+    return name == MC_RUN or name.startswith(("plant.", "task."))
 
 
 def scenario_toml(doc: dict[str, dict[str, Any]]) -> str:
@@ -751,5 +944,6 @@ def variant_urdf_text(text: str, base_link: str, link_factor: float, base_factor
         f"base ({base_link}) mass and inertia x {base_factor:g}; geometry unchanged"))
 
 
-__all__ = ["MODES", "Column", "Run", "SweepPlan", "Tolerances", "load_sweep", "run_key",
-           "scenario_toml", "variant_urdf_text"]
+__all__ = ["MC_KEYS", "MC_RUN", "MODES", "Column", "MonteCarlo", "Run", "SweepPlan",
+           "Tolerances", "is_mc_column", "load_sweep", "run_key", "scenario_toml",
+           "variant_urdf_text"]
