@@ -44,11 +44,11 @@ def test_layout_slices_tile_the_row():
         assert list(L.names[L[f.name]]) == f.names(7)
     assert np.all(covered == 1)
     c = L.central
-    assert list(L.names[c])[0] == "cmd_vx" and list(L.names[c])[-1] == "ee_err_mm"
+    assert list(L.names[c])[0] == "cmd_vx" and list(L.names[c])[-1] == "replan"
 
 
 def test_bus_sized_by_the_schema():
     b = BusLayout.for_joints(7, ring_rows=4)
     assert b.row_width == len(schema.columns(7))
     c = schema.layout(7).central
-    assert b.central_row == c.stop - c.start == 33  # bus layout version 1
+    assert b.central_row == c.stop - c.start == 34  # bus layout version 2 (issue 22: replan)

@@ -1,0 +1,149 @@
+"""Beyond the nominal (issue 22): a plant that is not the model, a start that is not at rest.
+
+* ``[plant]`` acts on the dynamic runs: the sidecar records the plant simulated, the run is
+  repeatable (seeded) and differs from the nominal one, another seed gives other noise, and
+  ``rt --lockstep`` repeats ``simulate --dynamic`` byte for byte (with the noise and the
+  re-planning of ``planner.replan_period_s``);
+* ``task.base_rate_deg_s``: Example 1 from a residual tumble meets both targets in ``plan``
+  and ``simulate --dynamic``; the log starts with the given rate and its momentum is the
+  initial one, conserved (not zero).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from spacearm.telemetry.runlog import read_run_log
+
+ROOT = Path(__file__).resolve().parents[2]
+SC = ROOT / "scenarios"
+SPACEARM = [sys.executable, "-m", "spacearm"]
+
+#: a short dispersed Example 1 (3 s, a smaller move): the issue's [plant], re-planned each s
+SHORT = """
+[robot]
+builtin = "zhou2017"
+q0_deg = [0, -90, 0, 0, 0, 0, 0]
+
+[task]
+duration_s = 3.0
+ramp_s = 1.0
+ee_displacement_mm = [-10.0, 30.0, 20.0]
+base_attitude_deg = [1.0, 1.0, 0.0]
+attitude_tolerance_deg = 0.05
+ee_tolerance_mm = 2.0
+
+[planner]
+algorithm = "optimal"
+dt_s = 0.01
+replan_period_s = {replan}
+"""
+
+PLANT = """
+[plant]
+seed = {seed}
+base_inertia_scale = 1.2
+arm_inertia_scale = 0.8
+com_offset_mm = 0.0
+attitude_noise_deg = 0.01
+rate_noise_deg_s = 0.0
+joint_noise_deg = 0.001
+torque_noise_Nm = 0.0
+"""
+
+
+def run(*args, timeout=600) -> subprocess.CompletedProcess:
+    return subprocess.run([*SPACEARM, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def short(tmp_path: Path, name: str, seed: int | None = 7, replan: float = 1.0) -> Path:
+    p = tmp_path / f"{name}.toml"
+    text = SHORT.format(replan=replan) + ("" if seed is None else PLANT.format(seed=seed))
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def sidecar(csv: Path) -> dict:
+    return json.loads(csv.with_suffix(".json").read_text())
+
+
+def test_the_dynamic_run_simulates_the_plant_and_records_it(tmp_path):
+    scen = short(tmp_path, "d")
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    for out in (a, b):
+        r = run("simulate", scen, "--dynamic", "--out", out)
+        assert r.returncode in (0, 3), r.stderr  # met or missed, never a failure
+    assert a.read_bytes() == b.read_bytes()  # seeded: the same run twice
+    meta = sidecar(a)
+    plant = meta["plant"]
+    assert plant["seed"] == 7 and not plant["nominal_model"] and not plant["noiseless"]
+    links = plant["links"]
+    base = meta["base_link"]
+    m_base = links[base]["model_mass_kg"]
+    m_arm = sum(v["model_mass_kg"] for k, v in links.items() if k != base)
+    assert math.isclose(plant["total_mass_kg"], 1.2 * m_base + 0.8 * m_arm, rel_tol=1e-12)
+    assert math.isclose(plant["model_total_mass_kg"], m_base + m_arm, rel_tol=1e-12)
+    assert plant["attitude_noise_deg"] == 0.01 and plant["joint_noise_deg"] == 0.001
+    # the re-planning ran and is counted (docs/log-format.md, the replan column)
+    s = meta["summary"]
+    assert s["replans_applied"] + s["replans_overrun"] + s["replans_rejected"] >= 1
+    log = read_run_log(a)
+    rp = log.data[:, log.columns.index("replan")]
+    assert int(np.sum(rp > 0)) == (s["replans_applied"] + s["replans_overrun"]
+                                   + s["replans_rejected"])
+
+    # the nominal run (no [plant], no re-planning) differs, and so does another seed
+    nom, other = tmp_path / "nom.csv", tmp_path / "other.csv"
+    assert run("simulate", short(tmp_path, "n", seed=None, replan=0.0), "--dynamic",
+               "--out", nom).returncode == 0
+    assert sidecar(nom)["plant"]["nominal_model"]
+    run("simulate", short(tmp_path, "o", seed=8), "--dynamic", "--out", other)
+    qa = read_run_log(a).data
+    assert not np.array_equal(qa, read_run_log(nom).data[: len(qa)])
+    assert not np.array_equal(qa, read_run_log(other).data[: len(qa)])
+
+
+def test_rt_lockstep_repeats_the_offline_run_with_the_plant(tmp_path):
+    scen = short(tmp_path, "d")
+    off, rt = tmp_path / "off.csv", tmp_path / "rt.csv"
+    a = run("simulate", scen, "--dynamic", "--out", off)
+    b = run("rt", scen, "--lockstep", "--out", rt)
+    assert a.returncode == b.returncode, (a.stderr, b.stderr)
+    assert off.read_bytes() == rt.read_bytes()
+    assert sidecar(rt)["plant"] == sidecar(off)["plant"]
+
+
+def _momentum(csv: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    log = read_run_log(csv)
+    c = log.columns
+
+    def cols(prefix):
+        return log.data[:, [c.index(f"{prefix}{a}") for a in "xyz"]]
+
+    return cols("mom_L_"), cols("mom_P_"), cols("base_w")
+
+
+def test_example1_from_a_tumble_meets_both_targets_with_its_momentum(tmp_path):
+    scen = SC / "offnominal-example1-tumble.toml"
+    rate = np.radians([0.05, -0.03, 0.02])
+    for mode in (["plan"], ["simulate", "--dynamic"]):
+        out = tmp_path / f"{mode[0]}.csv"
+        r = run(*mode, scen, "--out", out)
+        assert r.returncode == 0, r.stdout + r.stderr
+        meta = sidecar(out)
+        assert meta["status"] == "met"
+        s = meta["summary"]
+        assert s["target_attitude_error_deg"] <= 0.05 and s["target_ee_error_mm"] <= 1.0
+        L, P, w = _momentum(out)
+        np.testing.assert_allclose(w[0], rate, rtol=0, atol=1e-12)  # the start's tumble
+        assert np.linalg.norm(L[0]) > 0.05  # kg m^2/s: not the zero of a start at rest
+        # conserved (no external force or torque): to round-off
+        assert np.abs(L - L[0]).max() <= 1e-9 * np.linalg.norm(L[0])
+        assert np.abs(P - P[0]).max() <= 1e-9 * max(np.linalg.norm(P[0]), 1.0)
