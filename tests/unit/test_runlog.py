@@ -82,7 +82,7 @@ def test_standard_extras_and_units() -> None:
         "R1_x", "R1_y", "R1_z", "R2_x", "R2_y", "R2_z",
         "sv_IM_1", "sv_IM_2", "sv_IM_3", "sv_JM_1", "sv_JM_2", "sv_JM_3",
         "sv_JMP_1", "sv_JMP_2", "sv_JMP_3", "singularity", "inverse_engaged",
-        "att_err_deg", "ee_err_mm",
+        "att_err_deg", "ee_err_mm", "replan",
         "mom_P_x", "mom_P_y", "mom_P_z", "mom_L_x", "mom_L_y", "mom_L_z",
     ]
     names = base_columns(7) + STANDARD_EXTRAS + dynamic_columns(7) + ["my_extra"]

@@ -463,6 +463,7 @@ def mc_figure(meta: dict[str, Any], rows: list[dict[str, Any]], dest: Path) -> P
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
     import numpy as np
 
     tol = Tolerances(**meta["tolerances"])
@@ -485,6 +486,7 @@ def mc_figure(meta: dict[str, Any], rows: list[dict[str, Any]], dest: Path) -> P
                     label=f"{label}: {ok}/{n} succeed")
         ax.axvline(tv, color="#e6194b", linewidth=1.8, label=f"tolerance {tv:g}")
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # no crowded labels
         ax.set_ylim(0.0, 1.02)
         ax.set_xlabel(title)
         ax.set_ylabel("fraction of the runs")
