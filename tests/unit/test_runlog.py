@@ -132,7 +132,9 @@ def test_round_trip_bit_exact(tmp_path: Path) -> None:
     assert same_bits(log.ee, data[:, 28:31])
     assert same_bits(log.col("tau7"), data[:, -1])
     assert same_bits(log.block("tau", 7), data[:, -7:])
-    assert same_bits(log.block("sv_IM_", 3), data[:, ncol - 21 - 25 + 6:ncol - 21 - 25 + 9])
+    i = log.columns.index("sv_IM_1")
+    assert i == len(base_columns(7)) + 6
+    assert same_bits(log.block("sv_IM_", 3), data[:, i:i + 3])
     with pytest.raises(KeyError):
         log.col("nope")
 
