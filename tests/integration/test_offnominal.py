@@ -147,3 +147,41 @@ def test_example1_from_a_tumble_meets_both_targets_with_its_momentum(tmp_path):
         # conserved (no external force or torque): to round-off
         assert np.abs(L - L[0]).max() <= 1e-9 * np.linalg.norm(L[0])
         assert np.abs(P - P[0]).max() <= 1e-9 * max(np.linalg.norm(P[0]), 1.0)
+
+
+def test_a_new_target_through_the_bus_re_plans_to_it(tmp_path):
+    """The monitor's parameter write of a new end-effector target (``target_ee_x_mm``) makes
+    the global planner re-plan: the run ends at the new target (the dynamic run's own
+    tolerance), with one applied re-plan after the change."""
+    from spacearm.config.scenario import load_scenario
+    from spacearm.model.robot import State
+    from spacearm.runners.dynamic import TaskSet
+    from spacearm.telemetry.bus import Bus, BusLayout
+
+    scen = load_scenario(short(tmp_path, "n", seed=None, replan=0.0))
+    robot = scen.build_robot()
+    bus = Bus(BusLayout.for_joints(robot.n, ring_rows=512))
+    tasks = TaskSet(robot, scen, bus)
+    st0 = scen.initial_state(robot)
+    ws = robot.workspace()
+    ws.compute(st0)
+    p0 = ws.p_ee_world.copy()
+    task, fault = tasks.start(st0)
+    ticks = tasks.timing.ticks
+    change = ticks // 3  # t = 1 s of 3
+    for k in range(1, ticks + 1):
+        if k == change:
+            params = bus.get_params()
+            assert params["target_ee_x_mm"] == -10.0
+            bus.set_params({"target_ee_x_mm": 0.0})  # 10 mm further in x
+        task, fault = tasks.tick(k)
+        assert not fault, (task, fault)
+        if bus.ring_head[0] > 256:  # keep the ring from filling: nobody drains it here
+            bus.ring_head[1] = bus.ring_head[0]
+    rp = tasks.central.replanner
+    assert [r.code for r in rp.done] == [1]
+    assert rp.done[0].t_request >= change * tasks.timing.servo_dt - 1e-9
+    ws.compute(State(robot.n, bus.x.copy()))
+    reached = ws.p_ee_world - p0
+    np.testing.assert_allclose(reached, [0.0, 0.030, 0.020], atol=2e-3)  # the new target
+    assert abs(reached[0] - (-0.010)) > 8e-3  # not the old one
