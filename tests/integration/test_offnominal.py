@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from spacearm.telemetry.runlog import read_run_log
 
@@ -110,8 +111,14 @@ def test_the_dynamic_run_simulates_the_plant_and_records_it(tmp_path):
     assert not np.array_equal(qa, read_run_log(other).data[: len(qa)])
 
 
-def test_rt_lockstep_repeats_the_offline_run_with_the_plant(tmp_path):
+@pytest.mark.parametrize("servo_noise", [True, False], ids=["joint-noise", "attitude-noise-only"])
+def test_rt_lockstep_repeats_the_offline_run_with_the_plant(tmp_path, servo_noise):
+    # without joint or torque noise the offline run fuses the ticks between control cycles in
+    # one C++ call; with them it steps tick by tick: both must be rt's log
     scen = short(tmp_path, "d")
+    if not servo_noise:
+        scen.write_text(scen.read_text().replace("joint_noise_deg = 0.001",
+                                                 "joint_noise_deg = 0.0"))
     off, rt = tmp_path / "off.csv", tmp_path / "rt.csv"
     a = run("simulate", scen, "--dynamic", "--out", off)
     b = run("rt", scen, "--lockstep", "--out", rt)
@@ -185,3 +192,12 @@ def test_a_new_target_through_the_bus_re_plans_to_it(tmp_path):
     reached = ws.p_ee_world - p0
     np.testing.assert_allclose(reached, [0.0, 0.030, 0.020], atol=2e-3)  # the new target
     assert abs(reached[0] - (-0.010)) > 8e-3  # not the old one
+
+
+def test_a_kinematic_run_says_it_does_not_simulate_the_plant(tmp_path):
+    out = tmp_path / "k.csv"
+    r = run("plan", short(tmp_path, "d"), "--out", out)
+    assert r.returncode in (0, 3), r.stderr
+    notes = sidecar(out)["summary"]["notes"]
+    assert any("[plant] applies to the dynamic runs" in n for n in notes), notes
+    assert "plant" not in sidecar(out)  # nothing recorded as simulated
