@@ -1,0 +1,85 @@
+"""A Monte Carlo sweep run on Dask (issue 22): its rows carry their draws (the Parquet columns
+are the plan's inputs), each re-runs alone to its numbers, and the report has the Monte Carlo
+section and the cumulative-distribution figure."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed")
+
+from spacearm.cli import main  # noqa: E402
+from spacearm.experiments.sweep.spec import load_sweep  # noqa: E402
+from spacearm.experiments.sweep.store import read_results  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+EX1 = (ROOT / "scenarios" / "paper-example1.toml").as_posix()
+
+#: 3 short dynamic runs (2 s, a smaller move) of a dispersed plant
+MC = f"""
+[sweep]
+name = "mc-small"
+base = "{EX1}"
+
+[success]
+attitude_tol_deg = 0.05
+ee_tol_mm = 1.0
+
+[axes]
+planner = ["ctp"]
+mode = ["dynamic"]
+duration_s = 2
+
+[axes.ee]
+x_mm = [-5]
+y_mm = [10]
+z_mm = [5]
+
+[monte_carlo]
+runs = 3
+seed = 4
+
+[monte_carlo.plant]
+base_inertia_scale = {{uniform = [0.9, 1.1]}}
+arm_inertia_scale = {{uniform = [0.9, 1.1]}}
+attitude_noise_deg = 0.005
+
+[monte_carlo.task]
+base_rate_deg_s = [{{normal = [0.0, 0.01]}}, 0.0, 0.0]
+"""
+
+
+def test_a_monte_carlo_sweep_keeps_its_draws_and_each_row_re_runs_alone(tmp_path):
+    f = tmp_path / "mc.toml"
+    f.write_text(MC, encoding="utf-8")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "spacearm", "sweep", str(f), "--out", str(out),
+                        "--workers", "1"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    plan = load_sweep(f)
+    rows = {x["key"]: x for x in read_results(out).to_pylist()}
+    assert set(rows) == {run.key for run in plan.runs} and len(rows) == 3
+    for run in plan.runs:
+        row = rows[run.key]
+        for col, v in run.inputs.items():  # the drawn values, as drawn
+            assert row[col] == v, (col, row[col], v)
+    text = (out / "summary.md").read_text()
+    assert "## Monte Carlo" in text and "### Worst runs" in text
+    assert (out / "maps" / "montecarlo.png").stat().st_size > 10_000
+    for row in rows.values():
+        scen = tmp_path / f"{row['key']}.toml"
+        scen.write_text(row["scenario_toml"])
+        csv = tmp_path / f"{row['key']}.csv"
+        main(["simulate", "--dynamic", str(scen), "--out", str(csv)])
+        meta = json.loads(csv.with_suffix(".json").read_text())
+        s = meta["summary"]
+        assert s["target_attitude_error_deg"] == row["final_att_err_deg"]
+        assert s["target_ee_error_mm"] == row["final_ee_err_mm"]
+        assert s["status"] == row["status"]
+        assert meta["plant"]["base_inertia_scale"] == row["plant.base_inertia_scale"]
+        assert meta["plant"]["seed"] == row["plant.seed"]
