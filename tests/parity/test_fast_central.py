@@ -82,7 +82,7 @@ def _kinematic_run(scen, impl: str, steps: int = 300, rate_limit: float | None =
         ctrl.rate_limit = np.full(robot.n, rate_limit)
         ctrl._rate_limit_list = ctrl.rate_limit.tolist()
     ctrl.impl = impl
-    state = robot.state()
+    state = scen.initial_state(robot)  # at rest, or the scenario's initial twist
     ctrl.reset(state)
     dt = scen.planner.dt_s
     out = []
@@ -110,6 +110,26 @@ def test_controller_fast_paths_equal_reference(case, impl, rate_limit):
     got = _kinematic_run(scen, impl, rate_limit=rate_limit)
     if rate_limit is not None:
         assert ref[-1][-1] > 0  # the limit engaged
+    for a, b in zip(ref, got, strict=True):
+        for x, y in zip(a[:8], b[:8], strict=True):
+            assert np.array_equal(x, y)
+        assert a[8] == b[8] and a[9] == b[9] and a[11] == b[11]
+        assert math.isclose(a[10], b[10], rel_tol=4e-16, abs_tol=1e-300)
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+@pytest.mark.parametrize("algorithm", ["tprns", "ctp", "rns"])
+def test_controller_fast_paths_equal_reference_with_momentum(impl, algorithm):
+    """From a residual tumble (issue 22): the momentum reaches the planners and the base twist
+    of step 4 (``sa_central_post`` with ``P``, ``L``) in every implementation alike."""
+    scen = load_scenario(SCEN / "offnominal-example1-tumble.toml",
+                         overrides={"planner.algorithm": algorithm})
+    assert not scen.task.at_rest
+    ref = _kinematic_run(scen, "arrays")
+    got = _kinematic_run(scen, impl)
+    at_rest = _kinematic_run(load_scenario(SCEN / "paper-example1.toml",
+                                           overrides={"planner.algorithm": algorithm}), impl)
+    assert not np.array_equal(ref[-1][2], at_rest[-1][2])  # the momentum matters
     for a, b in zip(ref, got, strict=True):
         for x, y in zip(a[:8], b[:8], strict=True):
             assert np.array_equal(x, y)
