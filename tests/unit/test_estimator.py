@@ -1,0 +1,60 @@
+"""The dynamic runs' attitude estimate (issue 22, ``control/estimator.py``): the complementary
+filter of the star tracker's attitude and the gyro's rate, and its derived time constant."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from spacearm.control.estimator import AttitudeFilter, filter_time_constant
+from spacearm.maths.attitude import quat_conj, quat_exp, quat_log, quat_mul
+
+
+def test_the_time_constant_follows_the_sensors():
+    assert filter_time_constant(0.0, 1e-4, 0.01, 10.0) == 0.0  # a perfect star tracker
+    assert filter_time_constant(1e-4, 0.0, 0.01, 10.0) == 10.0  # a perfect gyro: the run
+    assert math.isclose(filter_time_constant(2e-4, 1e-3, 0.01, 10.0), 0.2)
+    assert filter_time_constant(1e-6, 1.0, 0.01, 10.0) == 0.01  # at least a cycle
+    assert filter_time_constant(1.0, 1e-9, 0.01, 10.0) == 10.0  # at most the run
+
+
+def test_no_time_constant_passes_the_measurement_through():
+    f = AttitudeFilter(0.0, 0.01)
+    f.reset(np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+    q = quat_exp([0.01, -0.02, 0.005])
+    np.testing.assert_array_equal(f.update(q, np.zeros(3)), q)
+    assert not f.active
+
+
+def test_a_constant_rate_is_followed_exactly():
+    dt = 0.01
+    w = np.array([0.02, -0.01, 0.03])  # rad/s, world
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    f = AttitudeFilter(0.5, dt)
+    f.reset(q, w)
+    for _ in range(500):
+        q = quat_mul(quat_exp(w * dt), q)
+        est = f.update(q, w)
+    assert np.linalg.norm(quat_log(quat_mul(est, quat_conj(q)))) < 1e-12
+
+
+def test_it_averages_the_star_tracker_noise():
+    """A base at rest, white attitude noise sigma per axis: the estimate's error is the
+    first-order filter's, standard deviation sigma sqrt(alpha / (2 - alpha)) per axis."""
+    dt, tau, sigma = 0.01, 0.2, math.radians(0.01)
+    f = AttitudeFilter(tau, dt)
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    f.reset(q0, np.zeros(3))
+    rng = np.random.default_rng(3)
+    err = []
+    for k in range(20000):
+        meas = quat_exp(sigma * rng.standard_normal(3))
+        est = f.update(meas, np.zeros(3))
+        if k > 200:
+            err.append(quat_log(est))  # the rotation vector of the error (rad)
+    err = np.array(err)
+    alpha = dt / tau
+    expected = sigma * math.sqrt(alpha / (2.0 - alpha))
+    np.testing.assert_allclose(err.std(axis=0), expected, rtol=0.1)
+    assert expected < 0.2 * sigma  # the point: far below the measurement's own noise
