@@ -201,3 +201,22 @@ def test_a_kinematic_run_says_it_does_not_simulate_the_plant(tmp_path):
     notes = sidecar(out)["summary"]["notes"]
     assert any("[plant] applies to the dynamic runs" in n for n in notes), notes
     assert "plant" not in sidecar(out)  # nothing recorded as simulated
+
+
+def test_the_monitor_refuses_a_new_target_the_planner_cannot_re_plan_to():
+    from spacearm.monitor.bus_source import BusSource
+    from spacearm.telemetry.bus import PROC_NAMES, STATS_FIELDS, Bus, BusLayout
+
+    bus = Bus(BusLayout.for_joints(7, ring_rows=16))
+    stats = np.zeros((len(PROC_NAMES), STATS_FIELDS))
+
+    def source(algorithm, reactionless):
+        return BusSource(bus, stats, {}, 1e-3,
+                         targets={"algorithm": algorithm, "reactionless": reactionless})
+
+    why = source("tprns", False).check_params({"target_ee_x_mm": 5.0})
+    assert why and "target_ee_x_mm" in why and "global planner" in why and "tprns" in why
+    why = source("optimal", True).check_params({"target_roll_deg": 1.0})
+    assert why and "reactionless" in why
+    assert source("optimal", True).check_params({"target_ee_y_mm": 5.0}) is None
+    assert source("optimal", False).check_params({"target_roll_deg": 1.0}) is None
