@@ -191,3 +191,12 @@ def test_the_shipped_campaign_loads():
     plan = load_sweep(ROOT / "sweeps" / "montecarlo-example1.toml")
     assert len(plan.runs) == 40 and plan.tolerances.attitude_tol_deg == 0.05
     assert {r.mode for r in plan.runs} == {"dynamic"}
+
+
+def test_a_draw_outside_the_range_stops_the_sweep_naming_the_draw(tmp_path):
+    text = HEAD + ("[monte_carlo]\nruns = 20\nseed = 1\n[monte_carlo.plant]\n"
+                   "base_inertia_scale = {normal = [1.0, 2.0]}\n")
+    with pytest.raises(InputError) as e:
+        sweep(tmp_path, text)
+    msg = str(e.value)
+    assert "\n" not in msg and "mc_run=" in msg and "plant.base_inertia_scale" in msg
