@@ -11,7 +11,8 @@ re-solve is given, its SLSQP iterations (median, max) against the budget derived
 the measured cost of one iteration (the code's ``ITERATION_COST_S`` assumes 0.02 s for 7
 joints) and the ratio of the cold solve's time to the warm re-solve's median. Last lines:
 ``replan exampleN median_s=X p99_s=Y window_s=W period_s=P iterations=I budget=B
-cold_s=C ratio=R``. Timings are of this machine (2 shared vCPUs); they are not asserted.
+cold_s=C ratio=R``. ``--quick``: Example 1 alone, one re-solve (at the first period; CI's
+``make bench-quick``). Timings are of this machine (2 shared vCPUs); they are not asserted.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ from spacearm.runners.tasks import make_replanner
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench(example: str, period: float, repeats: int) -> dict:
+def bench(example: str, period: float, repeats: int, requests: int | None = None) -> dict:
+    """``requests``: at most this many request times (None: every one the path has room
+    for)."""
     scen = load_scenario(ROOT / "scenarios" / f"{example}.toml")
     scen = replace(scen, planner=replace(scen.planner, algorithm="optimal",
                                          replan_period_s=period))
@@ -48,7 +51,7 @@ def bench(example: str, period: float, repeats: int) -> dict:
     r_g = ctrl.ws.r_com_world.copy()  # zero momentum: the CoM stays put
     times, iters = [], []
     k = 1
-    while rp.room(k * period):
+    while rp.room(k * period) and (requests is None or k <= requests):
         t = k * period
         for _ in range(repeats):
             rp.pending = None
@@ -74,12 +77,16 @@ def main() -> None:
     ap.add_argument("--examples", nargs="+", default=["paper-example1", "paper-example2"])
     ap.add_argument("--period", type=float, default=1.0, help="re-planning period (s)")
     ap.add_argument("--repeats", type=int, default=1, help="re-solves per request time")
+    ap.add_argument("--quick", action="store_true",
+                    help="Example 1 alone, one re-solve (a smoke run)")
     a = ap.parse_args()
+    if a.quick:
+        a.examples, a.repeats = ["paper-example1"], 1
     print(f"assumed by the code: ITERATION_COST_S = {ITERATION_COST_S} s per iteration (7 "
           f"joints), REPLAN_FIXED_S = {REPLAN_FIXED_S} s")
     results = []
     for ex in a.examples:
-        r = bench(ex, a.period, a.repeats)
+        r = bench(ex, a.period, a.repeats, 1 if a.quick else None)
         results.append(r)
         print(f"{ex}: {r['requests']} warm re-solves: median {r['median_s']:.3f} s, p99 "
               f"{r['p99_s']:.3f} s, against a window of {r['window_s']:.2f} s (period "

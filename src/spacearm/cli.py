@@ -182,14 +182,26 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
     _check_out(args.out, parquet=args.parquet)
     check_log_size(scen, args.out, "dynamic" if dynamic else "kinematic",
                    parquet=args.parquet, log_every_step=getattr(args, "log_every_step", False))
-    if dynamic:
-        from spacearm.runners.dynamic import simulate_dynamic
+    from spacearm.runners.plan import SolveSettings, read_warm_start, solve_settings
 
-        res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
-    else:
-        from spacearm.runners.plan import plan_scenario
+    settings = SolveSettings()
+    if scen.planner.algorithm == "optimal":  # a line per solver round on stderr
+        warm = (read_warm_start(args.warm_start, scen.build_robot()) if args.warm_start
+                else None)
+        settings = SolveSettings(progress=lambda line: print(line, file=sys.stderr,
+                                                             flush=True), warm_start=warm)
+    elif args.warm_start:
+        raise InputError(f"--warm-start: only for the global planner (algorithm 'optimal'), "
+                         f"not {scen.planner.algorithm!r}")
+    with solve_settings(settings):
+        if dynamic:
+            from spacearm.runners.dynamic import simulate_dynamic
 
-        res = plan_scenario(scen, args.out)
+            res = simulate_dynamic(scen, args.out, log_every_step=args.log_every_step)
+        else:
+            from spacearm.runners.plan import plan_scenario
+
+            res = plan_scenario(scen, args.out)
     _maybe_parquet(args)
     from spacearm.runners.outcome import result_line
 
@@ -213,6 +225,10 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
 
 
 def _cmd_rt(args: argparse.Namespace) -> int:
+    from spacearm.rt import launcher
+
+    print(f"rt: loading {args.scenario}", flush=True)
+    launcher.start()  # the processes' fork server imports beside ours (spacearm.rt.launcher)
     from spacearm.rt.executive import main_entry
     from spacearm.telemetry.outputs import check_output
 
@@ -332,11 +348,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: --out must name a directory")
     check_output(out / "summary.json", "--out")
+    check_output(out / "reproduce.md", "--out")
     check_output_dir(out, "--out")
     rows = reproduce(out, Path(args.scenarios) if args.scenarios else None,
                      figures=not args.no_figures)
     print(format_table(rows))
-    print(f"results in {out}/ (summary.json, exampleN*/ALGORITHM.csv, figures)")
+    print(f"results in {out}/ (summary.json, reproduce.md, exampleN*/ALGORITHM.csv, figures)")
     return 0
 
 
@@ -393,6 +410,9 @@ def _scenario_run_parser(sub, name: str, help_text: str, *examples: str
                    help=f"override planner.algorithm: {', '.join(ALGORITHMS)}")
     p.add_argument("--parquet", action="store_true",
                    help="also write the log as FILE.parquet")
+    p.add_argument("--warm-start", metavar="RUN.json",
+                   help="optimal: start the solve from a previous run's solved path (its "
+                        "sidecar)")
     return p
 
 
@@ -466,7 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="one row per dynamics step instead of per control cycle")
     sim.set_defaults(func=_cmd_simulate)
 
-    rt = _sub(sub, "rt", "real-time simulation: a clock and 3 task processes",
+    rt = _sub(sub, "rt", "real-time simulation: a clock and the three tasks in real time",
               "spacearm rt scenarios/paper-example1.toml --duration 6 --stats s.json "
               "--out rt.csv",
               "spacearm rt scenarios/paper-example1.toml --monitor --record run.mcap",

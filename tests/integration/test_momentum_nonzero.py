@@ -69,6 +69,31 @@ def test_the_sensitivities_with_momentum_match_finite_differences():
     assert np.abs(ev.dphi[-1] - FD).max() < 1e-3 * scale
 
 
+def test_the_base_rates_with_momentum_and_their_jacobian():
+    """The ``base_rate`` objective's rates (issue 20) with a momentum: ``w_b`` at the Gauss
+    points is ``I_S^-1 (R^T L - I_M dq)`` at the integrated attitude, and its Jacobian (the
+    joints' part and the attitude's, ``I_S^-1 R^T [L]x dphi``) matches finite differences
+    (to 3e-9 relative; without the attitude's part they differ by 3e-3 of their largest)."""
+    robot = SpaceRobot(random_robot_urdf(5, n_joints=7), source="random:5", ee_link="ee_link")
+    basis = PathBasis(3)
+    C = 0.2 * np.random.default_rng(2).standard_normal((basis.m, robot.n))
+    zm = ZeroMomentumPath(robot, basis, np.zeros(robot.n), 3.0, 30, L_world=2.0 * L_WORLD)
+    ev = zm.evaluate(C, rates=True)
+    assert ev.W is not None and ev.dW.shape == (60, 3, C.size)
+    c = C.ravel()
+    eps = 1e-6
+    FD = np.zeros_like(ev.dW)
+    for i in range(c.size):
+        dc = np.zeros_like(c)
+        dc[i] = eps
+        Wp = zm.evaluate((c + dc).reshape(C.shape), rates=True).W
+        Wm = zm.evaluate((c - dc).reshape(C.shape), rates=True).W
+        FD[:, :, i] = (Wp - Wm) / (2 * eps)
+    scale = np.abs(FD).max()
+    assert scale > 1e-3
+    assert np.abs(ev.dW - FD).max() < 1e-5 * scale
+
+
 def test_the_initial_twist_gives_the_initial_momentum(tmp_path):
     from spacearm.config.scenario import load_scenario
 

@@ -169,8 +169,11 @@ def test_dynamic_run_equal_across_impls(case, monkeypatch):
             return r
 
         monkeypatch.setattr(tasks.JointTask, "assemble_row", grab)
-        res = simulate_dynamic(scen, None)
-        assert res.status in ("met", "missed")
+        res = simulate_dynamic(scen, None, native=False)  # the Python cycle of each impl
+        # TP-RNS ends Example 2 with link 1 and link 3 in contact (issue 20): failed, and
+        # run to its end like a missed task
+        assert res.status in ("met", "missed") or (
+            res.status == "failed" and "'link1' and 'link3' in contact" in res.reason), res.reason
         logs[impl] = np.array(rows)
     cols = schema.columns(scen.build_robot().n)
     i_ee = cols.index("ee_err_mm")
@@ -202,7 +205,7 @@ def test_row_momentum_kernel_equals_numpy(monkeypatch):
             return r
 
         monkeypatch.setattr(tasks.JointTask, "assemble_row", grab)
-        assert simulate_dynamic(scen, None).status in ("met", "missed")
+        assert simulate_dynamic(scen, None, native=False).status in ("met", "missed")
         out[kern] = np.array(rows)
     a, b = out[True], out[False]
     keep = [i for i in range(a.shape[1]) if not i0 <= i < i0 + 6]

@@ -1,21 +1,24 @@
-"""The real-time executive: a clock process and the three task processes over one
-shared-memory bus (paper sec. 4.1, Figs. 3 and 6), started and supervised by ``spacearm rt``.
+"""The real-time executive: a clock process and the task processes of the paper's three tasks
+over one shared-memory bus (paper sec. 4.1, Figs. 3 and 6), started and supervised by
+``spacearm rt`` (docs/rt.md).
 
 Timing model. The servo tick (``1 / servo.rate_hz``) is the unit of work: on every tick the
-tasks run in the paper's order, dynamics -> central controller -> joint controller, each
-handing over to the next with a semaphore; the central controller plans on every
-``planner.dt_s``-th tick and the dynamics task steps at its own sub-rate inside its tick. The
-clock runs at ``--rate`` (default 100 Hz) and releases ``servo.rate_hz / rate`` ticks per
-period; the period's work must finish before the next deadline, else it is an overrun
-(counted, not fatal; the clock waits for the late period and resumes at the next deadline).
-Because the hand-offs fix the order, the data do not depend on timing: a clocked run and a
-``--lockstep`` run (no clock, tasks chained as fast as they go) write the same log as
-``spacearm simulate --dynamic``.
+tasks run in the paper's order, dynamics -> central controller -> joint controller. The two
+servo-rate tasks share one process (:func:`_servo_main`), which on every ``planner.dt_s``-th
+tick hands the tick to the central controller's process (:func:`_central_main`) and waits for
+it; the dynamics task steps at its own sub-rate inside its tick. The clock runs at ``--rate``
+(default 100 Hz) and releases ``servo.rate_hz / rate`` ticks per period; the period's work
+must finish before the next deadline, else it is an overrun (counted, not fatal; the clock
+waits for the late period and resumes at the next deadline). Because the hand-offs fix the
+order, the data do not depend on timing: a clocked run and a ``--lockstep`` run (no clock,
+tasks chained as fast as they go) write the same log as ``spacearm simulate --dynamic``.
 
-Processes are started with the ``spawn`` method (fresh interpreters); each attaches to the bus
-by name. The supervisor drains the bus's ring buffer of log rows into the run log, watches the
-processes, and on a fault, a dead task, Ctrl-C or SIGTERM stops the others within two
-periods, keeps the log so far and unlinks the shared memory.
+Processes are forks of a pre-imported fork server (:mod:`.launcher`) that die with the
+supervisor from their first instruction (:mod:`spacearm.telemetry.lifeline`), at
+rate-monotonic SCHED_FIFO priorities on a CPU chosen from the machine (:mod:`.sched`); each
+attaches to the bus by name. The supervisor drains the bus's ring buffer of log rows into the
+run log, watches the processes, and on a fault, a dead task, Ctrl-C or SIGTERM stops the
+others within two periods, keeps the log so far and unlinks the shared memory.
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import multiprocessing as mp
 import os
 import secrets
 import signal
@@ -39,13 +41,12 @@ import numpy as np
 from spacearm.config.scenario import Scenario, load_scenario
 from spacearm.errors import InputError
 from spacearm.monitor.bus_source import start_monitor_process
-from spacearm.rt import machine, sched
+from spacearm.rt import launcher, machine, preemption, sched
 from spacearm.rt.histogram import DurationHistogram
 from spacearm.runners.plan import open_run_log
 from spacearm.runners.tasks import (
     FAULT_DIED,
     FAULT_STALL,
-    TASK_NAMES,
     RowCompleter,
     Timing,
     default_params,
@@ -164,8 +165,9 @@ def _quiet_gc() -> None:
     gc.disable()
 
 
-def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
-    lifeline.die_with_parent(cfg["parent_pid"])  # SIGKILL with the supervisor, whatever it does
+def _child_setup(cfg: dict, name: str) -> tuple[Any, Any, Any, Any]:
+    lifeline.hold(cfg["parent_pid"])  # SIGKILL with the supervisor, whatever it does
+    sched.set_name(f"sa-{name}")
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor coordinates shutdown
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     layout = BusLayout(**cfg["layout"])
@@ -177,136 +179,269 @@ def _child_setup(cfg: dict) -> tuple[Any, Any, Any, Any]:
     return bus, stats, bus_shm, stats_shm
 
 
-def _task_main(cfg: dict, kind: str, sems: dict, results) -> None:
-    """Entry point of a task process: build the task, then run ticks as released.
+#: which task processes there are and the tasks each runs, in the order of a tick: the two
+#: tasks at the servo rate share one process, so that nothing of a lower rate can come
+#: between them; the central controller (the planner's rate) has its own, released by the
+#: first on its planning ticks only (docs/rt.md, "Processes")
+TASK_PROCESSES = {"servo": ("dynamics", "joint"), "central": ("central",)}
+#: the slot of a process's statistics row where it says what it is doing (the watchdog's
+#: "which task holds the period up"): idle, a task running, or waiting for the central task
+PHASE = 6
+PHASE_IDLE, PHASE_DYNAMICS, PHASE_WAIT_CENTRAL, PHASE_JOINT, PHASE_CENTRAL = 0, 1, 2, 3, 4
+#: the slot where a process notes when its loop began (CLOCK_MONOTONIC ns): the window of
+#: the scheduler's trace that is the loop's (rt/preemption.py)
+LOOP_T0 = 7
+
+
+class _TaskTimes:
+    """One task's timing in a task process: fixed-size histograms of its execution time and
+    response lateness, the monitor's running percentiles, and its statistics row."""
+
+    def __init__(self, kind: str, stats: np.ndarray, warm_ticks: int, lockstep: bool) -> None:
+        self.kind = kind
+        self.index = PROC_NAMES.index(kind)
+        self.st = stats[self.index]
+        self.exec_h = DurationHistogram()
+        self.late_h = DurationHistogram()
+        self.window = np.zeros(512, dtype=np.int64)  # the last ticks' execution times (ns)
+        self.warm = warm_ticks
+        self.lockstep = lockstep
+        self.count = 0
+        self.due = False  # the monitor's running percentiles are due (see publish_window)
+        np.percentile(self.window, (50, 99))  # its first call allocates: before the loop
+
+    def add(self, k: int, t0: int, t1: int, last: bool, release_ns: float | None) -> None:
+        """Tick ``k`` ran from ``t0`` to ``t1`` (ns); ``release_ns``: the period's deadline
+        when this is the task's first tick in the period (clocked runs)."""
+        ex = t1 - t0
+        i = self.count
+        self.window[i & 511] = ex
+        if k >= self.warm or last and self.exec_h.n == 0:
+            self.exec_h.add(ex, k)
+            if release_ns is not None and not self.lockstep:
+                self.late_h.add(t0 - int(release_ns), k)
+        st = self.st
+        self.count = i + 1
+        st[0] = self.count
+        st[1] = ex / 1e3
+        if k >= self.warm and st[1] > st[2]:
+            st[2] = st[1]
+        if i % 500 == 499:  # running percentiles of the last 500 ticks, for the monitor
+            self.due = True
+
+    def publish_window(self) -> None:
+        """The monitor's running percentiles of the last 500 ticks, when due: called once the
+        period's work is handed in (they are not the control chain's work)."""
+        if self.due:
+            self.due = False
+            i = self.count - 1
+            last500 = self.window[(np.arange(i - 499, i + 1)) & 511]
+            self.st[4], self.st[5] = np.percentile(last500, (50, 99)) / 1e3
+
+    def summary(self, policy: dict, machine_delta: dict, process: str) -> dict:
+        out = self.exec_h.summary_us()
+        out.update((self.late_h if not self.lockstep else DurationHistogram())
+                   .summary_us("lateness_"))
+        out["ticks"] = int(self.count)
+        if self.exec_h.n:
+            out["max_at_tick"] = int(self.exec_h.max_at)
+        out["policy"] = policy["policy"]
+        out["priority"] = policy.get("priority", 0)
+        out["cpu"] = policy.get("cpu")
+        out["warnings"] = policy.get("warnings", [])
+        out["process"] = process
+        out["machine"] = machine_delta
+        return out
+
+
+def _wait(sem, ctl) -> bool:
+    """Acquire ``sem``, waking every 50 ms to see the stop flag; False when stopped."""
+    while not sem.acquire(timeout=0.05):
+        if ctl[STOP]:
+            return False
+    return not ctl[STOP]
+
+
+def _process_end(results, times: list[_TaskTimes], policy: dict, ru0, process: str) -> None:
+    _drop_priority()
+    try:
+        delta = machine.rusage_delta(ru0)
+        for tt in times:
+            results.put((tt.kind, tt.summary(policy, delta, process)))
+    except Exception:
+        pass
+
+
+def _servo_main(cfg: dict, sems: dict, results) -> None:
+    """The task process at the servo rate: per tick the dynamics task, then - on a planning
+    tick - the central task (another process, released and waited for), then the joint task.
 
     Memory does not grow with the run's length: the timing goes into fixed-size histograms
     and a 512-tick window (for the monitor's running percentiles), the log rows into the
     bus's ring, which the supervisor drains."""
-    index = PROC_NAMES.index(kind)
-    bus, stats, bus_shm, stats_shm = _child_setup(cfg)
+    bus, stats, bus_shm, stats_shm = _child_setup(cfg, "servo")
     policy = {"policy": "SCHED_OTHER", "warnings": []}
-    exec_h = DurationHistogram()
-    late_h = DurationHistogram()
+    n_ticks, per_period, lockstep = cfg["n_ticks"], cfg["ticks_per_period"], cfg["lockstep"]
+    warm_ticks = cfg["warmup"] * per_period
+    times = [_TaskTimes(k, stats, warm_ticks, lockstep) for k in TASK_PROCESSES["servo"]]
     ru0 = machine.rusage()
-    count = 0
     try:
-        from spacearm.runners.tasks import CentralTask, DynamicsTask, JointTask
+        from spacearm.runners.tasks import DynamicsTask, JointTask
 
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
         robot = scen.build_robot()
-        if kind == "joint":  # ee position and momentum are the logger's work (RowCompleter)
-            task = JointTask(robot, scen, defer_log=cfg.get("defer_log", True))
-        else:
-            task = {"dynamics": DynamicsTask, "central": CentralTask}[kind](robot, scen)
+        plant = plant_of(robot, scen)  # [plant]: the robot simulated (built once for both)
+        dyn = DynamicsTask(robot, scen, plant)
+        joint = JointTask(robot, scen, defer_log=cfg.get("defer_log", True), plant=plant)
+        cycle = dyn.timing.cycle_ticks
         if cfg["realtime"]:
-            policy = sched.configure(cfg["prio"][kind], cfg["cpu"], lock_memory=True)
+            policy = sched.configure(cfg["prio"]["servo"], cfg["cpu"], lock_memory=True,
+                                     nice=cfg["nice"]["servo"])
         _quiet_gc()
-        n_ticks = cfg["n_ticks"]
-        per_period = cfg["ticks_per_period"]
-        lockstep = cfg["lockstep"]
-        warm_ticks = cfg["warmup"] * per_period
-        wait = sems[{"dynamics": "dyn", "central": "cen", "joint": "joint"}[kind]]
-        post = {"dynamics": sems["cen"], "central": sems["joint"]}.get(kind)
-        window = np.zeros(512, dtype=np.int64)  # the last ticks' execution times (ns)
         ctl = bus.control
-        st = stats[index]
-        sems["ready"].release()
+        phase = stats[PROC_NAMES.index("dynamics")]
+        t_dyn, t_joint = times
+        i_dyn = PROC_NAMES.index("dynamics")
+        release, to_central, from_central = sems["dyn"], sems["cen"], sems["cen_done"]
         pace = bool(cfg.get("pace"))
         servo_dt_ns = cfg.get("servo_dt", 0.001) * 1e9
         pace_t0 = 0
+        now = time.monotonic_ns
+        sems["ready"].release()
         ru0 = machine.rusage()
+        for tt in times:
+            tt.st[LOOP_T0] = float(now())
         for k in range(n_ticks):
-            while not wait.acquire(timeout=0.05):
-                if ctl[STOP]:
-                    return
+            phase[PHASE] = PHASE_IDLE
+            if (k == 0 or not lockstep and k % per_period == 0) and not _wait(release, ctl):
+                return
             if ctl[STOP]:
                 return
-            t0 = time.monotonic_ns()
-            if kind == "dynamics":
-                if k == 0:
-                    state0 = scen.initial_state(robot)
-                    task.start(bus, state0)
-                    fault = 0
-                else:
-                    fault = task.step(bus)
-            elif kind == "central":
-                if k == 0:
-                    task.start(bus)
-                fault = task.step(bus, k)
+            first_in_period = k % per_period == 0
+            rel = ctl[READY] if first_in_period else None
+            last = k == n_ticks - 1
+            phase[PHASE] = PHASE_DYNAMICS
+            t0 = now()
+            if k == 0:
+                dyn.start(bus, scen.initial_state(robot))
+                fault = 0
             else:
-                if k == 0:
-                    task.start(bus)
-                fault = task.step(bus, k)
-            t1 = time.monotonic_ns()
-            ex = t1 - t0
-            window[k & 511] = ex
-            if k >= warm_ticks or k == n_ticks - 1 and exec_h.n == 0:
-                exec_h.add(ex, k)
-                if not lockstep and k % per_period == 0:
-                    # response to the period's release: start of work - the period's deadline
-                    # (the clock publishes each period's deadline before releasing it)
-                    late_h.add(t0 - int(ctl[READY]), k // per_period)
-            st[0] = k + 1
-            st[1] = ex / 1e3
-            if k >= warm_ticks and st[1] > st[2]:
-                st[2] = st[1]
-            if k % 500 == 499:  # running percentiles of the last 500 ticks, for the monitor
-                last = window[(np.arange(k - 499, k + 1)) & 511]
-                st[4], st[5] = np.percentile(last, (50, 99)) / 1e3
-            count = k + 1
+                fault = dyn.step(bus)
+            t1 = now()
+            t_dyn.add(k, t0, t1, last, rel)
             if fault:
-                ctl[FAULT] = fault
-                ctl[FAULT_TASK] = index
-                ctl[STOP] = 1
+                ctl[FAULT], ctl[FAULT_TASK], ctl[STOP] = fault, i_dyn, 1
                 return
-            if kind == "joint":
-                if pace:
-                    if k == 0:
-                        pace_t0 = time.monotonic_ns()
-                    sched.sleep_until_ns(pace_t0 + int(round(k * servo_dt_ns)))
-                ctl[TICKS] = k + 1
-                last_tick = k == n_ticks - 1
-                if last_tick:
-                    ctl[FINISHED] = 1
-                    sems["done"].release()
-                elif lockstep or (k + 1) % per_period:
-                    sems["dyn"].release()
-                else:
-                    sems["done"].release()
-            else:
-                post.release()
-        count = n_ticks
+            if k % cycle == 0:  # the central task's turn (it faults the run itself)
+                phase[PHASE] = PHASE_WAIT_CENTRAL
+                to_central.release()
+                if not _wait(from_central, ctl):
+                    return
+            phase[PHASE] = PHASE_JOINT
+            t2 = now()
+            if k == 0:
+                joint.start(bus)
+            fault = joint.step(bus, k)
+            t3 = now()
+            t_joint.add(k, t2, t3, last, rel)
+            if fault:
+                ctl[FAULT], ctl[FAULT_TASK], ctl[STOP] = fault, PROC_NAMES.index("joint"), 1
+                return
+            if pace:
+                if k == 0:
+                    pace_t0 = now()
+                sched.sleep_until_ns(pace_t0 + int(round(k * servo_dt_ns)))
+            ctl[TICKS] = k + 1
+            if last:
+                ctl[FINISHED] = 1
+                sems["done"].release()
+            elif not lockstep and (k + 1) % per_period == 0:
+                sems["done"].release()
+                phase[PHASE] = PHASE_IDLE
+                t_dyn.publish_window()  # between periods, off the chain
+                t_joint.publish_window()
+            elif lockstep:
+                t_dyn.publish_window()
+                t_joint.publish_window()
+        phase[PHASE] = PHASE_IDLE
     finally:
-        _drop_priority()
-        try:
-            out = exec_h.summary_us()
-            if not cfg["lockstep"]:
-                out.update(late_h.summary_us("lateness_"))
-            else:
-                out.update(DurationHistogram().summary_us("lateness_"))
-            out["ticks"] = int(count)
-            if exec_h.n:
-                out["max_at_tick"] = int(exec_h.max_at)
-            out["policy"] = policy["policy"]
-            out["warnings"] = policy.get("warnings", [])
-            out["machine"] = machine.rusage_delta(ru0)
-            results.put((kind, out))
-        except Exception:
-            pass
+        _process_end(results, times, policy, ru0, "servo")
         del bus, stats
         detach(bus_shm, stats_shm)
 
 
+def _central_main(cfg: dict, sems: dict, results) -> None:
+    """The central controller's process: on each planning tick, released by the servo
+    process, one CentralTask step on the bus (it records its own fault), then hands back."""
+    bus, stats, bus_shm, stats_shm = _child_setup(cfg, "central")
+    policy = {"policy": "SCHED_OTHER", "warnings": []}
+    n_ticks, per_period, lockstep = cfg["n_ticks"], cfg["ticks_per_period"], cfg["lockstep"]
+    tt = _TaskTimes("central", stats, cfg["warmup"] * per_period, lockstep)
+    ru0 = machine.rusage()
+    try:
+        from spacearm.runners.tasks import CentralTask
+
+        scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
+        task = CentralTask(scen.build_robot(), scen)
+        cycle = task.timing.cycle_ticks
+        if cfg["realtime"]:
+            policy = sched.configure(cfg["prio"]["central"], cfg["cpu"], lock_memory=True,
+                                     nice=cfg["nice"]["central"])
+        _quiet_gc()
+        ctl = bus.control
+        st = tt.st
+        wait, done = sems["cen"], sems["cen_done"]
+        now = time.monotonic_ns
+        sems["ready"].release()
+        ru0 = machine.rusage()
+        st[LOOP_T0] = float(now())
+        for k in range(0, n_ticks, cycle):
+            st[PHASE] = PHASE_IDLE
+            if not _wait(wait, ctl):
+                return
+            st[PHASE] = PHASE_CENTRAL
+            rel = ctl[READY] if k % per_period == 0 else None
+            t0 = now()
+            if k == 0:
+                task.start(bus)
+            fault = task.step(bus, k)
+            t1 = now()
+            tt.add(k, t0, t1, k + cycle >= n_ticks, rel)
+            if fault:
+                ctl[FAULT], ctl[FAULT_TASK], ctl[STOP] = fault, tt.index, 1
+            st[PHASE] = PHASE_IDLE
+            done.release()
+            if fault:
+                return
+            tt.publish_window()
+        while not (ctl[FINISHED] or ctl[STOP]):  # a process ends with the run, not before
+            time.sleep(0.005)
+    finally:
+        _process_end(results, [tt], policy, ru0, "central")
+        del bus, stats
+        detach(bus_shm, stats_shm)
+
+
+_PROCESS_MAIN = {"servo": _servo_main, "central": _central_main}
+#: the tasks (statistics rows) of each process
+_PROCESS_TASKS = {"clock": ("clock",), **TASK_PROCESSES}
+
+
+def _process_tasks(proc: str) -> str:
+    """'dynamics and joint tasks' for the servo process, 'central task', 'clock'."""
+    kinds = _PROCESS_TASKS[proc]
+    if proc == "clock":
+        return "clock"
+    return " and ".join(kinds) + (" tasks" if len(kinds) > 1 else " task")
+
+
 def _stalled_task(stats: np.ndarray) -> int:
-    """Which task holds the period up: the chain runs dynamics -> central -> joint, each
-    counting its ticks when done, so it is the first whose count is behind the dynamics
-    task's (the dynamics task itself when all are level)."""
-    counts = [stats[PROC_NAMES.index(k)][0] for k in TASK_NAMES]
-    for i in (1, 2):
-        if counts[i] < counts[0]:
-            return PROC_NAMES.index(TASK_NAMES[i])
-    return PROC_NAMES.index("dynamics")
+    """Which task holds the period up, from what the servo process says it is doing: the
+    dynamics or the joint task, or waiting for the central task; idle (the release not picked
+    up) counts as the dynamics task, the first of the chain."""
+    phase = stats[PROC_NAMES.index("dynamics")][PHASE]
+    name = {PHASE_WAIT_CENTRAL: "central", PHASE_JOINT: "joint"}.get(int(phase), "dynamics")
+    return PROC_NAMES.index(name)
 
 
 def _clock_main(cfg: dict, sems: dict, results) -> None:
@@ -318,12 +453,13 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
     ``"continue"`` it is counted and the clock resumes on the grid when the period ends. The
     clock also stops the run within a period if the supervisor has gone."""
     index = PROC_NAMES.index("clock")
-    bus, stats, bus_shm, stats_shm = _child_setup(cfg)
+    bus, stats, bus_shm, stats_shm = _child_setup(cfg, "clock")
     policy = {"policy": "SCHED_OTHER", "warnings": []}
     late_h = DurationHistogram()
     misses = 0
     stalls = 0
     stall_events: list[dict] = []
+    miss_events: list[dict] = []  # the first 20 overruns: when, by how much, whose
     periods = cfg["periods"]
     p = 0
     parent = cfg["parent_pid"]
@@ -332,7 +468,8 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
     ru0 = machine.rusage()
     try:
         if cfg["realtime"]:
-            policy = sched.configure(cfg["prio"]["clock"], cfg["cpu"], lock_memory=True)
+            policy = sched.configure(cfg["prio"]["clock"], cfg["cpu"], lock_memory=True,
+                                     nice=cfg["nice"]["clock"])
         _quiet_gc()
         ctl = bus.control
         st = stats[index]
@@ -345,11 +482,12 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
         ctl[READY] = float(t0)
         deadline = t0
         ru0 = machine.rusage()
+        st[LOOP_T0] = float(sched.now_ns())
         while p < periods:
             sched.wait_until_ns(deadline, spin)
             woke = sched.now_ns()
             st[HEARTBEAT] = float(woke)
-            if ctl[STOP] or not lifeline.parent_alive(parent):
+            if ctl[STOP] or not lifeline.supervisor_alive(parent):
                 ctl[STOP] = 1
                 break
             lat = woke - deadline
@@ -368,6 +506,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
             if p > 0:
                 # the previous period must be done by now, else it overran its deadline
                 if not sems["done"].acquire(block=False):
+                    late_task = PROC_NAMES[_stalled_task(stats)]
                     if p >= warm:
                         misses += 1
                         ctl[MISSES] = misses
@@ -375,7 +514,7 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                     stalled = False
                     while not sems["done"].acquire(timeout=wait_s):
                         st[HEARTBEAT] = float(sched.now_ns())
-                        if ctl[STOP] or not lifeline.parent_alive(parent):
+                        if ctl[STOP] or not lifeline.supervisor_alive(parent):
                             break
                         missed = 1 + (sched.now_ns() - deadline) // period
                         if missed >= k_stall and not stalled:
@@ -391,11 +530,15 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
                                 ctl[FAULT_TASK] = task
                                 ctl[STOP] = 1
                                 break
-                    if ctl[STOP] or not lifeline.parent_alive(parent):
+                    if ctl[STOP] or not lifeline.supervisor_alive(parent):
                         ctl[STOP] = 1
                         break
                     # resume on the grid: skip the deadlines that passed
                     now = sched.now_ns()
+                    if p >= warm and len(miss_events) < 20:
+                        miss_events.append({"period": p, "t_s": float(bus.dyn_t[0]),
+                                            "task": late_task,
+                                            "overrun_us": round((now - deadline) / 1e3, 1)})
                     skipped = max(0, (now - deadline) // period)
                     deadline += skipped * period
             ctl[READY] = float(deadline)  # this period's deadline (ns), for the tasks' lateness
@@ -410,15 +553,16 @@ def _clock_main(cfg: dict, sems: dict, results) -> None:
         # let the last period finish before this (highest-priority) process tears down
         while not ctl[STOP] and not sems["done"].acquire(timeout=0.05):
             st[HEARTBEAT] = float(sched.now_ns())
-            if not lifeline.parent_alive(parent):
+            if not lifeline.supervisor_alive(parent):
                 break
     finally:
         _drop_priority()
         out = late_h.summary_us("lateness_")
         out.update({"periods": int(min(p, periods)), "misses": misses, "stalls": stalls,
-                    "stall_events": stall_events,
-                    "policy": policy["policy"], "warnings": policy.get("warnings", []),
-                    "machine": machine.rusage_delta(ru0)})
+                    "stall_events": stall_events, "miss_events": miss_events,
+                    "policy": policy["policy"], "priority": policy.get("priority", 0),
+                    "cpu": policy.get("cpu"), "warnings": policy.get("warnings", []),
+                    "process": "clock", "machine": machine.rusage_delta(ru0)})
         results.put(("clock", out))
         del bus, stats
         detach(bus_shm, stats_shm)
@@ -526,9 +670,10 @@ def _check_port(port: int) -> None:
         sock.close()
 
 
-def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | None) -> dict:
+def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | None,
+                  place: dict | None = None) -> dict:
     """The settings every child process gets (picklable)."""
-    ncpu = os.cpu_count() or 1
+    place = place or sched.placement()
     return {
         "layout": plan.layout.__dict__, "bus_name": seg.bus_name, "stats_name": seg.stats_name,
         "scenario_path": str(plan.scen.path), "overrides": cfg.extra.get("overrides"),
@@ -538,8 +683,8 @@ def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | Non
         # at most a tenth of the period: a longer spin would preempt the tasks' own work
         "spin_ns": int(min(cfg.spin_us * 1000, 0.1e9 / cfg.rate_hz)),
         "pace": bool(cfg.lockstep and monitor is not None), "servo_dt": plan.timing.servo_dt,
-        "prio": {"clock": 80, "dynamics": 70, "central": 70, "joint": 70},
-        "cpu": (ncpu - 1) if ncpu > 1 else None,
+        "prio": dict(sched.PRIORITIES), "nice": dict(sched.NICE),
+        "cpu": place["cpu"], "cpu_why": place["why"],
         "parent_pid": os.getpid(), "stall_misses": int(cfg.stall_misses),
         "on_stall": cfg.on_stall, "defer_log": bool(cfg.defer_log),
     }
@@ -547,21 +692,21 @@ def _child_config(cfg: RtConfig, plan: _Plan, seg: Segments, monitor: dict | Non
 
 def _start_tasks(ctx, child_cfg: dict, sems: dict, results, procs: dict,
                  stop_signal: list[int]) -> None:
-    """Start the three task processes into ``procs`` and wait until all are built and
-    attached (before the first deadline)."""
-    for kind in TASK_NAMES:
-        p = ctx.Process(target=_task_main, args=(child_cfg, kind, sems, results),
-                        name=f"spacearm-{kind}", daemon=True)
+    """Start the task processes (:data:`TASK_PROCESSES`) into ``procs``, all at once, and
+    wait until all are built and attached (before the first deadline)."""
+    for proc in TASK_PROCESSES:
+        p = ctx.Process(target=_PROCESS_MAIN[proc], args=(child_cfg, sems, results),
+                        name=f"spacearm-{proc}", daemon=True)
         p.start()
-        procs[kind] = p
+        procs[proc] = p
     ready = 0
     t_wait = time.monotonic() + 120.0
-    while ready < 3:
-        if sems["ready"].acquire(timeout=0.1):
+    while ready < len(TASK_PROCESSES):
+        if sems["ready"].acquire(timeout=0.05):
             ready += 1
         dead = [k for k, p in procs.items() if not p.is_alive()]
         if dead:
-            raise RuntimeError(f"the {dead[0]} task process died during start-up "
+            raise RuntimeError(f"the {_process_tasks(dead[0])} process died during start-up "
                                f"(exit code {procs[dead[0]].exitcode})")
         if stop_signal:
             raise Interrupted(f"stopped by {signal.Signals(stop_signal[0]).name}")
@@ -592,12 +737,13 @@ class _Drain:
         self.summary = self.limits = self.servo = None
         if robot is not None and scen is not None:
             from spacearm.runners.dynamic import servo_watch
-            from spacearm.runners.watch import LimitWatch
+            from spacearm.runners.watch import LimitWatch, clearance_watch
             from spacearm.telemetry.summary import RunSummary
 
             self.summary = RunSummary(robot.n, "dynamic")
             self.limits = LimitWatch(robot, dynamic=True,
-                                     on_joint_limit=scen.robot.on_joint_limit)
+                                     on_joint_limit=scen.robot.on_joint_limit,
+                                     clearance=clearance_watch(scen, robot, dynamic=True))
             self.servo = servo_watch(robot, scen)
         #: rows overwritten before they were read (counted to the end of the run)
         self.lost = 0
@@ -667,8 +813,10 @@ def _supervise(bus: Bus, procs: dict, drain: _Drain, period_s: float,
         if dead:
             code = procs[dead[0]].exitcode
             bus.control[FAULT] = FAULT_DIED
-            bus.control[FAULT_TASK] = PROC_NAMES.index(dead[0])
-            return "failed", fault_reason(bus) + f" (exit code {code})"
+            bus.control[FAULT_TASK] = PROC_NAMES.index(_PROCESS_TASKS[dead[0]][0])
+            also = (f"; its process ran the {_process_tasks(dead[0])}"
+                    if len(_PROCESS_TASKS[dead[0]]) > 1 else "")
+            return "failed", fault_reason(bus) + f" (exit code {code}{also})"
 
 
 class ClockWatch:
@@ -737,7 +885,7 @@ def _collect_stats(results, procs: dict) -> dict[str, Any]:
     """Each process's statistics: wait for every process that ended normally (it put its
     result before exiting), then take whatever else is there."""
     stats: dict[str, Any] = {}
-    expected = {k for k, p in procs.items() if p.exitcode == 0}
+    expected = {t for k, p in procs.items() if p.exitcode == 0 for t in _PROCESS_TASKS[k]}
     t_end = time.monotonic() + 5.0
     while True:
         waiting = expected - stats.keys()
@@ -748,6 +896,11 @@ def _collect_stats(results, procs: dict) -> dict[str, Any]:
             break
         stats[kind] = out
     return stats
+
+
+#: what the --stats file has and the run log's sidecar (``summary.rt``) does not: the timing
+#: details of each task and of the overruns
+_STATS_ONLY = ("tasks", "miss_events")
 
 
 def _result(cfg: RtConfig, plan: _Plan, bus: Bus, child_cfg: dict, stats: dict, rows: int,
@@ -770,6 +923,7 @@ def _result(cfg: RtConfig, plan: _Plan, bus: Bus, child_cfg: dict, stats: dict, 
         "duration_s": plan.duration, "rows": rows, "status": status, "reason": reason,
         "stall_misses": int(cfg.stall_misses), "on_stall": cfg.on_stall,
         "stalls": int(clock.get("stalls", 0)), "stall_events": clock.get("stall_events", []),
+        "miss_events": clock.get("miss_events", []),
         "policies": policies, "warnings": warnings, "cpu_dma_latency_us": (
             0 if qos_held else None),
         "machine": machine_report,
@@ -838,8 +992,12 @@ def run_rt(
     *,
     monitor: dict | None = None,
     progress=None,
+    say=None,
 ) -> dict[str, Any]:
     """Run the real-time simulation; returns the statistics (also written to ``stats_path``).
+
+    ``say``: called with a line of start-up and shut-down progress (the command prints
+    them); ``progress``: called with the simulated time of the rows drained.
 
     Raises :class:`spacearm.errors.InputError` for bad settings, found before anything
     starts: the rates, the duration, the watchdog, the output paths, the size of the log
@@ -849,15 +1007,18 @@ def run_rt(
     output that could not be written completely (the log, the statistics, the recording)
     makes the run ``failed`` with the file and why.
     """
+    t_start = time.monotonic()
+    say = say or (lambda msg: None)
+    ctx = launcher.context()  # the fork server imports while we check the scenario
     plan = _plan(cfg, out_csv)
     cfg = _check_watchdog(cfg, plan.scen)
     stats_path = _check_outputs(plan, stats_path, monitor)
     scen, timing, robot = plan.scen, plan.timing, plan.robot
+    place = sched.placement()
     seg = Segments(plan.layout, back_pressure=cfg.lockstep)  # lock-step: no row ever lost
-    ctx = mp.get_context("spawn")
-    sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "joint", "done", "ready")}
+    sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "cen_done", "done", "ready")}
     results = ctx.Queue()
-    child_cfg = _child_config(cfg, plan, seg, monitor)
+    child_cfg = _child_config(cfg, plan, seg, monitor, place)
     seg.bus.set_params(default_params(scen))
     bus = seg.bus
     writer = None
@@ -888,9 +1049,20 @@ def run_rt(
         opt_record = optimal_record(build_controller(scen, robot))
     machine0 = machine.snapshot()
     foreign: dict[int, dict] = {}
+    affinity = _keep_off(place)  # the supervisor off the real-time CPU while the run lasts
+    tracer = preemption.Tracer()  # who preempted the run's processes (root: tracefs)
+    preempted_by = None
+    if not cfg.lockstep:
+        tracer.start()
     try:
-        if monitor is not None:  # first: a port or a recording it cannot open stops us here
+        where = (f"CPU {place['cpu']}" if place["cpu"] is not None else "the only CPU")
+        say(f"starting the task processes ({', '.join(_process_tasks(k) for k in TASK_PROCESSES)})"
+            + (", the clock" if not cfg.lockstep else "") + (" and the monitor" if monitor
+                                                           else "") + f" on {where}")
+        if monitor is not None:  # a port or a recording it cannot open stops us before the run
             mon = start_monitor_process(ctx, child_cfg, scen, monitor)
+        _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
+        if mon is not None:
             msg = mon.wait_ready(60.0, lambda: bool(stop_signal))
             if msg is not None:
                 raise InputError(msg)
@@ -903,7 +1075,6 @@ def run_rt(
             meta["plant"] = plant_of(robot, scen).record()
             writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
                                                  meta=meta)
-        _start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
         if cfg.lockstep:
             sems["dyn"].release()
         else:
@@ -911,13 +1082,23 @@ def run_rt(
                             name="spacearm-clock", daemon=True)
             p.start()
             procs["clock"] = p
+        names = {p.pid: ("servo" if k == "servo" else k) for k, p in procs.items()}
+        if mon is not None:
+            names[mon.proc.pid] = "monitor"
+        tracer.watch(names)
+        say(f"running after {time.monotonic() - t_start:.2f} s of start-up: "
+            f"{plan.duration:g} s simulated"
+            + (" in lock-step" if cfg.lockstep else f", clock at {cfg.rate_hz:g} Hz"))
         pidfile = os.environ.get("SPACEARM_RT_PIDS")
         if pidfile:  # an operations/testing hook: where the processes are, once running
             pids = {k: p.pid for k, p in procs.items()}
+            for proc, kinds in TASK_PROCESSES.items():  # each task's process
+                for kind in kinds:
+                    pids[kind] = procs[proc].pid
             if mon is not None:
                 pids["monitor"] = mon.proc.pid
             Path(pidfile).write_text(json.dumps({
-                **pids, "supervisor": os.getpid(),
+                **pids, "supervisor": os.getpid(), "forkserver": launcher.server_pid(),
                 "segments": [seg.bus_name, seg.stats_name],
                 "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
         status, reason = _supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal, mon,
@@ -933,7 +1114,16 @@ def run_rt(
     except OutputError as exc:  # the run log could not be written: stop now
         status, reason = "failed", str(exc)
     finally:
+        t_stop = time.monotonic()
+        t_end_ns = float(time.monotonic_ns())
+        windows = {}
+        for k, p in procs.items():
+            t0_ns = float(seg.stats[PROC_NAMES.index(_PROCESS_TASKS[k][0])][LOOP_T0])
+            if t0_ns > 0:
+                windows[p.pid] = (t0_ns, t_end_ns)
+        preempted_by = tracer.stop(windows)
         _stop_all(bus, sems, procs, cfg.rate_hz)
+        _restore_affinity(affinity)
         with contextlib.suppress(OutputError, RowsLost):
             drain(report=False)
         if drain.lost and input_error is None:  # never a success with rows missing
@@ -944,8 +1134,10 @@ def run_rt(
                                     opt_record, cfg)
         status, reason = outcome.status, outcome.reason
         mreport = {**machine.report(machine0, machine.snapshot(), child_cfg["cpu"]),
+                   "rt_cpu": child_cfg["cpu"], "rt_cpu_why": child_cfg["cpu_why"],
                    "foreign_rt_processes": len(foreign),
                    "foreign_rt": [{"pid": k, **v} for k, v in list(foreign.items())[:10]]}
+        _attribute(stats, procs, preempted_by, tracer, mreport)
         result = _result(cfg, plan, bus, child_cfg, stats, drain.rows, status, reason,
                          qos_fd is not None, mreport)
         result["summary"] = summary
@@ -957,7 +1149,7 @@ def run_rt(
             else:
                 try:
                     writer.close(status=status, reason=reason, summary={**summary, "rt": {
-                        k: v for k, v in result.items() if k != "tasks"}})
+                        k: v for k, v in result.items() if k not in _STATS_ONLY}})
                 except OutputError as exc:
                     out_errors.append(str(exc))
         if mon is not None:
@@ -989,9 +1181,43 @@ def run_rt(
             signal.signal(s, h)
         if qos_fd is not None:
             os.close(qos_fd)
+        say(f"stopped in {time.monotonic() - t_stop:.2f} s")
     if input_error is not None:
         raise input_error
     return result
+
+
+def _attribute(stats: dict, procs: dict, preempted_by, tracer, mreport: dict) -> None:
+    """Each task's ``preempted_by`` (who the CPU went to when its process was switched away
+    while runnable, from the scheduler's trace) beside its ``involuntary_switches``."""
+    mreport["preemption_trace"] = ("sched_switch (tracefs)" if preempted_by is not None
+                                   else tracer.note or "not traced")
+    if preempted_by is not None:
+        mreport["preemption_trace_lost"] = tracer.lost
+    for proc, p in procs.items():
+        by = None if preempted_by is None else dict(
+            sorted(preempted_by.get(p.pid, {}).items(), key=lambda kv: -kv[1]))
+        for kind in _PROCESS_TASKS.get(proc, ()):
+            if kind in stats:
+                stats[kind]["preempted_by"] = by
+
+
+def _keep_off(place: dict):
+    """Move this process (the supervisor) off the real-time CPU; returns what to restore."""
+    if place.get("cpu") is None or not place.get("others"):
+        return None
+    try:
+        before = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, place["others"])
+        return before
+    except OSError:
+        return None
+
+
+def _restore_affinity(before) -> None:
+    if before is not None:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, before)
 
 
 def _finish_monitor(mon, opts: dict, result: dict, stop_signal: list) -> None:
@@ -1032,6 +1258,9 @@ def format_stats(r: dict[str, Any]) -> str:
             continue
         m = v.get("machine", {})
         ivcsw = f"   preempted {m.get('involuntary_switches', 0)}x" if m else ""
+        by = v.get("preempted_by")
+        if by:
+            ivcsw += " (" + ", ".join(f"{n} by {w}" for w, n in list(by.items())[:3]) + ")"
         if k == "clock":
             lines.append(f"  {k:<9} lateness p50 {v.get('lateness_p50_us', 0):8.1f} us  "
                          f"p99 {v.get('lateness_p99_us', 0):8.1f}  max "
@@ -1078,7 +1307,11 @@ def main_entry(args) -> int:  # used by the CLI
                    "allow_embed": bool(getattr(args, "allow_embed", False))}
     from spacearm.runners.outcome import exit_status
 
-    r = run_rt(cfg, args.out, args.stats, monitor=monitor)
+    try:
+        r = run_rt(cfg, args.out, args.stats, monitor=monitor,
+                   say=lambda msg: print(f"rt: {msg}", flush=True))
+    finally:
+        launcher.stop()  # nothing of the run outlives the command
     if not (monitor and monitor["serve"]) or r["status"] not in ("met", "missed"):
         print(format_stats(r))
     if r["status"] == "met":

@@ -14,10 +14,12 @@ import numpy as np
 from spacearm.config.scenario import Scenario
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
+from spacearm.runners import tasks_native
 from spacearm.runners.outcome import RunFacts
 from spacearm.runners.plan import RunResult, finish_run, open_run_log, optimal_record
 from spacearm.runners.tasks import (
     FAULT_RATE,
+    TASK_NAMES,
     CentralTask,
     DynamicsTask,
     JointTask,
@@ -26,7 +28,7 @@ from spacearm.runners.tasks import (
     fault_detail,
     plant_of,
 )
-from spacearm.runners.watch import NOISE_SIGMAS, LimitWatch, ServoWatch
+from spacearm.runners.watch import NOISE_SIGMAS, LimitWatch, ServoWatch, clearance_watch
 from spacearm.telemetry.bus import Bus, BusLayout
 from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.runlog import MemoryRunLog
@@ -38,25 +40,35 @@ __all__ = ["TaskSet", "check_log_every_step", "servo_watch", "simulate_dynamic",
 class TaskSet:
     """The three tasks on one bus, stepped in the paper's order.
 
-    :meth:`tick` runs one servo tick through the three tasks; :meth:`run_to_cycle` (offline
-    only, C++ dynamics) runs the ticks up to the next control cycle with the central command
-    held in one C++ call (``Engine.run_ticks``: per tick the dynamics, then the very servo
-    arithmetic of :meth:`JointTask.step <spacearm.runners.tasks.JointTask.step>`), leaving the bus
-    as the per-tick path would (state, torque, ticks), so both give the same log bit for bit.
+    :meth:`tick` runs one servo tick through the three tasks (the reference); three faster
+    paths give the same log bit for bit (tests/parity/test_fast_loop.py):
+
+    * :meth:`run_native` (offline, the C++ twins of all three tasks bound): the ticks in one
+      C++ call (``Loop.run``, :mod:`spacearm.runners.tasks_native`) until the log rows to
+      drain, a fault or the end, Python only at the run's edges (and for a planner without a
+      C++ twin, called back per cycle);
+    * :meth:`run_to_cycle` (C++ dynamics): the ticks up to the next control cycle with the
+      central command held in one C++ call (``Engine.run_ticks``: per tick the dynamics, then
+      the very servo arithmetic of :meth:`JointTask.step
+      <spacearm.runners.tasks.JointTask.step>`), that cycle's tick through the tasks;
+    * the tasks' own C++ steps (``native``), which :meth:`tick` runs when bound.
     """
 
     def __init__(self, robot: SpaceRobot, scenario: Scenario, bus: Bus,
-                 log_every_step: bool = False) -> None:
+                 log_every_step: bool = False, native: bool | None = None) -> None:
         self.bus = bus
         self.timing = Timing(scenario)
         plant = plant_of(robot, scenario)
         self.dynamics = DynamicsTask(robot, scenario, plant)
         self.central = CentralTask(robot, scenario)
         self.joint = JointTask(robot, scenario, log_every_step, plant=plant)
+        if native is not None:  # False: every task on its Python reference
+            self.central.use_native = self.joint.use_native = bool(native)
         # one process: the rows of planning ticks reuse the plan's workspace (same state, same
         # model: not when the plant differs from the model or is measured with noise)
         self.joint.shared = self.central if scenario.plant.nominal else None
         self._args: tuple | None = None
+        self._loop: tasks_native.NativeLoop | None = None
         bus.set_params(default_params(scenario))
 
     @property
@@ -66,12 +78,46 @@ class TaskSet:
         return (self.dynamics.dyn.fast and not self.joint.log_every_step
                 and not self.dynamics.sensors.servo_noise)
 
+    @property
+    def native_loop(self) -> bool:
+        """:meth:`run_native` applies (after :meth:`start`)."""
+        return self._loop is not None
+
     def start(self, state0) -> int:
         self._args = None
         self.dynamics.start(self.bus, state0)
         self.central.start(self.bus)
         self.joint.start(self.bus)
-        return self.tick(0, first=True)
+        first = self.tick(0, first=True)
+        self._loop = tasks_native.bind_loop(self)
+        return first
+
+    def sync(self) -> None:
+        """The tasks' Python attributes up to date after native ticks."""
+        self.central.sync()
+
+    def run_native(self, k: int, last: int, rows: int) -> tuple[int, str, int]:
+        """From the completed tick ``k``, the ticks up to ``last`` in one C++ call until
+        ``rows`` log rows were pushed or a fault; returns (the last tick run, task name, fault
+        code). A tick the twins leave to Python (:data:`~.tasks_native.BAIL`) runs here
+        through the tasks, and the loop goes on natively at the next call."""
+        kk, task, code = self._loop.run(k, last, rows)
+        if code != tasks_native.BAIL:
+            return kk, (TASK_NAMES[task] if code else ""), code
+        # the C++ loop publishes the true state only; its sensors are perfect (bind_loop), so
+        # the measured state the Python steps read is that state
+        self.bus.x_meas[:] = self.bus.x
+        if task == 1:  # the central task's turn: it and the joint task in Python
+            name, f = self.tick(kk, first=True)
+        else:
+            f = self.joint.step(self.bus, kk)
+            name = "joint" if f else ""
+        c, j = self.central._native, self.joint._native
+        if c is None or j is None:
+            self._loop = None
+        elif (c.core, j.core) != self._loop.cores:  # rebound after new tunables
+            self._loop = tasks_native.bind_loop(self)
+        return kk, name, f
 
     def tick(self, k: int, first: bool = False) -> tuple[str, int]:
         """Tick ``k``: returns (task name, fault code) of the first fault, or ("", 0).
@@ -173,14 +219,17 @@ def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> No
 def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                      log_every_step: bool = False, robot: SpaceRobot | None = None,
                      algorithm: str | None = None, fused: bool = True,
-                     memory: bool = False) -> RunResult:
+                     memory: bool = False, native: bool | None = None) -> RunResult:
     """Run the closed loop (planner + computed torque + servo + forward dynamics) offline;
     the log goes to ``out_csv`` (None: no log, or with ``memory`` kept in memory:
     :attr:`RunResult.log <spacearm.runners.plan.RunResult.log>`).
 
-    ``fused`` (default): with the C++ dynamics and rows on control cycles only, the ticks
-    between two control cycles run in one C++ call (:meth:`TaskSet.run_to_cycle`); the log is
-    the per-tick path's (``fused=False``) bit for bit."""
+    ``fused`` (default): the ticks in C++ - all of them between two drains of the log with the
+    C++ twins of the three tasks (:meth:`TaskSet.run_native`), else those between two control
+    cycles with the C++ dynamics and rows on control cycles only
+    (:meth:`TaskSet.run_to_cycle`). ``native=False`` keeps every task on its Python reference
+    (None: the twins where built). The log is the per-tick Python path's (``fused=False,
+    native=False``) bit for bit."""
     from dataclasses import replace
 
     if algorithm is not None:
@@ -191,7 +240,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     n = robot.n
     # drained by halves: the summary every 256 rows
     bus = Bus(BusLayout.for_joints(n, ring_rows=512))
-    tasks = TaskSet(robot, scenario, bus, log_every_step)
+    tasks = TaskSet(robot, scenario, bus, log_every_step, native=native)
     writer = None
     record = optimal_record(tasks.central.ctrl)
     if out_csv is not None or memory:
@@ -204,7 +253,8 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         writer = open_run_log(out_csv, robot, scenario, dynamic=True, meta=meta)
     summ = RunSummary(n, "dynamic")
     watch = servo_watch(robot, scenario)
-    limits = LimitWatch(robot, dynamic=True, on_joint_limit=scenario.robot.on_joint_limit)
+    limits = LimitWatch(robot, dynamic=True, on_joint_limit=scenario.robot.on_joint_limit,
+                        clearance=clearance_watch(scenario, robot, dynamic=True))
     head = 0
     facts = RunFacts(t_task_s=scenario.task.total_s, stop="stopped by an error")
 
@@ -231,7 +281,10 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         fuse = fused and tasks.can_fuse
         while not fault and k < timing.ticks:
             drain(False)
-            if fuse:
+            if fused and tasks.native_loop:  # until the next batch of rows is due
+                due = max(1, batch - int(ring_head[0] - head))
+                k, task, fault = tasks.run_native(k, timing.ticks, due)
+            elif fuse:
                 k, task, fault = tasks.run_to_cycle(k, timing.ticks)
             else:
                 k += 1
@@ -251,6 +304,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
         facts.stop = str(exc)
         raise
     finally:
+        tasks.sync()  # the tasks' Python attributes after native ticks
         if writer is not None and writer.error is None:  # every row into the summary
             with contextlib.suppress(OutputError):
                 drain()

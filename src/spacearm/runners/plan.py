@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -10,6 +12,7 @@ import numpy as np
 
 from spacearm.config.scenario import Scenario
 from spacearm.control.central import CentralController, ControlGains, TaskConfig
+from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot, State
 from spacearm.runners.kinematic import run_kinematic
 from spacearm.runners.outcome import (
@@ -20,7 +23,7 @@ from spacearm.runners.outcome import (
     exit_status,
     target_errors,
 )
-from spacearm.runners.watch import LimitWatch
+from spacearm.runners.watch import LimitWatch, clearance_watch, collision_model
 from spacearm.telemetry import schema
 from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.runlog import MemoryRunLog, RunLogWriter
@@ -63,7 +66,8 @@ def open_run_log(out_csv: str | Path | None, robot: SpaceRobot, scenario: Scenar
     memory (:class:`~spacearm.telemetry.runlog.MemoryRunLog`) when ``out_csv`` is None."""
     row = schema.layout(robot.n, dynamic=dynamic)
     extras = list(row.names[row.mandatory:])
-    meta = {**meta, "robot": robot_meta(robot)}
+    meta = {**meta, "robot": {**robot_meta(robot),
+                              "collision": collision_model(scenario, robot).describe()}}
     kw = dict(robot_urdf_text=robot.urdf_text, base_link=robot.base_link,
               ee_link=robot.ee_link, ee_offset=robot.ee_offset, joints=robot.joint_names,
               algorithm=scenario.planner.algorithm, scenario=scenario.to_dict(), meta=meta)
@@ -126,11 +130,69 @@ def build_controller(scenario: Scenario, robot: SpaceRobot, *,
     return ctrl
 
 
+@dataclass(frozen=True)
+class SolveSettings:
+    """How this process's global-planner solves run (the CLI's): ``progress`` is called with
+    a line per solver round; ``warm_start``: initial coefficients and their duration (s) from
+    a previous run's sidecar (:func:`read_warm_start`)."""
+
+    progress: Any = None
+    warm_start: tuple[np.ndarray, float] | None = None
+
+
+_SOLVE: contextvars.ContextVar[SolveSettings | None] = contextvars.ContextVar(
+    "spacearm_solve", default=None)
+
+
+@contextlib.contextmanager
+def solve_settings(settings: SolveSettings):
+    """Run the block's global-planner solves with ``settings``."""
+    token = _SOLVE.set(settings)
+    try:
+        yield
+    finally:
+        _SOLVE.reset(token)
+
+
+def read_warm_start(path: str | Path, robot: SpaceRobot) -> tuple[np.ndarray, float]:
+    """The solved path of a previous run's sidecar (``RUN.json``, or the CSV beside it):
+    its ``optimal.coefficients_rad`` and ``optimal.duration_s`` (InputError: one line naming
+    the file and what is wrong)."""
+    import json
+
+    p = Path(path)
+    if p.suffix != ".json":
+        p = p.with_suffix(".json")
+    where = f"--warm-start {path}"
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"{where}: cannot read {p} ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        raise InputError(f"{where}: {p} is not JSON ({exc})") from None
+    rec = doc.get("optimal") if isinstance(doc, dict) else None
+    if not isinstance(rec, dict) or "coefficients_rad" not in rec:
+        raise InputError(f"{where}: {p} is not the sidecar of a global-planner run (no "
+                         "'optimal.coefficients_rad')")
+    try:
+        C = np.array(rec["coefficients_rad"], dtype=float)
+        T = float(rec.get("duration_s") or 0.0)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {p}: optimal.coefficients_rad is not a table of "
+                         "numbers") from None
+    if C.ndim != 2 or C.shape[1] != robot.n or not np.all(np.isfinite(C)):
+        raise InputError(f"{where}: {p}: the path is for {C.shape[-1] if C.ndim == 2 else '?'} "
+                         f"joints, the robot has {robot.n}")
+    return C, T
+
+
 def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobot) -> None:
-    """Solve the scenario's task with the global planner and give the path to ``ctrl``."""
+    """Solve the scenario's task with the global planner and give the path to ``ctrl``
+    (with this process's :class:`SolveSettings`)."""
     from spacearm.planners.optimal import PathStart, solve_task
 
     task, p = scenario.task, scenario.planner
+    settings = _SOLVE.get() or SolveSettings()
     opts = optimal_options(scenario)
     start = None
     if not task.at_rest:  # the initial momentum (the model's), conserved: the path's
@@ -140,7 +202,10 @@ def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobo
         robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
         reactionless=task.reactionless, duration_s=task.duration_s,
         rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s,
-        start=start)
+        start=start, collision=collision_model(scenario, robot), progress=settings.progress,
+        torque_limit=scenario.servo.torque_limit_Nm or None,
+        warm_start=None if settings.warm_start is None else settings.warm_start[0],
+        warm_duration_s=None if settings.warm_start is None else settings.warm_start[1] or None)
     ctrl.planner.attach(problem, sol, traj)
 
 
@@ -156,7 +221,9 @@ def optimal_options(scenario: Scenario):
                               6 if task.reactionless else 4),
                           max_iterations=p.max_iterations, max_rounds=p.max_rounds,
                           time_limit_s=p.time_limit_s,
-                          joint_limit_margin_rad=p.joint_limit_margin_rad)
+                          joint_limit_margin_rad=p.joint_limit_margin_rad,
+                          ee_path=p.ee_path, objective=p.objective,
+                          ramp_fraction=task.ramp_s / task.duration_s)
 
 
 def optimal_record(ctrl: CentralController) -> dict[str, Any] | None:
@@ -227,7 +294,8 @@ def plan_scenario(
         writer = open_run_log(out_csv, robot, scenario, dynamic=False, meta=meta)
 
     held = [0]  # cycles with a joint held at its limit (robot.on_joint_limit = "hold")
-    limits = LimitWatch(robot, dynamic=False, on_joint_limit=scenario.robot.on_joint_limit)
+    limits = LimitWatch(robot, dynamic=False, on_joint_limit=scenario.robot.on_joint_limit,
+                        clearance=clearance_watch(scenario, robot, dynamic=False))
     last_t = [0.0]
 
     def on_row(t: float, st: State, c: CentralController) -> None:
@@ -281,6 +349,8 @@ def finish_run(scenario: Scenario, robot: SpaceRobot, summary: dict[str, Any], f
     summary.update(limits.to_dict())
     # a stop at a joint limit is that limit's violation already: name it once
     facts.limits += limits.texts(positions=not facts.stop)
+    if limits.clearance is not None:
+        facts.clearance += limits.clearance.misses()
     if record is not None:
         summary["solve_time_s"] = record["solve_time_s"]
         if not record["success"]:

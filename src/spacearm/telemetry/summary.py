@@ -16,7 +16,8 @@ max_ee_error_mm                  x           x          its maximum over the row
 peak_joint_rate_rad_s            x           x          max ``|dq_i|`` over the rows
 peak_joint_torque_Nm                         x          max ``|tau_i|`` over the rows
 singularity                      x           x          kinds met: ``none``, ``dynamic``,
-                                                        ``algorithmic``, joined with ``+``
+                                                        ``algorithmic``, ``task``, joined
+                                                        with ``+``
 singular_rows                    x           x          rows per kind
 first_singularity_s              x           x          ``t`` of the first row per kind
 rate_limit_engaged_rows          x           x          rows with ``rate_scale < 1``
@@ -49,11 +50,38 @@ from spacearm.telemetry.schema import layout
 __all__ = ["ALIASES", "SINGULARITY_NAMES", "RunSummary"]
 
 #: The codes of the ``singularity`` column (notes E7).
-SINGULARITY_NAMES = {0: "none", 1: "dynamic", 2: "algorithmic"}
+SINGULARITY_NAMES = {0: "none", 1: "dynamic", 2: "algorithmic", 3: "task"}
 KINDS = ("kinematic", "dynamic")
 #: Old key -> the key it repeats (deprecated; removed in the version after 0.1.0).
 ALIASES = {"rate_limit_engaged_cycles": "rate_limit_engaged_rows",
            "singular_cycles": "singular_rows"}
+
+
+def row_batch(rows: np.ndarray) -> np.ndarray:
+    """``rows`` (one log row, or ``k x width``) as a ``k x width`` array: what every
+    row consumer's ``update`` takes."""
+    rows = np.asarray(rows)
+    return rows[None, :] if rows.ndim == 1 else rows
+
+
+def _max_norm(R: np.ndarray, start: float) -> float:
+    """``max(start, norm(r) for r in R)`` with ``np.linalg.norm`` on each row, as a loop over
+    the rows computes it (NaN norms skipped, as ``max`` skips them), for the cost of a few:
+    the rows' norms computed at once are within a few ulp of each row's own, so the largest
+    is among the rows within 1e-12 of their largest, and only those are computed row by row
+    (a summary of 10,000 rows spent ~1 us per simulated step in that loop)."""
+    if len(R) == 0:
+        return start
+    with np.errstate(over="ignore", invalid="ignore"):  # the row's own norm says it below
+        fast = np.sqrt(np.einsum("ij,ij->i", R, R))
+    fast[np.isnan(fast)] = -np.inf
+    top = float(fast.max())
+    if top == -np.inf:  # every norm NaN: none counts
+        return start
+    out = start
+    for r in R[fast >= top * (1.0 - 1e-12)] if top > 0.0 else R:
+        out = max(out, float(np.linalg.norm(r)))
+    return out
 
 
 class RunSummary:
@@ -89,9 +117,7 @@ class RunSummary:
 
     def update(self, rows: np.ndarray) -> None:
         """Add rows (one row, or ``k x width``), in log order."""
-        rows = np.asarray(rows)
-        if rows.ndim == 1:
-            rows = rows[None, :]
+        rows = row_batch(rows)
         if len(rows) == 0:
             return
         att, ee = rows[:, self._att], rows[:, self._ee]
@@ -106,15 +132,14 @@ class RunSummary:
         self.limited += int(np.sum(scale < 1.0))
         sing = rows[:, self._sing]
         firsts = []
-        for k in (1, 2):
+        for k in (1, 2, 3):  # 3 (task) only from the global planner: counted once seen
             hits = np.flatnonzero(sing == k)
             if len(hits):
-                self.sing_rows[k] += len(hits)
+                self.sing_rows[k] = self.sing_rows.get(k, 0) + len(hits)
                 firsts.append((int(hits[0]), k))
         for i, k in sorted(firsts):  # in the order the kinds first appear
             self.first_sing.setdefault(k, float(rows[i, self._t]))
-        for r in rows[:, self._R1]:
-            self.max_R1 = max(self.max_R1, float(np.linalg.norm(r)))
+        self.max_R1 = _max_norm(rows[:, self._R1], self.max_R1)
         self.min_sv_JMP = min(self.min_sv_JMP, float(rows[:, self._svjmp].min()))
         rp = rows[:, self._replan]
         if rp.any():
@@ -124,7 +149,7 @@ class RunSummary:
 
     @property
     def singularity(self) -> str:
-        kinds = [SINGULARITY_NAMES[k] for k in (1, 2) if self.sing_rows[k]]
+        kinds = [SINGULARITY_NAMES[k] for k in (1, 2, 3) if self.sing_rows.get(k)]
         return "+".join(kinds) if kinds else "none"
 
     def to_dict(self) -> dict[str, Any]:

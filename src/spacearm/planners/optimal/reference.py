@@ -52,30 +52,32 @@ def reference_bytes(n_joints: int, m_coefficients: int, intervals: int) -> float
 
 
 class OptimalTrajectory:
-    """References along the path ``C`` of ``problem`` (an :class:`.solve.OptimalProblem`)."""
+    """References along the path ``C`` of ``problem`` (an :class:`.solve.OptimalProblem`)
+    traversed in ``duration_s`` (default the problem's)."""
 
     def __init__(self, problem, C: np.ndarray, step_s: float,
-                 intervals: int | None = None) -> None:
+                 duration_s: float | None = None, intervals: int | None = None) -> None:
         """``intervals``: the grid's intervals (default :func:`reference_intervals` of the
         duration and ``step_s``)."""
         pr = problem
-        self.T = pr.T
+        T = pr.T if duration_s is None else float(duration_s)
+        self.T = T
         self.t0 = pr.t0
-        self.t_end = pr.t0 + pr.T
+        self.t_end = pr.t0 + T
         self.C = np.asarray(C, dtype=float)
         self.q0 = pr.q0
         self.basis = pr.basis
         self.F = pr.start_motion
-        N = reference_intervals(pr.T, step_s) if intervals is None else int(intervals)
+        N = reference_intervals(T, step_s) if intervals is None else int(intervals)
         from spacearm.telemetry.budget import check_bytes
 
         check_bytes(reference_bytes(pr.robot.n, pr.basis.m, N),
                     f"the global planner's reference ({N} intervals)")
-        zm = pr.path(N)
+        zm = pr.path(N, T)
         ev = zm.evaluate(self.C, derivs=False)
         s = zm.s_nodes
-        self.t = s * pr.T if pr.t0 == 0.0 else pr.t0 + s * pr.T
-        self.h = pr.T / N
+        self.t = s * T if pr.t0 == 0.0 else pr.t0 + s * T
+        self.h = T / N
         q = zm.joint_path(self.C, s, 0)
         dq = zm.joint_path(self.C, s, 1)
         self.quat = np.array([matrix_to_quat(R) for R in ev.R])
@@ -91,7 +93,7 @@ class OptimalTrajectory:
         #: the joints' part of the rates (world): the totals without momentum
         self.wj, self.vj = (np.empty((N + 1, 3)), np.empty((N + 1, 3))) if moving else (
             self.w, self.v)
-        rg = pr.r_g(s)
+        rg = pr.r_g(s, T)
         for k in range(N + 1):
             R = ev.R[k]
             G = zm.generalized(q[k])

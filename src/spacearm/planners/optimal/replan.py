@@ -23,6 +23,11 @@ times are on the run's clock and on its control-cycle grid, so every mode (``sim
 * **warm start**: the current path's remainder, which the new basis holds exactly when the
   start is the predicted one (a polynomial of the same degree with the same end conditions),
   refitted by least squares; one solver round;
+* **constraints**: the task solve's own (:class:`.solve.OptimalProblem`): the rate and joint
+  limits, the tube (around the task's straight segment to the target, or its timed reference
+  on the run's clock with ``ee_path = "trajectory"``), the clearance margins of its collision
+  model, its conditioning bound (relative to the task's start) and its torque limits; the
+  objective's quadratic term measures the change from the current path;
 * **outcome**, logged in the ``replan`` column at ``t_a``: ``1`` applied (the new path is
   followed from that row on), ``2`` the solve reached its iteration budget (it overran: the
   current path is kept), ``3`` it ended on a path that misses the solve's own tolerances (the
@@ -218,6 +223,10 @@ class Replanner:
         self.att_target = np.asarray(attitude_target_wxyz, dtype=float).copy()
         self.reactionless = reactionless
         first = planner.problem
+        #: the task's own solve: every re-plan keeps its constraints (the torque limits, the
+        #: collision model and its margins, the conditioning bound relative to the task's
+        #: start)
+        self.first = first
         self.segment_start = first.p0.copy()  # the tube's straight line: the task's own
         self.t_end = first.t0 + first.T
         P, L = momentum
@@ -276,10 +285,14 @@ class Replanner:
                           v_g=self.v_g, L=self.L, dq=old.dq(t_a), ddq=old.ddq(t_a), t0=t_a)
         q_s = q_of(t_a)
         horizon = self.t_end - t_a
+        first = self.first
         pr = OptimalProblem(robot, q_s, np.zeros(3), self.att_target, horizon,
                             self.rate_limit, self.options, reactionless=self.reactionless,
                             start=start, p_target=self.ee_target,
-                            segment_start=self.segment_start)
+                            segment_start=self.segment_start,
+                            torque_limit=first.tau_lim_full,
+                            collision=None if first.clear is None else first.clear.cm,
+                            conditioning_reference=first.sigma0)
         warm = self.warm_start(pr, old)
         pr.cost_reference = warm.ravel().copy()  # the smallest smooth change of the path
         sol = solve_optimal(pr, warm)

@@ -107,6 +107,10 @@ class PathEval:
     d_T: np.ndarray
     J_d_T: np.ndarray
     integrations: int = 1
+    #: with ``rates``: the base angular velocity at the Gauss points (2N, 3; base frame,
+    #: rad/s) and its Jacobian per coefficient (2N, 3, m*n)
+    W: np.ndarray | None = None
+    dW: np.ndarray | None = None
 
 
 class ZeroMomentumPath:
@@ -219,8 +223,10 @@ class ZeroMomentumPath:
             q = q + start_values([1.0])[0] @ self.D
         return q
 
-    def evaluate(self, C: np.ndarray, derivs: bool = True) -> PathEval:
-        """Integrate the attitude along the path ``C`` (m, n); with ``derivs`` the Jacobians."""
+    def evaluate(self, C: np.ndarray, derivs: bool = True, rates: bool = False) -> PathEval:
+        """Integrate the attitude along the path ``C`` (m, n); with ``derivs`` the Jacobians;
+        with ``rates`` (and ``derivs``) also the base angular velocity at the Gauss points and
+        its Jacobian (:class:`PathEval`)."""
         self.integrations += 1
         N, n = self.N, self.n
         mC = C.shape[0]
@@ -230,7 +236,7 @@ class ZeroMomentumPath:
             qg = qg + self.F0g
             dqg = dqg + self.F1g
         if self.L is not None:
-            return self._evaluate_momentum(C, qg, dqg, derivs)
+            return self._evaluate_momentum(C, qg, dqg, derivs, rates)
         m, d, a = self.model, self.data, self._a
         qp, v = self._qpin, self._v
         IS = np.empty((2 * N, 3, 3))
@@ -277,13 +283,19 @@ class ZeroMomentumPath:
         per_int = contrib.reshape(N, 2, 3, mC * n).sum(axis=1)
         dphi = np.zeros((N + 1, 3, mC * n))
         np.cumsum(per_int, axis=0, out=dphi[1:])
-        return PathEval(R, dphi, d_T, J_d_T)
+        if not rates:
+            return PathEval(R, dphi, d_T, J_d_T)
+        dW = (np.einsum("gk,gaj->gakj", self.B0g, Sq)
+              + np.einsum("gk,gaj->gakj", self.B1g, Sdq)).reshape(2 * N, 3, mC * n)
+        return PathEval(R, dphi, d_T, J_d_T, W=W, dW=dW)
 
     # -- nonzero angular momentum ------------------------------------------------------------
     def _evaluate_momentum(self, C: np.ndarray, qg: np.ndarray, dqg: np.ndarray,
-                           derivs: bool) -> PathEval:
+                           derivs: bool, rates: bool = False) -> PathEval:
         """:meth:`evaluate` with the angular momentum ``L`` (module doc: Gauss-Legendre
-        collocation on SO(3) for the attitude, the same collocation for the Jacobians)."""
+        collocation on SO(3) for the attitude, the same collocation for the Jacobians; with
+        ``rates`` the base rate ``w_b`` at the Gauss points and its Jacobian, which the
+        attitude enters: ``d w_b = I_S^-1 R^T [L]x delta_phi`` besides the joints' part)."""
         N, n = self.N, self.n
         mC = C.shape[0]
         m, d, a = self.model, self.data, self._a
@@ -348,6 +360,7 @@ class ZeroMomentumPath:
         # the world matrix of delta_phi' = A delta_phi + F: (R I_S^-1 R^T) [L]x
         Amat = np.einsum("gab,gbc,gdc->gad", Rg, ISinv, Rg) @ skew(L)
         dphi = np.zeros((N + 1, 3, mC * n))
+        dphi_g = np.empty((2 * N, 3, mC * n)) if rates else None  # at the Gauss points
         I6 = np.eye(6)
         for k in range(N):
             g1, g2 = 2 * k, 2 * k + 1
@@ -358,7 +371,16 @@ class ZeroMomentumPath:
                              y + A[1, 0] * F[g1] + A[1, 1] * F[g2]])
             Y = np.linalg.solve(Mk, rhs)
             dphi[k + 1] = y + 0.5 * h * (A1 @ Y[:3] + F[g1] + A2 @ Y[3:] + F[g2])
-        return PathEval(R, dphi, d_T, J_d_T)
+            if dphi_g is not None:
+                dphi_g[g1], dphi_g[g2] = Y[:3], Y[3:]
+        if not rates:
+            return PathEval(R, dphi, d_T, J_d_T)
+        dW = (np.einsum("gk,gaj->gakj", self.B0g, Sq)
+              + np.einsum("gk,gaj->gakj", self.B1g, S_dq)).reshape(2 * N, 3, mC * n)
+        # the attitude's part: I_S^-1 R^T [L]x delta_phi at each Gauss point
+        Aw = np.einsum("gab,gcb->gac", ISinv, Rg) @ skew(L)
+        dW += np.einsum("gab,gbj->gaj", Aw, dphi_g)
+        return PathEval(R, dphi, d_T, J_d_T, W=Wg, dW=dW)
 
     def body_rate(self, q: np.ndarray, dq: np.ndarray, R: np.ndarray) -> np.ndarray:
         """The base's angular velocity (base frame, rad/s) at joint angles ``q``, rates
