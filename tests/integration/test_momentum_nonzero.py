@@ -120,3 +120,32 @@ algorithm = "optimal"
     # the joints at rest: the whole system moves as one rigid body with the base's twist
     M = robot.total_mass
     assert np.linalg.norm(L) > 0.0 and np.linalg.norm(P) > M * 0.001
+
+
+def test_the_time_objective_from_a_tumble_stops_at_the_edge(tmp_path):
+    """The minimum-time solve plans from rest (its free duration would move the momentum's
+    drift and the start terms): refused at load with one line naming the key."""
+    import pytest
+
+    from spacearm.config.scenario import load_scenario
+    from spacearm.errors import InputError
+    from spacearm.planners.optimal import OptimalOptions, OptimalProblem, PathStart
+
+    p = tmp_path / "t.toml"
+    p.write_text("""
+[robot]
+builtin = "zhou2017"
+[task]
+ee_displacement_mm = [10, 0, 0]
+base_attitude_deg = [1, 0, 0]
+base_rate_deg_s = [0.05, -0.03, 0.02]
+[planner]
+algorithm = "optimal"
+objective = "time"
+""", encoding="utf-8")
+    with pytest.raises(InputError, match=r"planner\.objective: \"time\" plans from rest"):
+        load_scenario(p)
+    robot = SpaceRobot.builtin()
+    with pytest.raises(ValueError, match="time objective plans from rest"):
+        OptimalProblem(robot, robot.q0, (0.01, 0, 0), (1.0, 0, 0, 0), 5.0, None,
+                       OptimalOptions(objective="time"), start=PathStart(L=L_WORLD))

@@ -27,7 +27,8 @@ times are on the run's clock and on its control-cycle grid, so every mode (``sim
   limits, the tube (around the task's straight segment to the target, or its timed reference
   on the run's clock with ``ee_path = "trajectory"``), the clearance margins of its collision
   model, its conditioning bound (relative to the task's start) and its torque limits; the
-  objective's quadratic term measures the change from the current path;
+  objective's quadratic term measures the change from the current path (the ``time``
+  objective's run re-plans to the end it solved, with the smooth cost);
 * **outcome**, logged in the ``replan`` column at ``t_a``: ``1`` applied (the new path is
   followed from that row on), ``2`` the solve reached its iteration budget (it overran: the
   current path is kept), ``3`` it ended on a path that misses the solve's own tolerances (the
@@ -217,8 +218,11 @@ class Replanner:
         self.policy = policy
         self.dt = float(dt_s)
         self.rate_limit = rate_limit
+        # one round in the budget; a run of the "time" objective re-plans its remaining
+        # horizon to the end it solved (its duration is fixed by then) with the smooth cost
         self.options = replace(options, max_iterations=policy.iterations, max_rounds=1,
-                               time_limit_s=0.0)
+                               time_limit_s=0.0, objective=("smooth" if options.objective
+                                                            == "time" else options.objective))
         self.ee_target = np.asarray(ee_target_m, dtype=float).copy()
         self.att_target = np.asarray(attitude_target_wxyz, dtype=float).copy()
         self.reactionless = reactionless
@@ -228,7 +232,7 @@ class Replanner:
         #: start)
         self.first = first
         self.segment_start = first.p0.copy()  # the tube's straight line: the task's own
-        self.t_end = first.t0 + first.T
+        self.t_end = planner.trajectory.t_end  # the path's end (a solved duration's too)
         P, L = momentum
         self.v_g = np.asarray(P, dtype=float) / planner.problem.robot.total_mass
         self.L = np.asarray(L, dtype=float).copy()
