@@ -177,6 +177,20 @@ def test_every_planner_native_equals_reference(tmp_path, algorithm):
     _assert_same(_both(scen, tmp_path))
 
 
+@pytest.mark.parametrize("algorithm", ["tprns", "rns"])
+def test_collision_push_native_equals_reference(tmp_path, algorithm):
+    """Step 2c (issue 20, ``planner.collision_avoidance``) inside the C++ cycle: the planner
+    (TP-RNS's C++ twin too) is then called back with the push. A margin of 0.3 m puts pairs
+    within twice it from the start, so the push acts (the log differs from a run without)."""
+    p = _variant(tmp_path, "paper-example2.toml", "ex2.toml", SHORT)
+    ov = {"planner.algorithm": algorithm, "planner.collision_margin_mm": 300.0}
+    out = _both(load_scenario(p, overrides={**ov, "planner.collision_avoidance": 2.0}), tmp_path)
+    _assert_same(out)
+    off = simulate_dynamic(load_scenario(p, overrides=ov), tmp_path / "off.csv", native=False)
+    assert not np.array_equal(read_run_log(tmp_path / "off.csv").data, out[False][1].data)
+    assert off.rows == out[False][0].rows
+
+
 def test_closed_loop_rate_limit_and_wrench(tmp_path):
     """Feedback gains, a joint-rate limit that engages, a base wrench, 2 sub-steps."""
     p = _variant(tmp_path, "closed-loop-example1.toml", "cl.toml", SHORT,

@@ -12,8 +12,9 @@ task's CF4 sub-steps and checks, then the two others). So a run gives the same l
 with or without them (tests/parity/test_fast_loop.py); only the Python per cycle is gone.
 
 The planner: TP-RNS with SVF runs in C++ (``_pinfast.Tprns``); every other planner (and the
-joint-limit avoidance, whose SVD is LAPACK's) is called back in Python from the C++ cycle, the
-rest of the cycle staying native. What the twins do not cover, they do not bind (the binders
+joint-limit avoidance, whose SVD is LAPACK's, and the collision push of step 2c, whose
+distances are coal's) is called back in Python from the C++ cycle, the rest of the cycle
+staying native. What the twins do not cover, they do not bind (the binders
 return None and the task runs its Python step): the global planner (its own references, a
 clock, re-planning), references other than a line and a SLERP on one trapezoid, a run with a
 nonzero momentum (``task.base_rate_deg_s`` / ``base_velocity_m_s``: the planners' and the base
@@ -148,7 +149,7 @@ def bind_central(task: CentralTask, bus: Bus) -> NativeCentral | None:
         return None
     fused = None
     fast = getattr(planner, "_fast", None)
-    if fast is not None and not ctrl.k_avoid:
+    if fast is not None and not ctrl.k_avoid and not ctrl.k_repel:
         fused = fast.fused(ws)
     callback = None
     if fused is None:
@@ -158,6 +159,8 @@ def bind_central(task: CentralTask, bus: Bus) -> NativeCentral | None:
             res = ctrl.planner.step(ws, ctrl.cmd_w, ctrl.cmd_v)
             if ctrl.k_avoid:
                 ctrl._avoid(res.dq, state.q)
+            if ctrl.k_repel:  # step 2c, the collision push (issue 20)
+                ctrl._repel(res.dq, state, True)
             ctrl.result = res
             if res.dq is not dq_plan:
                 dq_plan[:] = res.dq
