@@ -64,9 +64,13 @@ def run(*args, timeout=600) -> subprocess.CompletedProcess:
                           timeout=timeout, cwd=ROOT)
 
 
-def short(tmp_path: Path, name: str, seed: int | None = 7, replan: float = 1.0) -> Path:
+def short(tmp_path: Path, name: str, seed: int | None = 7, replan: float = 1.0,
+          drift: float | None = None) -> Path:
+    """``drift``: ``planner.drift_gain_1_s`` (None: the derived default, issue 20)."""
     p = tmp_path / f"{name}.toml"
-    text = SHORT.format(replan=replan) + ("" if seed is None else PLANT.format(seed=seed))
+    text = SHORT.format(replan=replan) + ("" if drift is None else
+                                          f"drift_gain_1_s = {drift}\n")
+    text += "" if seed is None else PLANT.format(seed=seed)
     p.write_text(text, encoding="utf-8")
     return p
 
@@ -76,7 +80,9 @@ def sidecar(csv: Path) -> dict:
 
 
 def test_the_dynamic_run_simulates_the_plant_and_records_it(tmp_path):
-    scen = short(tmp_path, "d")
+    # at 3 /s, the drift gain this branch was measured with before issue 20 derived 22 /s
+    # (test_noise_dither_at_the_derived_drift_gain_names_its_cause)
+    scen = short(tmp_path, "d", drift=3.0)
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
     for out in (a, b):
         r = run("simulate", scen, "--dynamic", "--out", out)
@@ -102,13 +108,30 @@ def test_the_dynamic_run_simulates_the_plant_and_records_it(tmp_path):
 
     # the nominal run (no [plant], no re-planning) differs, and so does another seed
     nom, other = tmp_path / "nom.csv", tmp_path / "other.csv"
-    assert run("simulate", short(tmp_path, "n", seed=None, replan=0.0), "--dynamic",
+    assert run("simulate", short(tmp_path, "n", seed=None, replan=0.0, drift=3.0), "--dynamic",
                "--out", nom).returncode == 0
     assert sidecar(nom)["plant"]["nominal_model"]
-    run("simulate", short(tmp_path, "o", seed=8), "--dynamic", "--out", other)
+    run("simulate", short(tmp_path, "o", seed=8, drift=3.0), "--dynamic", "--out", other)
     qa = read_run_log(a).data
     assert not np.array_equal(qa, read_run_log(nom).data[: len(qa)])
     assert not np.array_equal(qa, read_run_log(other).data[: len(qa)])
+
+
+def test_noise_dither_at_the_derived_drift_gain_names_its_cause(tmp_path):
+    """With the derived drift gain (22 /s on zhou2017 at 100 Hz, issue 20) the encoder and
+    star-tracker noise of the issue's plant pass into the command: the torques turn back in
+    about half the rows by up to ~3 N m, which the servo check fails as chatter, though both
+    targets are met. The reason names that cause (the noise, the drift feedback and its gain),
+    not the servo gains (its loop is stable: the same plant noise-free, or at 3 /s, passes)."""
+    out = tmp_path / "a.csv"
+    r = run("simulate", short(tmp_path, "d"), "--dynamic", "--out", out)
+    assert r.returncode == 1, r.stdout
+    s = sidecar(out)["summary"]
+    assert s["target_attitude_error_deg"] < 0.05 and s["target_ee_error_mm"] < 2.0
+    assert "servo chatter" in r.stdout and "servo gains" not in r.stdout
+    assert ("the plant's measurement noise (joints 0.001 deg, attitude 0.01 deg; 1 sigma), "
+            "passed by the drift feedback (planner.drift_gain_1_s = 22 /s) and the servo"
+            in r.stdout)
 
 
 @pytest.mark.parametrize("servo_noise", [True, False], ids=["joint-noise", "attitude-noise-only"])

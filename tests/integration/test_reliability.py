@@ -492,7 +492,7 @@ def test_every_scenario_number_has_a_range():
                    "task.reactionless", "planner.algorithm", "planner.inverse",
                    "simulation.integrator", "simulation.kinematic", "simulation.on_stall",
                    "robot.on_joint_limit", "robot.ignore_collisions", "planner.ee_path",
-                   "planner.objective"}
+                   "planner.objective", "planner.collision_avoidance_keeps"}
     for table, keys in numeric.items():
         for k in keys:
             name = f"{table}.{k}"

@@ -192,6 +192,26 @@ def servo_watch(robot: SpaceRobot, scenario: Scenario) -> ServoWatch:
     return ServoWatch(robot, lim, floor)
 
 
+def noise_path(scenario: Scenario) -> str:
+    """What ``[plant]`` adds to the measurements and torques and the feedback that passes it
+    to the command, as a clause of a reason (``""`` for perfect sensors and actuators)."""
+    pl, p = scenario.plant, scenario.planner
+    parts = [f"{what} {v:g} {unit}" for what, v, unit in (
+        ("joints", pl.joint_noise_deg, "deg"), ("attitude", pl.attitude_noise_deg, "deg"),
+        ("base rate", pl.rate_noise_deg_s, "deg/s"), ("torques", pl.torque_noise_Nm, "N m"))
+        if v]
+    if not parts:
+        return ""
+    fb = []
+    if p.k_ee or p.k_att:
+        fb.append(f"the task feedback (planner.k_ee = {p.k_ee:g} /s, k_att = {p.k_att:g} /s)")
+    if p.algorithm == "optimal":
+        fb.append(f"the drift feedback (planner.drift_gain_1_s = {p.drift_gain_1_s:.3g} /s)")
+    fb.append("the servo")
+    return (f"the plant's measurement noise ({', '.join(parts)}; 1 sigma), passed by "
+            f"{', '.join(fb[:-1]) + ' and ' if len(fb) > 1 else ''}{fb[-1]},")
+
+
 def verdict_facts(facts: RunFacts, watch: ServoWatch, robot: SpaceRobot, scenario: Scenario,
                   summary: dict[str, Any]) -> None:
     """The dynamic runs' servo checks into ``facts``: an unstable servo loop (from the gains
@@ -209,7 +229,7 @@ def verdict_facts(facts: RunFacts, watch: ServoWatch, robot: SpaceRobot, scenari
         return
     chatter = watch.chatter_reason(algorithm=scenario.planner.algorithm,
                                    singularity=summary.get("singularity", "none"),
-                                   gains=sv.gains)
+                                   gains=sv.gains, noise=noise_path(scenario))
     if chatter:
         facts.servo.append(chatter)
 

@@ -386,10 +386,13 @@ class ServoWatch:
         """The fraction of the rows in which the planned rate of ``joint`` turns back."""
         return float(self.ref_turns[joint]) / max(self.rows - 2, 1)
 
-    def chatter_reason(self, *, algorithm: str, singularity: str, gains: str) -> str:
+    def chatter_reason(self, *, algorithm: str, singularity: str, gains: str,
+                       noise: str = "") -> str:
         """Why the servo chatters (``""`` if it does not): the planned rates flipping (the
-        planner ``algorithm`` at its ``singularity``) or the servo gains (``gains``: "robot"
-        derived, "scenario"/"mixed" given)."""
+        planner ``algorithm`` at its ``singularity``), the measurement noise through the
+        feedback (``noise``: what the plant's sensors and actuators add and which feedback
+        passes it, ``[plant]``; the servo loop itself is stable, its gains checked before) or
+        the servo gains (``gains``: "robot" derived, "scenario"/"mixed" given)."""
         joints = self.chatter()
         if not joints:
             return ""
@@ -406,6 +409,9 @@ class ServoWatch:
             return (f"{what}: the planned joint rates flip (the {algorithm} planner{where}: "
                     f"joint {k + 1}'s planned rate turns back in {100 * planned:.0f}% of the "
                     "rows) and the servo follows them")
+        if noise:
+            return (f"{what}: {noise} dithers the command back and forth (lower the noise or "
+                    "the feedback gains)")
         if gains == "robot":
             return (f"{what}: the servo gains derived for this arm are too high for it "
                     "(lower servo.bandwidth_rad_s, docs/scenario.md)")
