@@ -146,3 +146,44 @@ def test_rt_flies_the_solved_duration_from_a_warm_start(tmp_path):
                           "--warm-start", str(plan.with_suffix(".json"))],
                          capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "--warm-start: only for the global planner" in bad.stderr
+
+
+def test_a_re_plan_keeps_the_task_solve_s_constraints():
+    """A re-plan (issue 22) of a run whose solve keeps issue 20's constraints keeps them: the
+    timed tube around the task's own reference on the run's clock, the collision model, the
+    torque limits and the conditioning bound of the task's start. Asked at t = 3 s from the
+    path's own state (a nominal run's measurement), it is applied and its path stays within
+    the tube of the task's timed reference."""
+    from spacearm.planners.optimal.replan import APPLIED
+    from spacearm.runners.plan import attach_optimal, build_controller
+    from spacearm.runners.tasks import make_replanner
+
+    sc = load_scenario(EX1, {"planner.algorithm": "optimal", "planner.ee_path": "trajectory",
+                             "planner.ee_path_tolerance_mm": 5.0,
+                             "planner.replan_period_s": 1.0})
+    robot = sc.build_robot()
+    ctrl = build_controller(sc, robot, drift_feedback=True)
+    attach_optimal(ctrl, sc, robot)
+    assert ctrl.planner.solution.success, ctrl.planner.solution.reason
+    ctrl.reset(sc.initial_state(robot))
+    rp = make_replanner(ctrl, sc)
+    first, traj = ctrl.planner.problem, ctrl.planner.trajectory
+    t = 3.0
+    r = rp.request(t, traj.attitude(t), ctrl.ws.r_com_world.copy(), traj.q(t), traj.dq(t))
+    pr = r.problem
+    assert pr.t0 == pytest.approx(t + rp.policy.window_s) and pr.profile is not None
+    # the task's constraints, as its own solve kept them
+    assert pr.clear is not None and len(pr.clear.margins) == len(first.clear.margins)
+    assert np.array_equal(pr.tau_lim, first.tau_lim)
+    assert pr.sigma_thr == first.sigma_thr
+    # the tube's reference: the task's timed reference from the re-plan's start on
+    s = np.linspace(0.0, 1.0, 21)
+    task_s = (pr.t0 + s * pr.T) / first.T
+    np.testing.assert_allclose(pr.reference_point(s), first.reference_point(task_s),
+                               atol=1e-12)
+    assert r.code == APPLIED, r.solution.reason
+    new = r.trajectory
+    ts = np.linspace(pr.t0, first.T, 50)
+    dev = [np.linalg.norm(new.position(tt) - first.reference_point([tt / first.T])[0])
+           for tt in ts]
+    assert max(dev) <= 5e-3 * 1.01

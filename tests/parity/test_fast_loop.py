@@ -177,6 +177,20 @@ def test_every_planner_native_equals_reference(tmp_path, algorithm):
     _assert_same(_both(scen, tmp_path))
 
 
+@pytest.mark.parametrize("algorithm", ["tprns", "rns"])
+def test_collision_push_native_equals_reference(tmp_path, algorithm):
+    """Step 2c (issue 20, ``planner.collision_avoidance``) inside the C++ cycle: the planner
+    (TP-RNS's C++ twin too) is then called back with the push. A margin of 0.3 m puts pairs
+    within twice it from the start, so the push acts (the log differs from a run without)."""
+    p = _variant(tmp_path, "paper-example2.toml", "ex2.toml", SHORT)
+    ov = {"planner.algorithm": algorithm, "planner.collision_margin_mm": 300.0}
+    out = _both(load_scenario(p, overrides={**ov, "planner.collision_avoidance": 2.0}), tmp_path)
+    _assert_same(out)
+    off = simulate_dynamic(load_scenario(p, overrides=ov), tmp_path / "off.csv", native=False)
+    assert not np.array_equal(read_run_log(tmp_path / "off.csv").data, out[False][1].data)
+    assert off.rows == out[False][0].rows
+
+
 def test_closed_loop_rate_limit_and_wrench(tmp_path):
     """Feedback gains, a joint-rate limit that engages, a base wrench, 2 sub-steps."""
     p = _variant(tmp_path, "closed-loop-example1.toml", "cl.toml", SHORT,
@@ -209,16 +223,57 @@ def test_panda_hold_limits_and_avoidance(tmp_path, base):
         assert out[True][0].summary["joint_limit_cycles"] > 0
 
 
-def test_bails_and_new_tunables_match_reference(tmp_path):
+#: a plant whose mass properties are not the model's, measured perfectly (issue 22): the C++
+#: twins run it (the dynamics and the log's momentum the plant's, the controllers' the model's)
+PLANT = """
+[plant]
+seed = 3
+base_inertia_scale = 1.1
+arm_inertia_scale = 0.9
+com_offset_mm = 2.0
+"""
+
+
+def test_perturbed_plant_native_equals_reference(tmp_path):
+    scen = load_scenario(_short_ex1(tmp_path, 1.5, PLANT))
+    assert not scen.plant.nominal_model and scen.plant.noiseless
+    out = _both(scen, tmp_path)
+    _assert_same(out)
+    assert out[True][0].rows == 151
+
+
+@pytest.mark.parametrize("extra", [
+    "\n[plant]\nseed = 4\njoint_noise_deg = 0.001\ntorque_noise_Nm = 0.01\n",
+    "\n[plant]\nseed = 5\nattitude_noise_deg = 0.01\n",
+    "",  # with a residual tumble below
+], ids=["servo-noise", "attitude-noise", "tumble"])
+def test_what_the_twins_do_not_cover_runs_on_the_python_steps(tmp_path, extra):
+    """Noisy sensors or actuators, an attitude estimate, a nonzero momentum: the twins do not
+    bind (they read the true state and assume zero momentum), every path gives the Python
+    steps' log."""
+    p = _short_ex1(tmp_path, 1.5, extra)
+    ov = {} if extra else {"task.base_rate_deg_s": [0.05, -0.03, 0.02]}
+    out = _both(load_scenario(p, overrides=ov), tmp_path)
+    assert out["native_loop_used"] is False
+    rb, lb = out["tick"]
+    for name in ("native", "fused"):
+        ra, la = out[name]
+        assert (ra.status, ra.reason, ra.summary) == (rb.status, rb.reason, rb.summary), name
+        assert np.array_equal(la.data, lb.data), name
+
+
+@pytest.mark.parametrize("plant", ["", PLANT], ids=["model", "plant"])
+def test_bails_and_new_tunables_match_reference(tmp_path, plant):
     """The ticks the C++ twins leave to Python (nothing of them kept): new tunables from the
     monitor (the central task rebuilds its planner, the joint task its gains, both twins are
     rebound), a servo torque that might not be finite (the joint task's check decides), a
     zero attitude quaternion (the reference's own outcome). Per tick through the tasks and
-    through the C++ loop, against the Python tasks."""
+    through the C++ loop, against the Python tasks; also with a plant that is not the model
+    (the Python steps of a bailed tick read the measured state the C++ loop leaves)."""
     from spacearm.runners.dynamic import TaskSet
     from spacearm.telemetry.bus import Bus, BusLayout
 
-    scen = load_scenario(_short_ex1(tmp_path, 1.0))
+    scen = load_scenario(_short_ex1(tmp_path, 1.0, plant))
     robot = scen.build_robot()
 
     def run(native: bool, loop: bool):

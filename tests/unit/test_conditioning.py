@@ -16,7 +16,9 @@ Q0 = np.radians([0, -90, 0, 0, 0, 0, 0])
 
 
 class _Rest:
-    """A path at rest (the feedback alone moves the joints)."""
+    """A path at rest (the feedback alone moves the joints), with zero momentum."""
+
+    momentum = False
 
     def __init__(self, n):
         self.n = n

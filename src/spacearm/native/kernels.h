@@ -26,8 +26,8 @@ int sa_central_refs(double t, const double *par, const double *p0, const double 
                     const double *q, double *head, double *err);
 double sa_central_post(int n, const double *dq_plan, const double *lim, double *dq,
                        const double *ISinv, const double *IM, const double *JTw,
-                       const double *Avw, double M, const double *zero3, double *v, double *w,
-                       double *head);
+                       const double *Avw, double M, const double *P, const double *L,
+                       double *v, double *w, double *head);
 double sa_engage_tol(void);
 int sa_tprns_svf(int n, const double *IS, const double *IM, const double *JS, const double *JM,
                  const double *w_b, const double *x_dot, const double *L0, const double *x0_dot,

@@ -1320,7 +1320,8 @@ struct Central
     sc[S_SING] = sing;
     sc[S_ENG] = eng;
     const double scale = sa_central_post(n, dq_plan, rate_limit, dq, mom->ISinv, mom->IM,
-                                         mom->JTw, mom->Avw, mom->M, zero3, v_b, w_b, head);
+                                         mom->JTw, mom->Avw, mom->M, zero3, zero3, v_b, w_b,
+                                         head); // zero momentum: bind_central's condition
     sc[S_SCALE] = scale;
     if (scale < 1.0)
       sc[S_RATE] += 1.0;

@@ -51,6 +51,7 @@ from spacearm.runners.tasks import (
     Timing,
     default_params,
     fault_reason,
+    plant_of,
 )
 from spacearm.telemetry import lifeline
 from spacearm.telemetry.budget import check_log_size, check_memory
@@ -289,8 +290,9 @@ def _servo_main(cfg: dict, sems: dict, results) -> None:
 
         scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
         robot = scen.build_robot()
-        dyn = DynamicsTask(robot, scen)
-        joint = JointTask(robot, scen, defer_log=cfg.get("defer_log", True))
+        plant = plant_of(robot, scen)  # [plant]: the robot simulated (built once for both)
+        dyn = DynamicsTask(robot, scen, plant)
+        joint = JointTask(robot, scen, defer_log=cfg.get("defer_log", True), plant=plant)
         cycle = dyn.timing.cycle_ticks
         if cfg["realtime"]:
             policy = sched.configure(cfg["prio"]["servo"], cfg["cpu"], lock_memory=True,
@@ -321,7 +323,7 @@ def _servo_main(cfg: dict, sems: dict, results) -> None:
             phase[PHASE] = PHASE_DYNAMICS
             t0 = now()
             if k == 0:
-                dyn.start(bus, robot.state())
+                dyn.start(bus, scen.initial_state(robot))
                 fault = 0
             else:
                 fault = dyn.step(bus)
@@ -978,9 +980,30 @@ def _verdict(plan: _Plan, bus: Bus, drain: _Drain, stats: dict, clock_watch,
                               f"deadlines (on_stall = {cfg.on_stall}): {ev}")
     verdict_facts(facts, drain.servo, robot, scen, s)
     final = State(robot.n, bus.x.copy())
-    out = finish_run(scen, robot, s, facts, final, robot.workspace(), drain.limits, opt_record,
+    judged = _with_final_targets(scen, bus, facts, s)
+    out = finish_run(judged, robot, s, facts, final, robot.workspace(), drain.limits, opt_record,
                      t_end=float(bus.dyn_t[0]), has_rows=drain.rows > 0)
     return s, out
+
+
+def _with_final_targets(scen: Scenario, bus: Bus, facts, summary: dict) -> Scenario:
+    """The scenario the run is judged by: with the targets last set through the monitor (the
+    global planner re-planned to them), noted in the result, else the scenario itself."""
+    from spacearm.runners.tasks import targets_of
+
+    disp, rpy = targets_of(bus.get_params())
+    task = scen.task
+    if scen.planner.algorithm != "optimal" or (disp, rpy) == targets_of(default_params(scen)):
+        return scen
+    new_task = replace(task, ee_displacement_m=disp,
+                       base_attitude_rad=None if task.reactionless else rpy)
+    summary["targets_set_through_monitor"] = {
+        "ee_displacement_mm": [1000.0 * v for v in disp],
+        "base_attitude_deg": [math.degrees(v) for v in rpy]}
+    facts.notes.append("judged against the targets last set through the monitor "
+                       f"(end-effector displacement {[round(1000.0 * v, 3) for v in disp]} mm, "
+                       f"base attitude {[round(math.degrees(v), 4) for v in rpy]} deg)")
+    return replace(scen, task=new_task)
 
 
 def run_rt(
@@ -1073,6 +1096,7 @@ def run_rt(
                     "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
             if opt_record is not None:
                 meta["optimal"] = opt_record
+            meta["plant"] = plant_of(robot, scen).record()
             writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
                                                  meta=meta)
         if cfg.lockstep:

@@ -5,6 +5,7 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 from __future__ import annotations
 
 import contextlib
+import math
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +32,9 @@ from spacearm.runners.tasks import (
     Timing,
     default_params,
     fault_detail,
+    plant_of,
 )
-from spacearm.runners.watch import LimitWatch, ServoWatch, clearance_watch
+from spacearm.runners.watch import NOISE_SIGMAS, LimitWatch, ServoWatch, clearance_watch
 from spacearm.telemetry.bus import Bus, BusLayout
 from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.runlog import MemoryRunLog
@@ -62,21 +64,25 @@ class TaskSet:
                  log_every_step: bool = False, native: bool | None = None) -> None:
         self.bus = bus
         self.timing = Timing(scenario)
-        self.dynamics = DynamicsTask(robot, scenario)
+        plant = plant_of(robot, scenario)
+        self.dynamics = DynamicsTask(robot, scenario, plant)
         self.central = CentralTask(robot, scenario)
-        self.joint = JointTask(robot, scenario, log_every_step)
+        self.joint = JointTask(robot, scenario, log_every_step, plant=plant)
         if native is not None:  # False: every task on its Python reference
             self.central.use_native = self.joint.use_native = bool(native)
-        # one process: the rows of planning ticks reuse the plan's workspace (same state)
-        self.joint.shared = self.central
+        # one process: the rows of planning ticks reuse the plan's workspace (same state, same
+        # model: not when the plant differs from the model or is measured with noise)
+        self.joint.shared = self.central if scenario.plant.nominal else None
         self._args: tuple | None = None
         self._loop: tasks_native.NativeLoop | None = None
         bus.set_params(default_params(scenario))
 
     @property
     def can_fuse(self) -> bool:
-        """:meth:`run_to_cycle` applies: C++ dynamics, and log rows only on cycle ticks."""
-        return self.dynamics.dyn.fast and not self.joint.log_every_step
+        """:meth:`run_to_cycle` applies: C++ dynamics, log rows only on cycle ticks, nothing
+        drawn between them (no joint or torque noise)."""
+        return (self.dynamics.dyn.fast and not self.joint.log_every_step
+                and not self.dynamics.sensors.servo_noise)
 
     @property
     def native_loop(self) -> bool:
@@ -104,6 +110,9 @@ class TaskSet:
         kk, task, code = self._loop.run(k, last, rows)
         if code != tasks_native.BAIL:
             return kk, (TASK_NAMES[task] if code else ""), code
+        # the C++ loop publishes the true state only; its sensors are perfect (bind_loop), so
+        # the measured state the Python steps read is that state
+        self.bus.x_meas[:] = self.bus.x
         if task == 1:  # the central task's turn: it and the joint task in Python
             name, f = self.tick(kk, first=True)
         else:
@@ -176,7 +185,31 @@ def servo_watch(robot: SpaceRobot, scenario: Scenario) -> ServoWatch:
     """The servo watcher of a dynamic run (offline or real time) of ``scenario``."""
     lim = np.array(scenario.servo.torque_limit_Nm, dtype=float)
     lim[lim <= 0.0] = np.inf
-    return ServoWatch(robot, lim)
+    floor = None
+    sig = scenario.plant.joint_noise_rad
+    if sig > 0.0:  # the encoders' dither through the servo's stiffness is not chatter
+        floor = NOISE_SIGMAS * math.sqrt(2.0) * np.array(scenario.servo.kp, dtype=float) * sig
+    return ServoWatch(robot, lim, floor)
+
+
+def noise_path(scenario: Scenario) -> str:
+    """What ``[plant]`` adds to the measurements and torques and the feedback that passes it
+    to the command, as a clause of a reason (``""`` for perfect sensors and actuators)."""
+    pl, p = scenario.plant, scenario.planner
+    parts = [f"{what} {v:g} {unit}" for what, v, unit in (
+        ("joints", pl.joint_noise_deg, "deg"), ("attitude", pl.attitude_noise_deg, "deg"),
+        ("base rate", pl.rate_noise_deg_s, "deg/s"), ("torques", pl.torque_noise_Nm, "N m"))
+        if v]
+    if not parts:
+        return ""
+    fb = []
+    if p.k_ee or p.k_att:
+        fb.append(f"the task feedback (planner.k_ee = {p.k_ee:g} /s, k_att = {p.k_att:g} /s)")
+    if p.algorithm == "optimal":
+        fb.append(f"the drift feedback (planner.drift_gain_1_s = {p.drift_gain_1_s:.3g} /s)")
+    fb.append("the servo")
+    return (f"the plant's measurement noise ({', '.join(parts)}; 1 sigma), passed by "
+            f"{', '.join(fb[:-1]) + ' and ' if len(fb) > 1 else ''}{fb[-1]},")
 
 
 def verdict_facts(facts: RunFacts, watch: ServoWatch, robot: SpaceRobot, scenario: Scenario,
@@ -196,7 +229,7 @@ def verdict_facts(facts: RunFacts, watch: ServoWatch, robot: SpaceRobot, scenari
         return
     chatter = watch.chatter_reason(algorithm=scenario.planner.algorithm,
                                    singularity=summary.get("singularity", "none"),
-                                   gains=sv.gains)
+                                   gains=sv.gains, noise=noise_path(scenario))
     if chatter:
         facts.servo.append(chatter)
 
@@ -243,6 +276,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                 "log_every_step": log_every_step}
         if record is not None:
             meta["optimal"] = record
+        meta["plant"] = tasks.dynamics.plant.record()
         writer = open_run_log(out_csv, robot, scenario, dynamic=True, meta=meta)
     summ = RunSummary(n, "dynamic")
     watch = servo_watch(robot, scenario)
@@ -270,7 +304,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
 
     k = 0
     try:
-        task, fault = tasks.start(robot.state())
+        task, fault = tasks.start(scenario.initial_state(robot))
         fuse = fused and tasks.can_fuse
         while not fault and k < timing.ticks:
             drain(False)

@@ -32,6 +32,10 @@ from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.runlog import MemoryRunLog, RunLogWriter
 from spacearm.telemetry.summary import RunSummary
 
+#: the note of a kinematic run whose scenario has a ``[plant]`` (docs/scenario.md)
+PLANT_NOT_KINEMATIC = ("[plant] applies to the dynamic runs (simulate --dynamic, rt): this "
+                       "kinematic run simulates the model itself, measured perfectly")
+
 
 @dataclass
 class RunResult:
@@ -256,11 +260,34 @@ def attach_optimal(ctrl: CentralController, scenario: Scenario, robot: SpaceRobo
 
 def _solve(scenario: Scenario, robot: SpaceRobot) -> tuple:
     """(problem, solution, trajectory) of the scenario's task by the global planner."""
-    from spacearm.planners.optimal import OptimalOptions, solve_task
+    from spacearm.planners.optimal import PathStart, solve_task
 
     task, p = scenario.task, scenario.planner
     settings = _SOLVE.get() or SolveSettings()
-    opts = OptimalOptions(attitude_tolerance_rad=p.attitude_tolerance_rad,
+    opts = optimal_options(scenario)
+    start = None
+    if not task.at_rest:  # the initial momentum (the model's), conserved: the path's
+        P, L = robot.workspace().momentum(scenario.initial_state(robot))
+        start = PathStart(L=L, v_g=P / robot.total_mass)
+    problem, sol, traj = solve_task(
+        robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
+        reactionless=task.reactionless, duration_s=task.duration_s,
+        rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s,
+        start=start, collision=collision_model(scenario, robot), progress=settings.progress,
+        torque_limit=scenario.servo.torque_limit_Nm or None,
+        warm_start=None if settings.warm_start is None else settings.warm_start[0],
+        warm_duration_s=None if settings.warm_start is None else settings.warm_start[1] or None,
+        cycle_s=p.dt_s)
+    return problem, sol, traj
+
+
+def optimal_options(scenario: Scenario):
+    """The global planner's :class:`~spacearm.planners.optimal.OptimalOptions` of a
+    scenario."""
+    from spacearm.planners.optimal import OptimalOptions
+
+    task, p = scenario.task, scenario.planner
+    return OptimalOptions(attitude_tolerance_rad=p.attitude_tolerance_rad,
                           ee_tolerance_m=p.ee_tolerance_m, path_tolerance_m=p.ee_path_tolerance_m,
                           shape_terms=p.shape_terms if p.shape_terms is not None else (
                               6 if task.reactionless else 4),
@@ -269,16 +296,6 @@ def _solve(scenario: Scenario, robot: SpaceRobot) -> tuple:
                           joint_limit_margin_rad=p.joint_limit_margin_rad,
                           ee_path=p.ee_path, objective=p.objective,
                           ramp_fraction=task.ramp_s / task.duration_s)
-    problem, sol, traj = solve_task(
-        robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
-        reactionless=task.reactionless, duration_s=task.duration_s,
-        rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s,
-        collision=collision_model(scenario, robot), progress=settings.progress,
-        torque_limit=scenario.servo.torque_limit_Nm or None,
-        warm_start=None if settings.warm_start is None else settings.warm_start[0],
-        warm_duration_s=None if settings.warm_start is None else settings.warm_start[1] or None,
-        cycle_s=p.dt_s)
-    return problem, sol, traj
 
 
 def optimal_record(ctrl: CentralController) -> dict[str, Any] | None:
@@ -336,7 +353,7 @@ def plan_scenario(
     robot = robot or scenario.build_robot()
     scenario = timed(scenario, robot)
     ctrl = build_controller(scenario, robot, drift_feedback=False)
-    state = robot.state()
+    state = scenario.initial_state(robot)
     rows = RowBuilder(robot)
     stats = RunSummary(robot.n, "kinematic")
     writer = None
@@ -364,6 +381,8 @@ def plan_scenario(
             writer.write_row(row)
 
     facts = RunFacts(t_task_s=scenario.task.total_s, stop="stopped by an error")
+    if not scenario.plant.nominal:
+        facts.notes.append(PLANT_NOT_KINEMATIC)
     try:
         ended, why = run_kinematic(
             ctrl, state, scenario.planner.dt_s, scenario.task.total_s, on_row,

@@ -12,10 +12,17 @@ task's CF4 sub-steps and checks, then the two others). So a run gives the same l
 with or without them (tests/parity/test_fast_loop.py); only the Python per cycle is gone.
 
 The planner: TP-RNS with SVF runs in C++ (``_pinfast.Tprns``); every other planner (and the
-joint-limit avoidance, whose SVD is LAPACK's) is called back in Python from the C++ cycle, the
-rest of the cycle staying native. What the twins do not cover, they do not bind (the binders
+joint-limit avoidance, whose SVD is LAPACK's, and the collision push of step 2c, whose
+distances are coal's) is called back in Python from the C++ cycle, the rest of the cycle
+staying native. What the twins do not cover, they do not bind (the binders
 return None and the task runs its Python step): the global planner (its own references, a
-clock), references other than a line and a SLERP on one trapezoid, a Python-only build. A tick
+clock, re-planning), references other than a line and a SLERP on one trapezoid, a run with a
+nonzero momentum (``task.base_rate_deg_s`` / ``base_velocity_m_s``: the planners' and the base
+twist's ``L0``, ``P0``), a plant measured or actuated with noise (``[plant]``: the twins read
+the true state ``bus.x``, the references the measured ``bus.x_meas``; an attitude estimate
+filter), a Python-only build. A plant whose mass properties differ from the model's but whose
+sensors are perfect runs natively (the dynamics and the log's momentum are the plant's, the
+controllers' the model's, as in Python). A tick
 they cannot finish exactly as the reference would (new tunables from the monitor, a zero
 attitude-error quaternion, a servo torque that might not be finite) comes back as
 :data:`BAIL` with nothing of it kept, and the task runs that tick in Python.
@@ -136,11 +143,13 @@ def bind_central(task: CentralTask, bus: Bus) -> NativeCentral | None:
     planner = ctrl.planner
     if (_Central is None or task.ct._eng is None or getattr(ws, "native", None) is None
             or ctrl.impl != "c" or getattr(planner, "set_time", None) is not None
+            or task.replanner is not None or ctrl.moving or task.att_filter.active
+            or not task.scenario.plant.noiseless
             or not ctrl._bind_c() or planner.result.dq is not ctrl._c_objs[4]):
         return None
     fused = None
     fast = getattr(planner, "_fast", None)
-    if fast is not None and not ctrl.k_avoid:
+    if fast is not None and not ctrl.k_avoid and not ctrl.k_repel:
         fused = fast.fused(ws)
     callback = None
     if fused is None:
@@ -150,6 +159,8 @@ def bind_central(task: CentralTask, bus: Bus) -> NativeCentral | None:
             res = ctrl.planner.step(ws, ctrl.cmd_w, ctrl.cmd_v)
             if ctrl.k_avoid:
                 ctrl._avoid(res.dq, state.q)
+            if ctrl.k_repel:  # step 2c, the collision push (issue 20)
+                ctrl._repel(res.dq, state, True)
             ctrl.result = res
             if res.dq is not dq_plan:
                 dq_plan[:] = res.dq
@@ -205,8 +216,8 @@ def bind_joint(task: JointTask, bus: Bus) -> NativeJoint | None:
     apply: then the task runs its Python step."""
     from spacearm.plant.dynamics_native import servo_tick
 
-    if _Joint is None or servo_tick is None:
-        return None
+    if _Joint is None or servo_tick is None or not task.plant.spec.noiseless:
+        return None  # (noisy sensors: the servo reads the measured state, the twin bus.x)
     if not task.defer_log and getattr(task.ws, "native", None) is None:
         return None
     shared = task.shared._native if task.shared is not None else None
@@ -250,7 +261,7 @@ def bind_loop(tasks: TaskSet) -> NativeLoop | None:
     """The C++ offline loop for ``tasks`` (started), or None unless the dynamics, the central
     and the joint task all run natively (then the Python loop runs)."""
     d = tasks.dynamics
-    if (_Loop is None or not d.dyn.fast or tasks.central._native is None
+    if (_Loop is None or not d.dyn.fast or d.sensors.active or tasks.central._native is None
             or tasks.joint._native is None):
         return None
     if d.dyn._q.dtype != np.float64 or not d.dyn._q.flags.c_contiguous:

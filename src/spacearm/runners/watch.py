@@ -35,6 +35,7 @@ __all__ = [
     "CHATTER_FRACTION",
     "ClearanceWatch",
     "HOLD_TOLERANCE_RAD",
+    "NOISE_SIGMAS",
     "POSITION_TOLERANCE_RAD",
     "VELOCITY_TOLERANCE",
     "LimitWatch",
@@ -70,6 +71,11 @@ CHATTER_STEP = 1e-4
 #: the smallest planned-rate change counted as a turn (fraction of the velocity limit, or of
 #: 1 rad/s for an unlimited joint)
 PLANNED_STEP = 1e-3
+#: with noisy joint encoders (``[plant] joint_noise_deg``), a torque change no larger than this
+#: many standard deviations of the encoder noise's own change between two rows through the
+#: servo's stiffness (``sqrt(2) kp sigma_q``) is that noise's dither, not a turn of chatter;
+#: an unstable servo's turns grow to its torque limit
+NOISE_SIGMAS = 5.0
 
 
 def position_tolerance(on_joint_limit: str) -> float:
@@ -325,13 +331,18 @@ class ServoWatch:
     the planned rates (``dq_ref``) chatter with it: then the planner, not the servo, is the
     cause (:meth:`chatter_reason`)."""
 
-    def __init__(self, robot: SpaceRobot, torque_limit: np.ndarray) -> None:
+    def __init__(self, robot: SpaceRobot, torque_limit: np.ndarray,
+                 noise_floor: np.ndarray | None = None) -> None:
+        """``noise_floor`` (n, N m): the torque changes that the measurement noise explains
+        (:data:`NOISE_SIGMAS`); smaller ones are not counted."""
         n = robot.n
         L = layout(n, dynamic=True)
         self.n = n
         self.i_tau, self.i_ref = L["tau"], L["dq_ref"]
         self.tau_limit = np.asarray(torque_limit, dtype=float)
         self.chatter_step = CHATTER_STEP * np.minimum(self.tau_limit, 1e4)
+        if noise_floor is not None:
+            self.chatter_step = np.maximum(self.chatter_step, noise_floor)
         v = np.asarray(robot.velocity_limits, dtype=float)
         self.ref_step = PLANNED_STEP * np.where(v < UNBOUNDED, v, 1.0)
         self.names = robot.joint_names
@@ -375,10 +386,13 @@ class ServoWatch:
         """The fraction of the rows in which the planned rate of ``joint`` turns back."""
         return float(self.ref_turns[joint]) / max(self.rows - 2, 1)
 
-    def chatter_reason(self, *, algorithm: str, singularity: str, gains: str) -> str:
+    def chatter_reason(self, *, algorithm: str, singularity: str, gains: str,
+                       noise: str = "") -> str:
         """Why the servo chatters (``""`` if it does not): the planned rates flipping (the
-        planner ``algorithm`` at its ``singularity``) or the servo gains (``gains``: "robot"
-        derived, "scenario"/"mixed" given)."""
+        planner ``algorithm`` at its ``singularity``), the measurement noise through the
+        feedback (``noise``: what the plant's sensors and actuators add and which feedback
+        passes it, ``[plant]``; the servo loop itself is stable, its gains checked before) or
+        the servo gains (``gains``: "robot" derived, "scenario"/"mixed" given)."""
         joints = self.chatter()
         if not joints:
             return ""
@@ -395,6 +409,9 @@ class ServoWatch:
             return (f"{what}: the planned joint rates flip (the {algorithm} planner{where}: "
                     f"joint {k + 1}'s planned rate turns back in {100 * planned:.0f}% of the "
                     "rows) and the servo follows them")
+        if noise:
+            return (f"{what}: {noise} dithers the command back and forth (lower the noise or "
+                    "the feedback gains)")
         if gains == "robot":
             return (f"{what}: the servo gains derived for this arm are too high for it "
                     "(lower servo.bandwidth_rad_s, docs/scenario.md)")

@@ -31,12 +31,13 @@ from .solve import (
     OptimalOptions,
     OptimalProblem,
     OptimalSolution,
+    PathStart,
     solve_optimal,
 )
 
 __all__ = ["EE_PATHS", "OBJECTIVES", "OptimalOptions", "OptimalPlanner", "OptimalProblem",
-           "OptimalSolution", "OptimalTrajectory", "adapt_coefficients", "run_duration",
-           "solve_optimal", "solve_task", "trajectory_of"]
+           "OptimalSolution", "OptimalTrajectory", "PathStart", "adapt_coefficients",
+           "run_duration", "solve_optimal", "solve_task", "trajectory_of"]
 
 
 def run_duration(T: float, step_s: float) -> float:
@@ -49,18 +50,20 @@ def run_duration(T: float, step_s: float) -> float:
 
 def solve_task(robot, *, ee_displacement_m, base_attitude_rad, reactionless: bool,
                duration_s: float, rate_limit, options: OptimalOptions, step_s: float,
-               q0=None, torque_limit=None, collision=None, warm_start=None,
-               warm_duration_s: float | None = None,
+               q0=None, start: PathStart | None = None, torque_limit=None, collision=None,
+               warm_start=None, warm_duration_s: float | None = None,
                progress: Callable[[str], None] | None = None,
                cycle_s: float | None = None,
                ) -> tuple[OptimalProblem, OptimalSolution, OptimalTrajectory]:
-    """Solve for the task from ``q0`` (default the robot's; base at rest at the origin with
-    the identity attitude, as every run starts) and build the run's references on a grid of
-    ``step_s`` (s). ``base_attitude_rad``: target ZYX (roll, pitch, yaw), ignored when
-    ``reactionless`` (the attitude is held). ``warm_start``: initial coefficients (a previous
-    solve's, any number of shape terms; ``warm_duration_s`` its duration, the ``time``
-    objective's start); ``progress``: called with a line per solver round; ``cycle_s``: the
-    control cycle the ``time`` objective's duration is rounded up to (default ``step_s``)."""
+    """Solve for the task from ``q0`` (default the robot's; the joints at rest, the base frame
+    at the origin with the identity attitude, as every run starts; ``start``: its momentum,
+    :class:`PathStart`) and build the run's references on a grid of ``step_s`` (s).
+    ``base_attitude_rad``: target ZYX (roll, pitch, yaw; absolute: from the world frame),
+    ignored when ``reactionless`` (the attitude is held). ``warm_start``: initial coefficients
+    (a previous solve's, any number of shape terms; ``warm_duration_s`` its duration, the
+    ``time`` objective's start); ``progress``: called with a line per solver round;
+    ``cycle_s``: the control cycle the ``time`` objective's duration is rounded up to (default
+    ``step_s``)."""
     q0 = np.array(robot.q0 if q0 is None else q0, dtype=float)
     att = (0.0, 0.0, 0.0) if reactionless or base_attitude_rad is None else base_attitude_rad
     target = quat_from_euler_zyx(*att)
@@ -72,8 +75,8 @@ def solve_task(robot, *, ee_displacement_m, base_attitude_rad, reactionless: boo
     def make(alpha: float, T: float) -> OptimalProblem:
         tgt = target if alpha == 1.0 else scaled_target(R_target, alpha)
         return OptimalProblem(robot, q0, alpha * D, tgt, T, rate_limit, options,
-                              reactionless=reactionless, torque_limit=torque_limit,
-                              collision=collision)
+                              reactionless=reactionless, start=start,
+                              torque_limit=torque_limit, collision=collision)
 
     C0 = None
     if warm_start is not None:
@@ -94,11 +97,12 @@ def solve_task(robot, *, ee_displacement_m, base_attitude_rad, reactionless: boo
 
 def trajectory_of(robot, *, C, ee_displacement_m, base_attitude_rad, reactionless: bool,
                   duration_s: float, rate_limit, options: OptimalOptions, step_s: float,
-                  q0=None) -> tuple[OptimalProblem, OptimalTrajectory]:
+                  q0=None, start: PathStart | None = None
+                  ) -> tuple[OptimalProblem, OptimalTrajectory]:
     """The problem and references of a path solved elsewhere (coefficients ``C``, traversed in
     ``duration_s``): what a process that follows another's solve needs, without solving."""
     q0 = np.array(robot.q0 if q0 is None else q0, dtype=float)
     att = (0.0, 0.0, 0.0) if reactionless or base_attitude_rad is None else base_attitude_rad
     pr = OptimalProblem(robot, q0, ee_displacement_m, quat_from_euler_zyx(*att), duration_s,
-                        rate_limit, options, reactionless=reactionless)
+                        rate_limit, options, reactionless=reactionless, start=start)
     return pr, OptimalTrajectory(pr, np.asarray(C, dtype=float), step_s, duration_s=duration_s)

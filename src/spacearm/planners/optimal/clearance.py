@@ -1,8 +1,9 @@
 """Clearance constraints of a planned path (docs/optimal.md, "Clearance").
 
 At each integration node ``t_k`` of the path the robot's pose is known: the joint angles
-``q(t_k)``, the base attitude ``R(t_k)`` from the zero-momentum integration and the base
-position from the fixed system CoM, ``r_b = r_g0 - R c(q)`` (``c`` the CoM in base axes).
+``q(t_k)``, the base attitude ``R(t_k)`` from the momentum-conserving integration and the base
+position from the system CoM, ``r_b = r_g(t_k) - R c(q)`` (``c`` the CoM in base axes; ``r_g``
+fixed at zero momentum, moving at ``P / M`` with a linear momentum, which no path changes).
 There, every active pair of the :class:`~spacearm.model.collision.CollisionModel` must keep
 :data:`PLAN_FACTOR` times its margin (times ``1 + buffer`` at the nodes, so that the fine
 check between them holds it):
@@ -64,15 +65,17 @@ class PathClearance:
         #: margin between them)
         self.extra_s = np.zeros(0)
 
-    def _set(self, q: np.ndarray, R: np.ndarray) -> None:
-        """The robot at joint angles ``q`` with base attitude ``R`` and the CoM at ``r_g0``."""
-        self.ws.set_zero_momentum(q, R, self.pr.r_g0)
+    def _set(self, q: np.ndarray, R: np.ndarray, s: float, T: float | None = None) -> None:
+        """The robot at joint angles ``q`` with base attitude ``R`` and the CoM where it is at
+        ``s`` (``r_g0`` at zero momentum)."""
+        self.ws.set_zero_momentum(q, R, self.pr.r_g(s, T))
 
-    def _bounds(self, qs: np.ndarray, R: np.ndarray, which: np.ndarray | None) -> np.ndarray:
-        """The pairs' capsule lower bounds at the path points (points x pairs)."""
+    def _bounds(self, qs: np.ndarray, R: np.ndarray, which: np.ndarray | None, s: np.ndarray,
+                T: float | None = None) -> np.ndarray:
+        """The pairs' capsule lower bounds at the path points ``s`` (points x pairs)."""
         A, B = [], []
         for k in range(len(qs)):
-            self._set(qs[k], R[k])
+            self._set(qs[k], R[k], s[k], T)
             a, b = self.ws.capsules()
             A.append(a)
             B.append(b)
@@ -107,12 +110,12 @@ class PathClearance:
         G = np.zeros((len(g), pr.nx))
         m_node = self.margins[act] * (1.0 + self.buffer)
         cutoff = m_node + self.cap * self.m_ref
-        lb = self._bounds(qs, Rn, act)
+        lb = self._bounds(qs, Rn, act, s)
         close = lb < cutoff
         B = None
         ws = self.ws
         for k in np.flatnonzero(close.any(axis=1)):
-            self._set(qs[k], Rn[k])
+            self._set(qs[k], Rn[k], s[k])
             idx = np.flatnonzero(close[k])
             d = ws.exact(act[idx])[0]
             val = np.minimum((d - m_node[idx]) / self.m_ref, self.cap)
@@ -143,7 +146,7 @@ class PathClearance:
         out: dict = {"clear_near": near, "clear_near_s": near_s}
         if not P:
             return out
-        lb = self._bounds(qs, R, None)
+        lb = self._bounds(qs, R, None, s, T)
         cutoff = self.margins + self.activation
         # the closest pair overall: at least the smallest bound's pair, exactly
         best = np.inf
@@ -153,13 +156,13 @@ class PathClearance:
             idx = np.flatnonzero((lb[k] < cutoff) | (lb[k] < best))
             if not len(idx):
                 continue
-            self._set(qs[k], R[k])
+            self._set(qs[k], R[k], s[k], T)
             d = ws.exact(idx, witness=False)[0]
             best = min(best, float(np.min(d)))
             diff = d - self.margins[idx]
             better = diff < near[idx]
             near[idx[better]] = diff[better]
-            near_t[idx[better]] = s[k] * T
+            near_t[idx[better]] = pr.t0 + s[k] * T  # on the run's clock
             near_s[idx[better]] = s[k]
             near_d[idx[better]] = d[better]
         with np.errstate(over="ignore", invalid="ignore"):

@@ -22,6 +22,12 @@ Jacobians from :mod:`.zero_momentum`:
   ``"base_rate"`` ``T int_0^T |w_b|^2 dt`` (rad^2), ``"time"`` ``T`` itself; each plus
   ``singularity_weight`` times the mean of ``-log det(G G^T)`` over the path.
 
+A path may start in motion and with a nonzero momentum (:class:`PathStart`: a residual tumble,
+``task.base_rate_deg_s``; a re-plan from a running state, :mod:`.replan`): the integration is
+then the momentum-conserving one of :mod:`.zero_momentum`, the joint path carries the fixed
+start terms of :mod:`.basis`, the system CoM moves at ``P / M`` and the attitude target is
+absolute (docs/paper-notes.md, "Nonzero momentum").
+
 Constraints that a path usually keeps by far (self-collision, conditioning, torques on a slow
 path) are imposed where the fine check finds the path near them (pairs, points), so they cost
 nothing on paths far from them; obstacles, the time objective's torques and the tube are
@@ -49,7 +55,7 @@ from spacearm.model.robot import SpaceRobot
 from spacearm.planners.optimal_modes import EE_PATHS, OBJECTIVES
 
 from ._blas import single_thread_blas
-from .basis import PathBasis
+from .basis import PathBasis, start_values
 from .clearance import PathClearance
 from .torque import FreeFloatingID
 from .zero_momentum import (
@@ -60,7 +66,7 @@ from .zero_momentum import (
 )
 
 __all__ = ["EE_PATHS", "OBJECTIVES", "OptimalOptions", "OptimalProblem", "OptimalSolution",
-           "solve_optimal"]
+           "PathStart", "solve_optimal"]
 
 _UNLIMITED = 1e9
 #: weight of the smoothness term that makes the ``time`` and ``base_rate`` objectives
@@ -204,15 +210,53 @@ class OptimalSolution:
         return out
 
 
-class OptimalProblem:
-    """The NLP for one robot, start configuration and task (world = base frame at t = 0).
+@dataclass(frozen=True)
+class PathStart:
+    """How a path starts, in the world frame (the base frame at t = 0, notes E1): the base
+    attitude ``R`` (world from base), the system CoM ``r_g`` (m; None: that of ``q0`` with the
+    base frame at the origin), its velocity ``v_g = P / M`` (m/s), the angular momentum ``L``
+    about it (kg m^2/s; both conserved), the joint rates ``dq`` (rad/s) and accelerations
+    ``ddq`` (rad/s^2) at the start (None: at rest) and the start's time ``t0`` on the run's
+    clock (s). The default is every run's start: at rest, at the origin, zero momentum."""
 
+    R: np.ndarray | None = None
+    r_g: np.ndarray | None = None
+    v_g: np.ndarray | None = None
+    L: np.ndarray | None = None
+    dq: np.ndarray | None = None
+    ddq: np.ndarray | None = None
+    t0: float = 0.0
+
+    def start_motion(self, T: float, n: int) -> np.ndarray | None:
+        """``[T dq; T^2 ddq]`` (2 x n) for :class:`.zero_momentum.ZeroMomentumPath`."""
+        if self.dq is None and self.ddq is None:
+            return None
+        z = np.zeros(n)
+        return np.vstack([T * (z if self.dq is None else np.asarray(self.dq, dtype=float)),
+                          T * T * (z if self.ddq is None else np.asarray(self.ddq,
+                                                                         dtype=float))])
+
+
+class OptimalProblem:
+    """The NLP for one robot, start and task (world = base frame at t = 0).
+
+    ``start`` (:class:`PathStart`): the path's start (default: at rest at the origin, zero
+    momentum); ``p_target`` (m, world): the end-effector target (default: the start point
+    plus ``ee_displacement_m``); ``segment_start`` (m, world): the start of the straight
+    segment of the tube and of the timed reference (default: the start point);
     ``torque_limit``: per joint (N m; None or >= 1e9: none); ``collision``: a
-    :class:`~spacearm.model.collision.CollisionModel` (None or without pairs: no clearance)."""
+    :class:`~spacearm.model.collision.CollisionModel` (None or without pairs: no clearance);
+    ``conditioning_reference``: the smallest singular value of ``G`` the conditioning bound
+    is a fraction of (m/rad; default: at ``q0``; a re-plan keeps its task's).
+
+    The ``time`` objective plans from rest with zero momentum only (its duration is free: the
+    start's rates and the momentum's drift would depend on it)."""
 
     def __init__(self, robot: SpaceRobot, q0, ee_displacement_m, attitude_target_wxyz,
                  duration_s: float, rate_limit, options: OptimalOptions,
-                 reactionless: bool = False, *, torque_limit=None, collision=None) -> None:
+                 reactionless: bool = False, *, start: PathStart | None = None,
+                 p_target=None, segment_start=None, torque_limit=None, collision=None,
+                 conditioning_reference: float | None = None) -> None:
         self.robot = robot
         self.opt = options
         self.n = n = robot.n
@@ -225,13 +269,31 @@ class OptimalProblem:
         self.nx = self.m * n
         self.free_T = options.objective == "time"
         self.nvar = self.nx + (1 if self.free_T else 0)
-        self.zm = ZeroMomentumPath(robot, self.basis, self.q0, self.T, options.intervals)
+        st = start or PathStart()
+        self.start = st
+        self.t0 = float(st.t0)
+        self.R0 = np.eye(3) if st.R is None else np.asarray(st.R, dtype=float)
+        self.v_g = np.zeros(3) if st.v_g is None else np.asarray(st.v_g, dtype=float)
+        self.L_world = None if st.L is None or not np.any(st.L) else np.asarray(st.L,
+                                                                                dtype=float)
+        self.start_motion = st.start_motion(self.T, n)
+        if self.free_T and (self.start_motion is not None or self.L_world is not None
+                            or np.any(self.v_g) or self.t0 != 0.0):
+            raise ValueError("the time objective plans from rest with zero momentum (a start "
+                             "in motion or a nonzero momentum depends on the free duration)")
+        self.zm = self.path(options.intervals)
         d0 = self.zm.ee_offset(self.q0, jac=False).copy()
         self.zm._set_q(self.q0)
-        self.r_g0 = pin.centerOfMass(robot.model, self.zm.data, self.zm._qpin, False).copy()
-        self.p0 = self.r_g0 + d0
+        if st.r_g is None:
+            self.r_g0 = pin.centerOfMass(robot.model, self.zm.data, self.zm._qpin, False).copy()
+        else:
+            self.r_g0 = np.asarray(st.r_g, dtype=float).copy()
+        self.p0 = self.r_g0 + self.R0 @ d0
         self.D = np.asarray(ee_displacement_m, dtype=float)
-        self.p_target = self.p0 + self.D
+        self.p_target = self.p0 + self.D if p_target is None else np.asarray(p_target,
+                                                                             dtype=float)
+        self.seg0 = self.p0 if segment_start is None else np.asarray(segment_start, dtype=float)
+        self.seg_d = self.p_target - self.seg0
         self.target_wxyz = np.asarray(attitude_target_wxyz, dtype=float)
         self.R_target = quat_to_matrix(self.target_wxyz)
         self.L = max(float(np.linalg.norm(d0)), 0.1)  # a length scale of the arm (m)
@@ -281,11 +343,16 @@ class OptimalProblem:
         # -- conditioning (:mod:`spacearm.model.conditioning`)
         self._gws = robot.workspace()
         self._gstate = robot.state()
-        self.sigma0 = self.sigma_min(self.q0)[0]
+        self.sigma0 = (self.sigma_min(self.q0)[0] if conditioning_reference is None
+                       else float(conditioning_reference))
         self.sigma_thr = options.conditioning_margin * self.sigma0
         self.cond_factor = 1.0 + options.clearance_buffer
         #: normalised times of the extra conditioning points (beyond the cost's nodes)
         self.cond_s = np.zeros(0)
+        #: the objective's quadratic term measures the departure from these coefficients
+        #: (flattened ``C``) instead of the path itself (a re-plan: the smallest smooth change
+        #: of the path it replaces, :mod:`.replan`); None: the path itself
+        self.cost_reference: np.ndarray | None = None
         self._cache_key: bytes | None = None
         self._cache: dict = {}
         self._gkey: bytes | None = None
@@ -314,6 +381,27 @@ class OptimalProblem:
     def invalidate(self) -> None:
         self._cache_key = None
 
+    def path(self, intervals: int, T: float | None = None) -> ZeroMomentumPath:
+        """The path's integration on ``intervals`` intervals over ``T`` (default the
+        problem's duration; this problem's start)."""
+        return ZeroMomentumPath(self.robot, self.basis, self.q0, self.T if T is None else T,
+                                intervals, start_motion=self.start_motion, R0=self.R0,
+                                L_world=self.L_world)
+
+    def r_g(self, s, T: float | None = None) -> np.ndarray:
+        """The system CoM (m, world) at ``s`` (moving at ``v_g``; over ``T``, default the
+        problem's duration): (3,) or (len(s), 3)."""
+        s = np.asarray(s, dtype=float)
+        return self.r_g0 + (s[..., None] * (self.T if T is None else T)) * self.v_g
+
+    def start_rates(self, s, order: int) -> np.ndarray | None:
+        """The start motion's part of the joint path's ``order``-th derivative in ``s`` at
+        ``s`` ((len(s), n); None for a path from rest): what the path adds to ``phi(s) C``."""
+        F = self.start_motion
+        if F is None:
+            return None
+        return start_values(s, order) @ F
+
     # -- evaluation --------------------------------------------------------------------------
     def _eval(self, xf: np.ndarray) -> dict:
         key = xf.tobytes()
@@ -326,7 +414,7 @@ class OptimalProblem:
         RT = ev.R[-1]
         e_att = so3_log(RT @ self.R_target.T)
         J_att = so3_left_jacobian_inv(e_att) @ ev.dphi[-1]
-        p_T = self.r_g0 + RT @ ev.d_T
+        p_T = self.r_g(1.0, T) + RT @ ev.d_T
         e_ee = p_T - self.p_target
         BT = self.basis.values([1.0])[0]
         J_ee = -skew(RT @ ev.d_T) @ ev.dphi[-1] + np.kron(BT, RT @ ev.J_d_T)
@@ -373,21 +461,25 @@ class OptimalProblem:
                 Jd.append(J)
             else:
                 d = self.zm.ee_offset(qs[k], jac=False)
-            P.append(self.r_g0 + R[k] @ d)
+            P.append(self.r_g(s[k]) + R[k] @ d)
         return np.array(P), Jd
 
     def _segment(self, P: np.ndarray) -> np.ndarray:
-        """Vectors from the straight segment p0 -> p_target to the points ``P`` (m)."""
-        dd = float(self.D @ self.D)
-        rel = P - self.p0
-        u = np.clip(rel @ self.D / dd, 0.0, 1.0) if dd > 0 else np.zeros(len(P))
-        return rel - u[:, None] * self.D
+        """Vectors from the straight segment (its start -> p_target) to the points ``P`` (m)."""
+        D = self.seg_d
+        dd = float(D @ D)
+        rel = P - self.seg0
+        u = np.clip(rel @ D / dd, 0.0, 1.0) if dd > 0 else np.zeros(len(P))
+        return rel - u[:, None] * D
 
     def reference_point(self, s: np.ndarray) -> np.ndarray:
-        """The timed reference ``p0 + s_trap(s) D`` at normalised times ``s`` (world, m)."""
+        """The timed reference ``p0 + s_trap(t / T_task) D`` at normalised times ``s`` (world,
+        m): from the segment's start to the target over the task (a re-plan from ``t0`` follows
+        its task's reference from there: ``t = t0 + s T``, ``T_task = t0 + T``)."""
         prof = self.profile
         assert prof is not None
-        return self.p0 + np.array([prof.s(float(v)) for v in s])[:, None] * self.D
+        u = (self.t0 + np.asarray(s, dtype=float) * self.T) / (self.t0 + self.T)
+        return self.seg0 + np.array([prof.s(float(v)) for v in u])[:, None] * self.seg_d
 
     def path_error(self, P: np.ndarray, s: np.ndarray) -> np.ndarray:
         """The end-effector points' vectors from what the tube is around (``ee_path``)."""
@@ -408,17 +500,18 @@ class OptimalProblem:
         g = (tol * tol - np.einsum("ka,ka->k", E, E)) * sc
         B = self.basis.values(s)
         G = np.empty((len(s), self.m * self.n))
+        rg = self.r_g(s)
         for k in range(len(s)):
-            Rd = P[k] - self.r_g0
+            Rd = P[k] - rg[k]
             Jp = -skew(Rd) @ ev.dphi[k + 1] + np.kron(B[k], R[k] @ Jd[k])
             G[k] = -2.0 * sc * (E[k] @ Jp)
         return g, G
 
     def _hold(self, ev):
         """``(tol'^2 - |phi|^2) / (2 tol') >= 0``: the base attitude (rotation vector from the
-        initial one, rad) held at the interval ends (``tol' = hold_factor tol``)."""
+        held one, the target, rad) held at the interval ends (``tol' = hold_factor tol``)."""
         tol = self.hold_factor * self.opt.attitude_tolerance_rad
-        phis = np.array([so3_log(Rk) for Rk in ev.R[1:-1]])
+        phis = np.array([so3_log(Rk @ self.R_target.T) for Rk in ev.R[1:-1]])
         sc = 1.0 / (2.0 * tol)
         g = (tol * tol - np.einsum("ka,ka->k", phis, phis)) * sc
         G = np.empty((len(phis), self.m * self.n))
@@ -551,11 +644,20 @@ class OptimalProblem:
         return g, J
 
     # -- torques ---------------------------------------------------------------------------
+    def _normalised_rates(self, C: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joint path's first and second derivatives in ``s`` at ``s`` (with the start
+        motion's part)."""
+        dqs = self.basis.values(s, 1) @ C
+        ddqs = self.basis.values(s, 2) @ C
+        if self.start_motion is not None:
+            dqs = dqs + self.start_rates(s, 1)
+            ddqs = ddqs + self.start_rates(s, 2)
+        return dqs, ddqs
+
     def torques(self, C: np.ndarray, T: float, s: np.ndarray) -> np.ndarray:
         """The joint torques (N m) of the path at normalised times ``s`` (:mod:`.torque`)."""
         q = self.zm.joint_path(C, s, 0)
-        B1, B2 = self.basis.values(s, 1), self.basis.values(s, 2)
-        dqs, ddqs = B1 @ C, B2 @ C
+        dqs, ddqs = self._normalised_rates(C, s)
         return np.array([self.fid.torque(q[k], dqs[k], ddqs[k]) for k in range(len(s))]) / T**2
 
     def _torque(self, C: np.ndarray, T: float, s: np.ndarray):
@@ -564,7 +666,7 @@ class OptimalProblem:
         n = self.n
         q = self.zm.joint_path(C, s, 0)
         B0, B1, B2 = (self.basis.values(s, k) for k in (0, 1, 2))
-        dqs, ddqs = B1 @ C, B2 @ C
+        dqs, ddqs = self._normalised_rates(C, s)
         lim = self.tau_lim * self.torque_factor
         g = np.full(2 * n * len(s), CAP)
         G = np.zeros((len(g), self.nx))
@@ -593,8 +695,13 @@ class OptimalProblem:
         return g, G, GT
 
     # -- cost --------------------------------------------------------------------------------
-    def cost(self, xf):
+    def _departure(self, xf: np.ndarray) -> np.ndarray:
+        """The coefficients the objective's quadratic term measures (:attr:`cost_reference`)."""
         x = xf[: self.nx]
+        return x if self.cost_reference is None else x - self.cost_reference
+
+    def cost(self, xf):
+        x = self._departure(xf)
         obj = self.opt.objective
         if obj == "smooth":
             f = float(x @ self.Hx @ x)
@@ -610,7 +717,7 @@ class OptimalProblem:
         return f
 
     def cost_grad(self, xf):
-        x = xf[: self.nx]
+        x = self._departure(xf)
         obj = self.opt.objective
         if obj == "smooth":
             g = 2.0 * (self.Hx @ x)
@@ -634,22 +741,30 @@ class OptimalProblem:
         n = self.n
         rows, rhs = [], []
         I = np.eye(n)
+        F = self.start_motion  # a start in motion: the fixed terms' rates and angles
         if self.vlim is not None:
             inner = s_grid[(s_grid > 0.0) & (s_grid < 1.0)]
             A1 = np.kron(self.basis.values(inner, 1), I)
             lim = np.tile(self.vlim * self.opt.rate_margin, len(inner))
             keep = np.isfinite(lim)
-            if self.free_T:  # T lim -+ B1 C >= 0 in (C, T / T_ref)
+            if self.free_T:  # T lim -+ B1 C >= 0 in (C, T / T_ref) (from rest only)
                 col = (lim[keep] * self.T_ref)[:, None]
                 rows += [np.hstack([-A1[keep], col]), np.hstack([A1[keep], col])]
                 rhs += [np.zeros(int(keep.sum()))] * 2
-            else:
+            elif F is None:
                 A1 = A1 / self.T
                 rows += [-A1[keep], A1[keep]]
                 rhs += [lim[keep], lim[keep]]
+            else:  # -lim <= A1 x + off <= lim
+                A1 = A1 / self.T
+                off = (start_values(inner, 1) @ F / self.T).ravel()
+                rows += [-A1[keep], A1[keep]]
+                rhs += [lim[keep] - off[keep], lim[keep] + off[keep]]
         B0 = self.basis.values(s_grid, 0)
         A0 = self._full(np.kron(B0, I))
         q0t = np.tile(self.q0, len(B0))
+        if F is not None:
+            q0t = q0t + (start_values(s_grid, 0) @ F).ravel()
         lo = np.tile(self.lo_kept, len(B0))
         up = np.tile(self.up_kept, len(B0))
         kl, ku = np.isfinite(lo), np.isfinite(up)
@@ -666,7 +781,7 @@ class OptimalProblem:
     def linear_violations(self, C: np.ndarray, T: float, s_fine: np.ndarray) -> np.ndarray:
         """The points of ``s_fine`` where a rate (beyond its margin) or joint limit (less its
         kept margin) is violated: the local maxima of the violation, per joint."""
-        dq = self.basis.values(s_fine, 1) @ C / T
+        dq = self._normalised_rates(C, s_fine)[0] / T
         q = self.zm.joint_path(C, s_fine, 0)
         viol = np.full(dq.shape, -np.inf)
         if self.vlim is not None:
@@ -678,12 +793,11 @@ class OptimalProblem:
     def check(self, C: np.ndarray, T: float | None = None) -> dict:
         """Final errors and the constraints on a fine grid (control-cycle resolution)."""
         T = self.T if T is None else float(T)
-        fine = ZeroMomentumPath(self.robot, self.basis, self.q0, T,
-                                max(4 * self.opt.intervals, 200))
+        fine = self.path(max(4 * self.opt.intervals, 200), T)
         ev = fine.evaluate(C, derivs=False)
         RT = ev.R[-1]
         e_att = so3_log(RT @ self.R_target.T)
-        e_ee = self.r_g0 + RT @ ev.d_T - self.p_target
+        e_ee = self.r_g(1.0, T) + RT @ ev.d_T - self.p_target
         s = fine.s_nodes
         out = {"e_att": float(np.linalg.norm(e_att)), "e_ee": float(np.linalg.norm(e_ee)),
                "integrations": 1, "T": T}
@@ -697,15 +811,18 @@ class OptimalProblem:
         E = self.path_error(P, s)
         dev = np.linalg.norm(E, axis=1)
         out["path_dev"] = float(np.max(dev))
-        out["path_dev_t"] = float(s[int(np.argmax(dev))] * T)
-        out["reach"] = float(np.max(np.linalg.norm(P - self.r_g0, axis=1)))
-        out["att_dev"] = float(max(np.linalg.norm(so3_log(Rk)) for Rk in ev.R))
+        out["path_dev_t"] = self.t0 + float(s[int(np.argmax(dev))] * T)
+        out["reach"] = float(np.max(np.linalg.norm(P - self.r_g(s, T), axis=1)))
+        # the attitude's largest excursion: from the hold (the target) of a reactionless task,
+        # else from the path's start
+        ref = self.R_target if self.reactionless else self.R0
+        out["att_dev"] = float(max(np.linalg.norm(so3_log(Rk @ ref.T)) for Rk in ev.R))
         if self.clear is not None:
             out.update(self.clear.check(C, s, ev.R, T))
         if self.sigma_thr > 0:
             sig = np.array([self.sigma_min(qk)[0] for qk in q])
             k = int(np.argmin(sig))
-            out["sigma_min"], out["sigma_t"] = float(sig[k]), float(s[k] * T)
+            out["sigma_min"], out["sigma_t"] = float(sig[k]), self.t0 + float(s[k] * T)
             out["sigma_thr"] = self.sigma_thr
             low = _local_maxima((self.sigma_thr * (1.0 + COND_ACTIVATE) - sig)[:, None], s, 0.0)
             # the end configuration is imposed just before it (at s = 1 the row in the end
@@ -716,7 +833,7 @@ class OptimalProblem:
             ratio = np.abs(tau) / self.tau_lim
             k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
             out["torque_ratio"] = float(ratio[k, j])
-            out["torque_t"], out["torque_joint"] = float(s[k] * T), int(j)
+            out["torque_t"], out["torque_joint"] = self.t0 + float(s[k] * T), int(j)
             out["torque_peak_Nm"] = float(abs(tau[k, j]))
             full = np.abs(tau) / self.tau_lim_full
             out["torque_full_ratio"] = float(np.max(full))
@@ -922,7 +1039,7 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None, *, T0: float |
         problems.append("the joint-rate limits bind: the motion may be too large for the "
                         "duration and the limits")
     if not ok and chk["e_ee"] > opt.ee_tolerance_m:
-        reach = float(np.linalg.norm(pr.p_target - pr.r_g0))
+        reach = float(np.linalg.norm(pr.p_target - pr.r_g(1.0)))
         farthest = chk["reach"]
         if reach > farthest + opt.ee_tolerance_m:
             problems.append(f"the end-effector target is {reach:.3f} m from the system CoM, the "

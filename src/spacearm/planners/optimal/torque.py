@@ -8,6 +8,14 @@ of ``M`` (CRBA). The base velocity is the zero-momentum one, ``v_b = -H_b^-1 H_b
 (the robot starts at rest: the total momentum stays zero). The base pose does not enter (no
 gravity: the dynamics are invariant to it), so the base is put at the identity.
 
+A path with a nonzero momentum (``task.base_rate_deg_s``, a re-plan of such a run;
+:class:`.solve.PathStart`) is constrained with these torques too: a linear momentum changes
+nothing (the whole system drifts, no gravity), but the angular momentum's own base rate
+``I_S^-1 R^T L`` adds gyroscopic torques of order ``|w_L| |dq|`` times the arm's inertia, which
+this zero-momentum model leaves out (for the 0.05 deg/s tumble of
+``scenarios/offnominal-example1-tumble.toml``: at most 0.0018 N m along its plan, against the
+joint motion's own peak of 1.15 N m, with the base momentum of t = 0 held in base axes).
+
 Homogeneity: ``tau`` is linear in ``ddq`` and quadratic in ``dq``, so a path traversed in time
 ``T`` asks for ``tau_s / T^2``, ``tau_s`` the torque of the normalised path (``s = t / T``,
 derivatives in ``s``): :func:`torque` takes the normalised rates and accelerations.
