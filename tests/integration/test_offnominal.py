@@ -65,11 +65,13 @@ def run(*args, timeout=600) -> subprocess.CompletedProcess:
 
 
 def short(tmp_path: Path, name: str, seed: int | None = 7, replan: float = 1.0,
-          drift: float | None = None) -> Path:
-    """``drift``: ``planner.drift_gain_1_s`` (None: the derived default, issue 20)."""
+          drift: float | None = None, joint_filter: float | None = None) -> Path:
+    """``drift``: ``planner.drift_gain_1_s`` (None: the derived default, issue 20);
+    ``joint_filter``: ``planner.joint_filter_s`` (None: derived from the plant)."""
     p = tmp_path / f"{name}.toml"
     text = SHORT.format(replan=replan) + ("" if drift is None else
                                           f"drift_gain_1_s = {drift}\n")
+    text += "" if joint_filter is None else f"joint_filter_s = {joint_filter}\n"
     text += "" if seed is None else PLANT.format(seed=seed)
     p.write_text(text, encoding="utf-8")
     return p
@@ -118,13 +120,14 @@ def test_the_dynamic_run_simulates_the_plant_and_records_it(tmp_path):
 
 
 def test_noise_dither_at_the_derived_drift_gain_names_its_cause(tmp_path):
-    """With the derived drift gain (22 /s on zhou2017 at 100 Hz, issue 20) the encoder and
-    star-tracker noise of the issue's plant pass into the command: the torques turn back in
-    about half the rows by up to ~3 N m, which the servo check fails as chatter, though both
-    targets are met. The reason names that cause (the noise, the drift feedback and its gain),
-    not the servo gains (its loop is stable: the same plant noise-free, or at 3 /s, passes)."""
+    """With the derived drift gain (22 /s on zhou2017 at 100 Hz, issue 20) and the encoders
+    read as they are (``joint_filter_s = 0``), the encoder noise passes into the command: the
+    torques turn back in about half the rows, which the servo check fails as chatter, though
+    both targets are met. The reason names that cause (the noise, the drift feedback and its
+    gain), not the servo gains. The joint-angle estimate (derived by default) keeps the noise
+    out: the same run is met."""
     out = tmp_path / "a.csv"
-    r = run("simulate", short(tmp_path, "d"), "--dynamic", "--out", out)
+    r = run("simulate", short(tmp_path, "d", joint_filter=0.0), "--dynamic", "--out", out)
     assert r.returncode == 1, r.stdout
     s = sidecar(out)["summary"]
     assert s["target_attitude_error_deg"] < 0.05 and s["target_ee_error_mm"] < 2.0
@@ -132,6 +135,8 @@ def test_noise_dither_at_the_derived_drift_gain_names_its_cause(tmp_path):
     assert ("the plant's measurement noise (joints 0.001 deg, attitude 0.01 deg; 1 sigma), "
             "passed by the drift feedback (planner.drift_gain_1_s = 22 /s) and the servo"
             in r.stdout)
+    r = run("simulate", short(tmp_path, "f"), "--dynamic", "--out", tmp_path / "f.csv")
+    assert r.returncode == 0, r.stdout
 
 
 @pytest.mark.parametrize("servo_noise", [True, False], ids=["joint-noise", "attitude-noise-only"])

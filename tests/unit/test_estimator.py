@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from spacearm.control.estimator import AttitudeFilter, filter_time_constant
 from spacearm.maths.attitude import quat_conj, quat_exp, quat_log, quat_mul
@@ -58,3 +59,29 @@ def test_it_averages_the_star_tracker_noise():
     expected = sigma * math.sqrt(alpha / (2.0 - alpha))
     np.testing.assert_allclose(err.std(axis=0), expected, rtol=0.1)
     assert expected < 0.2 * sigma  # the point: far below the measurement's own noise
+
+
+def test_joint_filter_integrates_exact_rates_and_averages_the_encoders():
+    """The joint estimate follows a motion known by its exact rates and keeps the encoders'
+    white noise out (its error far below the noise), and 0 passes the measurement through."""
+    from spacearm.control.estimator import JointFilter
+
+    dt, T = 0.01, 10.0
+    rng = np.random.default_rng(5)
+    f = JointFilter(T, dt)
+    t = np.arange(0.0, T + dt / 2, dt)
+    w = 2 * np.pi / T  # a manoeuvre's pace: one period over the run
+    q = np.stack([0.5 * np.sin(w * t), 0.05 * t, np.cos(w * t)], axis=1)
+    dq = np.stack([0.5 * w * np.cos(w * t), 0.05 * np.ones_like(t), -w * np.sin(w * t)],
+                  axis=1)
+    f.reset(q[0], dq[0])
+    sigma = np.radians(0.001)
+    err = []
+    for k in range(1, len(t)):
+        est = f.update(q[k] + sigma * rng.standard_normal(3), dq[k])
+        err.append(np.abs(est - q[k]).max())
+    assert max(err[100:]) < 0.5 * sigma  # the noise averaged out, the motion followed
+    raw = JointFilter(0.0, dt)
+    assert raw.update(q[5] + sigma, dq[5]) == pytest.approx(q[5] + sigma)
+    assert JointFilter(0.0, dt).update(q[3] + 1e-3, dq[3]) == pytest.approx(q[3] + 1e-3)
+    assert not JointFilter(0.0, dt).active and f.active

@@ -58,6 +58,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "planner.replan_period_s": (0.0, 1e6, "s", "optimal: re-solve period (0 = never)"),
     "planner.replan_iterations": (1.0, 1e5, "iterations", "optimal: a re-solve's budget"),
     "planner.attitude_filter_s": (0.0, 1e6, "s", "attitude estimate's time constant"),
+    "planner.joint_filter_s": (0.0, 1e6, "s", "joint angles' estimate's time constant"),
     "planner.collision_margin_mm": (0.0, 10000.0, "mm", "clearance every run keeps; 10 m"),
     "simulation.dynamics_dt_s": (1e-7, 1.0, "s", "integration step from 0.1 us to 1 s"),
     "simulation.max_joint_rate_rad_s": (0.0, 1e6, "rad/s", "blow-up bound"),

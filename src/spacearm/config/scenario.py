@@ -239,6 +239,9 @@ class PlannerSpec(_Tolerances):
     #: the star tracker's measurement as it is; None: derived from ``[plant]``'s sensor
     #: noise, control/estimator.py)
     attitude_filter_s: float | None = None
+    #: the joint angles' estimate: the same filter on the encoders and the joint rates (s;
+    #: 0: the encoders as they are; None: derived from ``[plant]``, control/estimator.py)
+    joint_filter_s: float | None = None
     #: the clearance every run keeps between the robot's links and from the obstacles (m;
     #: filled from the robot when the file does not give it:
     #: :func:`spacearm.model.collision.default_margin`)
@@ -510,7 +513,7 @@ _PLANNER_KEYS = ("algorithm", "inverse", "sigma0", "sigma0_J", "nu", "damping", 
                  "attitude_tolerance_deg",
                  "ee_tolerance_mm", "ee_path_tolerance_mm", "drift_gain_1_s", "shape_terms",
                  "max_iterations", "max_rounds", "time_limit_s", "joint_limit_margin_deg",
-                 "replan_period_s", "replan_iterations", "attitude_filter_s",
+                 "replan_period_s", "replan_iterations", "attitude_filter_s", "joint_filter_s",
                  "collision_margin_mm", "ee_path", "objective")
 _OBSTACLE_KEYS = ("name", "shape", "size_m", "radius_m", "length_m", "position_m", "rpy_deg",
                   "frame")
@@ -816,6 +819,9 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     filt = None
     if t.get("attitude_filter_s") is not None:
         filt = t.number("attitude_filter_s", 0.0, "s", minimum=0.0)
+    jfilt = None
+    if t.get("joint_filter_s") is not None:
+        jfilt = t.number("joint_filter_s", 0.0, "s", minimum=0.0)
     ee_path = t.choice("ee_path", EE_PATHS, "end-effector path", default="segment")
     objective = t.choice("objective", OBJECTIVES, "objective", default="smooth")
     if objective == "time" and not task.at_rest:
@@ -837,6 +843,7 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
                        max_rounds=rounds, time_limit_s=guard,
                        joint_limit_margin_rad=math.radians(margin), replan_period_s=replan,
                        replan_iterations=replan_iters, attitude_filter_s=filt,
+                       joint_filter_s=jfilt,
                        collision_margin_m=clearance, ee_path=ee_path, objective=objective,
                        **vals)
 

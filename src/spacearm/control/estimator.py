@@ -27,7 +27,7 @@ import numpy as np
 
 from spacearm.maths.attitude import quat_conj, quat_exp, quat_log, quat_mul, quat_normalize
 
-__all__ = ["AttitudeFilter", "filter_time_constant"]
+__all__ = ["AttitudeFilter", "JointFilter", "filter_time_constant"]
 
 
 def filter_time_constant(attitude_noise_rad: float, rate_noise_rad_s: float, dt_s: float,
@@ -39,6 +39,49 @@ def filter_time_constant(attitude_noise_rad: float, rate_noise_rad_s: float, dt_
     if rate_noise_rad_s <= 0.0:
         return float(horizon_s)
     return float(min(max(attitude_noise_rad / rate_noise_rad_s, dt_s), horizon_s))
+
+
+class JointFilter:
+    """The joint angles' estimate, the same complementary filter on the encoders: propagated
+    by the measured joint rates (trapezoidal over the cycle), pulled towards the measured
+    angles by ``alpha = dt / tau`` (``tau`` from :func:`filter_time_constant` with the
+    encoders' and the rates' noise; 0: the measurement as it is).
+
+    Why: the drift feedback acts through ``G^#`` on end-effector errors computed from the
+    measured angles, so encoder noise enters it amplified by ``G``'s conditioning; at the
+    derived drift gain (:func:`spacearm.control.gains.drift_gain`, 22 /s on zhou2017) a
+    0.001 deg encoder noise made the servo torque chatter, the gain the slews need. The rates
+    are measured exactly here (``[plant]`` has no joint-rate noise), so ``tau`` is the whole
+    run: the estimate integrates them, the measurement only corrects the integration's
+    round-off."""
+
+    def __init__(self, tau_s: float, dt_s: float) -> None:
+        self.tau = float(tau_s)
+        self.dt = float(dt_s)
+        self.alpha = min(1.0, self.dt / self.tau) if self.tau > 0.0 else 1.0
+        self.q: np.ndarray | None = None
+        self._dq = np.zeros(0)
+
+    @property
+    def active(self) -> bool:
+        return self.tau > 0.0
+
+    def reset(self, q0: np.ndarray, dq0: np.ndarray) -> None:
+        """Start from the known initial angles ``q0`` (rad) and rates ``dq0`` (rad/s)."""
+        self.q = np.asarray(q0, dtype=float).copy()
+        self._dq = np.asarray(dq0, dtype=float).copy()
+
+    def update(self, q_meas: np.ndarray, dq_meas: np.ndarray) -> np.ndarray:
+        """The estimate at this cycle from the measured angles and rates; returns it (a new
+        array)."""
+        if not self.active or self.q is None:
+            return np.asarray(q_meas, dtype=float).copy()
+        pred = self.q + 0.5 * self.dt * (self._dq + dq_meas)
+        q = pred + self.alpha * (np.asarray(q_meas, dtype=float) - pred)
+        if np.all(np.isfinite(q)):
+            self.q = q
+        self._dq[:] = dq_meas
+        return self.q.copy()
 
 
 class AttitudeFilter:

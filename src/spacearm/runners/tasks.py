@@ -167,6 +167,19 @@ def attitude_filter(scenario: Scenario):
     return AttitudeFilter(tau, p.dt_s)
 
 
+def joint_filter(scenario: Scenario):
+    """The central task's joint-angle estimate (:class:`~spacearm.control.estimator.
+    JointFilter`): ``planner.joint_filter_s``, or derived from ``[plant]``'s encoder noise
+    (the joint rates are measured exactly: the whole run)."""
+    from spacearm.control.estimator import JointFilter, filter_time_constant
+
+    p, pl = scenario.planner, scenario.plant
+    tau = p.joint_filter_s
+    if tau is None:
+        tau = filter_time_constant(pl.joint_noise_rad, 0.0, p.dt_s, scenario.task.total_s)
+    return JointFilter(tau, p.dt_s)
+
+
 def make_replanner(ctrl, scenario: Scenario):
     """The re-planner of a dynamic run of the global planner (None for the other planners):
     periodic with ``planner.replan_period_s``, and on a new target
@@ -266,6 +279,7 @@ class CentralTask:
         n = robot.n
         self.ctrl = build_controller(scenario, robot)
         self.att_filter = attitude_filter(scenario)
+        self.joint_filter = joint_filter(scenario)
         sim = scenario.simulation
         self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd), use_fast=True)
         self.state = State(n)
@@ -310,6 +324,7 @@ class CentralTask:
         self.replanner = make_replanner(self.ctrl, self.scenario)
         self._target_request = False
         self.att_filter.reset(self.state.base_quat_wxyz, self.state.base_omega_world)
+        self.joint_filter.reset(self.state.q, self.state.dq)
         self.ws_tick = -1
         self._native = tasks_native.bind_central(self, bus) if self.use_native else None
 
@@ -367,6 +382,8 @@ class CentralTask:
         s.x[:] = bus.x_meas  # what the sensors measure (the true state for perfect ones)
         if self.att_filter.active:  # the gyro and the star tracker fused
             s.x[3:7] = self.att_filter.update(s.base_quat_wxyz, s.base_omega_world)
+        if self.joint_filter.active:  # the encoders and the joint rates fused
+            s.q[:] = self.joint_filter.update(s.q, s.dq)
         ctrl = self.ctrl
         tm = self.timing
         rp = self.replanner

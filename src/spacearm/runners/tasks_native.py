@@ -144,6 +144,7 @@ def bind_central(task: CentralTask, bus: Bus) -> NativeCentral | None:
     if (_Central is None or task.ct._eng is None or getattr(ws, "native", None) is None
             or ctrl.impl != "c" or getattr(planner, "set_time", None) is not None
             or task.replanner is not None or ctrl.moving or task.att_filter.active
+            or task.joint_filter.active
             or not task.scenario.plant.noiseless
             or not ctrl._bind_c() or planner.result.dq is not ctrl._c_objs[4]):
         return None
