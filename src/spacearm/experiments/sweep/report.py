@@ -139,12 +139,17 @@ def planner_map(meta: dict[str, Any], rows: list[dict[str, Any]], planner: str,
                 dest: Path, norms: dict[str, tuple[float, float]]) -> Path:
     """One planner's map as a PNG: two panels (final attitude error, final EE error), one
     row of them per value of the sweep's ``facet`` column (if any)."""
+    return _save_png(map_figure(meta, rows, planner, norms), dest, "the map")
+
+
+def _save_png(fig, dest: Path, what: str) -> Path:
+    """Write ``fig`` to ``dest`` as a PNG (atomically, ``what`` naming it in an error) and
+    close it."""
     import matplotlib.pyplot as plt
 
-    fig = map_figure(meta, rows, planner, norms)
     dest.parent.mkdir(parents=True, exist_ok=True)
     try:
-        with atomic_file(dest, "the map") as fh:
+        with atomic_file(dest, what) as fh:
             fig.savefig(fh, dpi=MAP_DPI, format="png")
     finally:
         plt.close(fig)
@@ -495,13 +500,7 @@ def mc_figure(meta: dict[str, Any], rows: list[dict[str, Any]], dest: Path) -> P
     fig.suptitle(_wrap(f"{meta['name']}: Monte Carlo, {len(rows)} runs; cumulative "
                        f"distribution of the final errors from the targets", 10.0, _HEAD_PT),
                  fontsize=_HEAD_PT)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with atomic_file(dest, "the Monte Carlo figure") as fh:
-            fig.savefig(fh, dpi=MAP_DPI, format="png")
-    finally:
-        plt.close(fig)
-    return dest
+    return _save_png(fig, dest, "the Monte Carlo figure")
 
 
 def _median(rows, col) -> float:
