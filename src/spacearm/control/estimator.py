@@ -41,7 +41,21 @@ def filter_time_constant(attitude_noise_rad: float, rate_noise_rad_s: float, dt_
     return float(min(max(attitude_noise_rad / rate_noise_rad_s, dt_s), horizon_s))
 
 
-class JointFilter:
+class _Complementary:
+    """What both filters share: the time constant ``tau_s`` (s; 0: the measurement passed
+    through), the control cycle ``dt_s`` (s) and the pull ``alpha = dt / tau``."""
+
+    def __init__(self, tau_s: float, dt_s: float) -> None:
+        self.tau = float(tau_s)
+        self.dt = float(dt_s)
+        self.alpha = min(1.0, self.dt / self.tau) if self.tau > 0.0 else 1.0
+
+    @property
+    def active(self) -> bool:
+        return self.tau > 0.0
+
+
+class JointFilter(_Complementary):
     """The joint angles' estimate, the same complementary filter on the encoders: propagated
     by the measured joint rates (trapezoidal over the cycle), pulled towards the measured
     angles by ``alpha = dt / tau`` (``tau`` from :func:`filter_time_constant` with the
@@ -56,15 +70,9 @@ class JointFilter:
     round-off."""
 
     def __init__(self, tau_s: float, dt_s: float) -> None:
-        self.tau = float(tau_s)
-        self.dt = float(dt_s)
-        self.alpha = min(1.0, self.dt / self.tau) if self.tau > 0.0 else 1.0
+        super().__init__(tau_s, dt_s)
         self.q: np.ndarray | None = None
         self._dq = np.zeros(0)
-
-    @property
-    def active(self) -> bool:
-        return self.tau > 0.0
 
     def reset(self, q0: np.ndarray, dq0: np.ndarray) -> None:
         """Start from the known initial angles ``q0`` (rad) and rates ``dq0`` (rad/s)."""
@@ -84,20 +92,14 @@ class JointFilter:
         return self.q.copy()
 
 
-class AttitudeFilter:
+class AttitudeFilter(_Complementary):
     """The complementary filter of the module doc, at the control cycle ``dt_s`` with the time
     constant ``tau_s`` (0: pass the measurement through)."""
 
     def __init__(self, tau_s: float, dt_s: float) -> None:
-        self.tau = float(tau_s)
-        self.dt = float(dt_s)
-        self.alpha = min(1.0, self.dt / self.tau) if self.tau > 0.0 else 1.0
+        super().__init__(tau_s, dt_s)
         self.q: np.ndarray | None = None
         self._w = np.zeros(3)
-
-    @property
-    def active(self) -> bool:
-        return self.tau > 0.0
 
     def reset(self, q0: np.ndarray, w0: np.ndarray) -> None:
         """Start from the known initial attitude ``q0`` and rate ``w0`` (world, rad/s)."""
