@@ -94,22 +94,29 @@ def test_the_base_rates_with_momentum_and_their_jacobian():
     assert np.abs(ev.dW - FD).max() < 1e-5 * scale
 
 
-def test_the_initial_twist_gives_the_initial_momentum(tmp_path):
-    from spacearm.config.scenario import load_scenario
-
+def _tumbling(tmp_path, task_line: str, planner_line: str):
+    """A small Example-1-like scenario whose base starts turning at (0.05, -0.03, 0.02) deg/s,
+    with one more ``[task]`` and ``[planner]`` line."""
     p = tmp_path / "t.toml"
-    p.write_text("""
+    p.write_text(f"""
 [robot]
 builtin = "zhou2017"
 [task]
 ee_displacement_mm = [10, 0, 0]
 base_attitude_deg = [1, 0, 0]
 base_rate_deg_s = [0.05, -0.03, 0.02]
-base_velocity_m_s = [0.001, 0.0, -0.002]
+{task_line}
 [planner]
 algorithm = "optimal"
+{planner_line}
 """, encoding="utf-8")
-    scen = load_scenario(p)
+    return p
+
+
+def test_the_initial_twist_gives_the_initial_momentum(tmp_path):
+    from spacearm.config.scenario import load_scenario
+
+    scen = load_scenario(_tumbling(tmp_path, 'base_velocity_m_s = [0.001, 0.0, -0.002]', ""))
     assert not scen.task.at_rest
     robot = scen.build_robot()
     st = scen.initial_state(robot)
@@ -131,18 +138,7 @@ def test_the_time_objective_from_a_tumble_stops_at_the_edge(tmp_path):
     from spacearm.errors import InputError
     from spacearm.planners.optimal import OptimalOptions, OptimalProblem, PathStart
 
-    p = tmp_path / "t.toml"
-    p.write_text("""
-[robot]
-builtin = "zhou2017"
-[task]
-ee_displacement_mm = [10, 0, 0]
-base_attitude_deg = [1, 0, 0]
-base_rate_deg_s = [0.05, -0.03, 0.02]
-[planner]
-algorithm = "optimal"
-objective = "time"
-""", encoding="utf-8")
+    p = _tumbling(tmp_path, "", 'objective = "time"')
     with pytest.raises(InputError, match=r"planner\.objective: \"time\" plans from rest"):
         load_scenario(p)
     robot = SpaceRobot.builtin()
