@@ -40,6 +40,27 @@ def test_a_constant_rate_is_followed_exactly():
     assert np.linalg.norm(quat_log(quat_mul(est, quat_conj(q)))) < 1e-12
 
 
+def test_a_varying_rate_is_followed_without_lag():
+    """A manoeuvre's rate profile (0 -> 1.8 deg/s -> 0 about one axis, exact attitude known),
+    perfect sensors and a time constant of the whole run: the estimate integrates the rates
+    over each cycle (their mean), not the last cycle's rate, which lagged half a cycle
+    (0.5 dt |w| = 0.009 deg mid-run)."""
+    dt, T = 0.01, 10.0
+    axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
+    wmax = math.radians(1.8)
+    t = np.arange(0.0, T + dt / 2, dt)
+    rate = wmax * np.sin(np.pi * t / T) ** 2
+    angle = wmax * (t / 2 - T / (4 * np.pi) * np.sin(2 * np.pi * t / T))  # its integral
+    f = AttitudeFilter(T, dt)
+    f.reset(np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+    worst = 0.0
+    for k in range(1, len(t)):
+        q = quat_exp(angle[k] * axis)
+        est = f.update(q, rate[k] * axis)
+        worst = max(worst, float(np.linalg.norm(quat_log(quat_mul(est, quat_conj(q))))))
+    assert worst < 0.01 * 0.5 * dt * wmax
+
+
 def test_it_averages_the_star_tracker_noise():
     """A base at rest, white attitude noise sigma per axis: the estimate's error is the
     first-order filter's, standard deviation sigma sqrt(alpha / (2 - alpha)) per axis."""
@@ -85,3 +106,24 @@ def test_joint_filter_integrates_exact_rates_and_averages_the_encoders():
     assert raw.update(q[5] + sigma, dq[5]) == pytest.approx(q[5] + sigma)
     assert JointFilter(0.0, dt).update(q[3] + 1e-3, dq[3]) == pytest.approx(q[3] + 1e-3)
     assert not JointFilter(0.0, dt).active and f.active
+
+
+@pytest.mark.parametrize("tau, rate_sigma", [(0.0, 0.0), (0.2, 0.0), (0.2, 1e-3), (10.0, 0.0)])
+def test_the_chatter_floor_knows_the_estimate_s_differences(tau, rate_sigma):
+    """``runners.noise_floor.estimate_differences``: the first and second row-to-row
+    differences of the attitude estimate's error (a base at rest, white star-tracker and gyro
+    noise) have the standard deviations it gives, filtered or not."""
+    from spacearm.runners.noise_floor import estimate_differences
+
+    dt, sigma = 0.01, math.radians(0.01)
+    f = AttitudeFilter(tau, dt)
+    f.reset(np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+    rng = np.random.default_rng(11)
+    err = []
+    for _ in range(30000):
+        meas = quat_exp(sigma * rng.standard_normal(3))
+        err.append(quat_log(f.update(meas, rate_sigma * rng.standard_normal(3))))
+    err = np.array(err)[3000:]
+    d1, d2 = estimate_differences(sigma, tau, dt, rate_sigma)
+    np.testing.assert_allclose(np.diff(err, axis=0).std(axis=0), d1, rtol=0.06)
+    np.testing.assert_allclose(np.diff(err, n=2, axis=0).std(axis=0), d2, rtol=0.06)

@@ -8,7 +8,7 @@ rates: the base is heavy, so turning it by a little needs a lot of arm motion (o
 estimate is propagated with the measured base rate (world axes) and pulled towards the
 measured attitude by the fraction ``alpha = dt / tau``:
 
-    q- = exp(w_meas dt) q_est,       q_est = exp(alpha log(q_meas conj(q-))) q-
+    q- = exp((w_prev + w_meas) dt / 2) q_est,       q_est = exp(alpha log(q_meas conj(q-))) q-
 
 With white gyro noise of ``sigma_w`` (rad/s per sample) and star-tracker noise ``sigma_a``
 (rad per axis), the error variance is about ``sigma_a^2 alpha / 2 + sigma_w^2 dt^2 /
@@ -107,11 +107,15 @@ class AttitudeFilter(_Complementary):
         self._w[:] = w0
 
     def update(self, q_meas: np.ndarray, w_meas: np.ndarray) -> np.ndarray:
-        """The estimate at this cycle from the measured attitude and rate (the rate of this
-        cycle propagates to the next); returns the estimate (a new array)."""
+        """The estimate at this cycle from the measured attitude and rate (with the last
+        cycle's, the mean rate over the cycle propagates the estimate); returns the estimate
+        (a new array)."""
         if not self.active or self.q is None:
             return np.asarray(q_meas, dtype=float).copy()
-        pred = quat_mul(quat_exp(self._w * self.dt), self.q)
+        # the mean of the cycle's two rates (trapezoidal, as the joint filter): the last
+        # cycle's rate alone lags the attitude by half a cycle, 0.5 dt |w| (0.009 deg at
+        # Example 1's 1.8 deg/s), which a long time constant never corrects
+        pred = quat_mul(quat_exp(0.5 * self.dt * (self._w + w_meas)), self.q)
         if pred[0] < 0.0:
             pred = -pred
         corr = quat_log(quat_mul(q_meas, quat_conj(pred)))
