@@ -210,6 +210,9 @@ def _run_scenario(args: argparse.Namespace, dynamic: bool) -> int:
         tail = (f", peak torque {s['peak_joint_torque_Nm']:.2f} N m, {res.rows} rows")
         if s.get("servo_saturated_rows"):
             tail += f", servo saturated in {s['servo_saturated_rows']} rows"
+        if s.get("servo_noise_dither_Nm"):  # [plant] sensor noise: what it dithers
+            tail += (f", sensor-noise torque dither up to {s['servo_noise_dither_Nm']:.2g} N m "
+                     "(1 sigma)")
     else:
         tail = f", singularity {s['singularity']}"
         if s["rate_limit_engaged_rows"]:

@@ -157,6 +157,33 @@ def test_chatter_reason_names_its_cause(robot, planned, gains, says):
         assert "planned" not in why
 
 
+def test_noise_explained_reversals_are_not_chatter(robot):
+    """With a noise floor (the dither the sensors' noise explains, 1 sigma per row and
+    joint), reversals within NOISE_SIGMAS of it are not counted and the largest floor is
+    reported; the same reversals beyond it (an unstable servo's grow) still are; the
+    batches' seams keep each row's own floor."""
+    from spacearm.runners.watch import NOISE_SIGMAS
+
+    rows = _chatter_rows(robot, 200, False)  # joint 2 turns back by 10 N m on every row
+    sig = np.zeros((200, robot.n))
+
+    def floor(batch):
+        k = np.searchsorted(rows[:, 0], batch[:, 0])  # the batch's rows by their time
+        return sig[k]
+
+    sig[:, 1] = 10.0 / NOISE_SIGMAS + 1e-9  # the noise explains every reversal
+    w = ServoWatch(robot, np.full(robot.n, 100.0), floor)
+    w.update(rows[:77])
+    w.update(rows[77:])
+    assert w.chatter() == [] and w.to_dict()["servo_noise_dither_Nm"] == pytest.approx(2.0)
+    sig[:, 1] = 10.0 / NOISE_SIGMAS - 1e-6  # just short of it: every reversal counts
+    w = ServoWatch(robot, np.full(robot.n, 100.0), floor)
+    w.update(rows[:77])
+    w.update(rows[77:])
+    assert w.chatter() == ["joint2"]
+    assert "servo_noise_dither_Nm" not in ServoWatch(robot, np.full(robot.n, 100.0)).to_dict()
+
+
 def test_blow_up_bound_lies_above_the_robots_velocity_limits(tmp_path):
     """An arm whose URDF allows 10 rad/s (SO-101, KUKA iiwa from pybullet) gets a blow-up bound
     above it, so that its own rate limiter (which clips to 10) never trips it."""

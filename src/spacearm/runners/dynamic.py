@@ -5,7 +5,6 @@ in-process bus, one servo tick at a time (dynamics -> central controller -> join
 from __future__ import annotations
 
 import contextlib
-import math
 from pathlib import Path
 from typing import Any
 
@@ -15,9 +14,11 @@ from spacearm.config.scenario import Scenario
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
 from spacearm.runners import tasks_native
+from spacearm.runners.noise_floor import NoiseFloor
 from spacearm.runners.outcome import RunFacts
 from spacearm.runners.plan import (
     RunResult,
+    feedback_gains,
     finish_run,
     open_run_log,
     optimal_record,
@@ -30,11 +31,13 @@ from spacearm.runners.tasks import (
     DynamicsTask,
     JointTask,
     Timing,
+    attitude_filter,
     default_params,
     fault_detail,
+    joint_filter,
     plant_of,
 )
-from spacearm.runners.watch import NOISE_SIGMAS, LimitWatch, ServoWatch, clearance_watch
+from spacearm.runners.watch import LimitWatch, ServoWatch, clearance_watch
 from spacearm.telemetry.bus import Bus, BusLayout
 from spacearm.telemetry.outputs import OutputError
 from spacearm.telemetry.runlog import MemoryRunLog
@@ -182,14 +185,17 @@ class TaskSet:
 
 
 def servo_watch(robot: SpaceRobot, scenario: Scenario) -> ServoWatch:
-    """The servo watcher of a dynamic run (offline or real time) of ``scenario``."""
+    """The servo watcher of a dynamic run (offline or real time) of ``scenario``; with noisy
+    sensors, the dither their noise explains is not chatter (:mod:`.noise_floor`)."""
     lim = np.array(scenario.servo.torque_limit_Nm, dtype=float)
     lim[lim <= 0.0] = np.inf
-    floor = None
-    sig = scenario.plant.joint_noise_rad
-    if sig > 0.0:  # the encoders' dither through the servo's stiffness is not chatter
-        floor = NOISE_SIGMAS * math.sqrt(2.0) * np.array(scenario.servo.kp, dtype=float) * sig
-    return ServoWatch(robot, lim, floor)
+    pl = scenario.plant
+    noise = None
+    if pl.joint_noise_rad > 0.0 or pl.attitude_noise_rad > 0.0 or pl.rate_noise_rad_s > 0.0:
+        g = feedback_gains(scenario)
+        noise = NoiseFloor(robot, scenario, attitude_tau_s=attitude_filter(scenario).tau,
+                           joint_tau_s=joint_filter(scenario).tau, k_att=g.k_att, k_ee=g.k_ee)
+    return ServoWatch(robot, lim, noise)
 
 
 def noise_path(scenario: Scenario) -> str:

@@ -98,6 +98,16 @@ def robot_meta(robot: SpaceRobot) -> dict[str, Any]:
     }
 
 
+def feedback_gains(scenario: Scenario, *, drift_feedback: bool = True) -> ControlGains:
+    """The central controller's feedback gains (1/s): ``planner.k_ee`` and ``k_att``, with
+    the global planner's ``planner.drift_gain_1_s`` added to both in its dynamic runs
+    (``drift_feedback``: the errors from the optimised path)."""
+    p = scenario.planner
+    if p.algorithm == "optimal" and drift_feedback:
+        return ControlGains(k_ee=p.k_ee + p.drift_gain_1_s, k_att=p.k_att + p.drift_gain_1_s)
+    return ControlGains(k_ee=p.k_ee, k_att=p.k_att)
+
+
 def build_controller(scenario: Scenario, robot: SpaceRobot, *,
                      drift_feedback: bool = True) -> CentralController:
     """The central controller of a scenario. With the global planner, ``drift_feedback``
@@ -114,9 +124,7 @@ def build_controller(scenario: Scenario, robot: SpaceRobot, *,
     )
     p = scenario.planner
     limit = scenario.robot.joint_rate_limit_rad_s
-    gains = ControlGains(k_ee=p.k_ee, k_att=p.k_att)
-    if p.algorithm == "optimal" and drift_feedback:  # on the errors from the optimised path
-        gains = ControlGains(k_ee=p.k_ee + p.drift_gain_1_s, k_att=p.k_att + p.drift_gain_1_s)
+    gains = feedback_gains(scenario, drift_feedback=drift_feedback)
     ctrl = CentralController(
         robot,
         p.algorithm,

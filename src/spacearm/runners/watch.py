@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,10 +72,10 @@ CHATTER_STEP = 1e-4
 #: the smallest planned-rate change counted as a turn (fraction of the velocity limit, or of
 #: 1 rad/s for an unlimited joint)
 PLANNED_STEP = 1e-3
-#: with noisy joint encoders (``[plant] joint_noise_deg``), a torque change no larger than this
-#: many standard deviations of the encoder noise's own change between two rows through the
-#: servo's stiffness (``sqrt(2) kp sigma_q``) is that noise's dither, not a turn of chatter;
-#: an unstable servo's turns grow to its torque limit
+#: with noisy sensors (``[plant]``), a torque change no larger than this many standard
+#: deviations of the change the noise explains through the servo, the estimates and the
+#: feedback (:mod:`spacearm.runners.noise_floor`) is that noise's dither, not a turn of
+#: chatter; an unstable servo's turns grow to its torque limit
 NOISE_SIGMAS = 5.0
 
 
@@ -332,17 +333,20 @@ class ServoWatch:
     cause (:meth:`chatter_reason`)."""
 
     def __init__(self, robot: SpaceRobot, torque_limit: np.ndarray,
-                 noise_floor: np.ndarray | None = None) -> None:
-        """``noise_floor`` (n, N m): the torque changes that the measurement noise explains
-        (:data:`NOISE_SIGMAS`); smaller ones are not counted."""
+                 noise: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+        """``noise``: for a batch of rows, the standard deviation (rows x n, N m) of the
+        row-to-row torque change the measurement noise explains
+        (:class:`~spacearm.runners.noise_floor.NoiseFloor`); a turn within
+        :data:`NOISE_SIGMAS` of it is not counted. None: perfect sensors."""
         n = robot.n
         L = layout(n, dynamic=True)
         self.n = n
         self.i_tau, self.i_ref = L["tau"], L["dq_ref"]
         self.tau_limit = np.asarray(torque_limit, dtype=float)
         self.chatter_step = CHATTER_STEP * np.minimum(self.tau_limit, 1e4)
-        if noise_floor is not None:
-            self.chatter_step = np.maximum(self.chatter_step, noise_floor)
+        self.noise = noise
+        #: the largest noise dither of the rows so far (N m, 1 sigma, per joint)
+        self.noise_dither = np.zeros(n)
         v = np.asarray(robot.velocity_limits, dtype=float)
         self.ref_step = PLANNED_STEP * np.where(v < UNBOUNDED, v, 1.0)
         self.names = robot.joint_names
@@ -352,6 +356,7 @@ class ServoWatch:
         self.ref_turns = np.zeros(n, dtype=np.int64)
         self.turn_amp = np.zeros(n)
         self._tail = np.zeros((0, 2 * n))  # the last two (tau, dq_ref) rows of the last batch
+        self._tail_step = np.zeros((0, n))  # and their smallest counted torque turns
 
     def update(self, rows: np.ndarray) -> None:
         rows = row_batch(rows)
@@ -361,11 +366,17 @@ class ServoWatch:
         tau = rows[:, self.i_tau]
         self.saturated += int(np.sum(np.any(np.abs(tau) >= self.tau_limit * (1 - 1e-9),
                                             axis=1)))
+        step = np.broadcast_to(self.chatter_step, (len(rows), n))
+        if self.noise is not None:  # a turn the sensors' noise explains is its dither
+            sig = self.noise(rows)
+            np.maximum(self.noise_dither, sig.max(axis=0), out=self.noise_dither)
+            step = np.maximum(step, NOISE_SIGMAS * sig)
         seq = np.vstack([self._tail, np.hstack([tau, rows[:, self.i_ref]])])
+        steps = np.vstack([self._tail_step, step])
         if len(seq) >= 3:
             d = np.diff(seq, axis=0)
             dt, dr = d[:, :n], d[:, n:]
-            turn = (dt[1:] * dt[:-1] < 0) & (np.abs(dt[1:]) > self.chatter_step)
+            turn = (dt[1:] * dt[:-1] < 0) & (np.abs(dt[1:]) > steps[2:])
             self.turns += turn.sum(axis=0)
             self.turn_amp = np.maximum(self.turn_amp, np.max(np.abs(dt[1:]) * turn, axis=0))
             # the planned rate changes only on control cycles: a turn is a flip of the sign of
@@ -373,6 +384,7 @@ class ServoWatch:
             rturn = (dr[1:] * dr[:-1] < 0) & (np.abs(dr[1:]) > self.ref_step)
             self.ref_turns += rturn.sum(axis=0)
         self._tail = seq[-2:]
+        self._tail_step = steps[-2:]
         self.rows += len(rows)
 
     def chatter(self) -> list[str]:
@@ -419,4 +431,7 @@ class ServoWatch:
                 "robot's own, docs/scenario.md)")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"servo_saturated_rows": self.saturated, "servo_chatter_joints": self.chatter()}
+        out = {"servo_saturated_rows": self.saturated, "servo_chatter_joints": self.chatter()}
+        if self.noise is not None:  # with [plant] sensor noise: the dither it explains
+            out["servo_noise_dither_Nm"] = float(self.noise_dither.max())
+        return out
