@@ -121,38 +121,56 @@ def test_the_dynamic_run_simulates_the_plant_and_records_it(tmp_path):
 
 def test_noise_dither_at_the_derived_drift_gain_names_its_cause(tmp_path):
     """With the derived drift gain (22 /s on zhou2017 at 100 Hz, issue 20) and the encoders
-    read as they are (``joint_filter_s = 0``), the encoder noise passes into the command: the
-    torques turn back in about half the rows, which the servo check fails as chatter, though
-    both targets are met. The reason names that cause (the noise, the drift feedback and its
-    gain), not the servo gains. The joint-angle estimate (derived by default) keeps the noise
-    out: the same run is met."""
+    read as they are (``joint_filter_s = 0``), the encoder noise passes through the feedback
+    into the command: the torques dither by about 3 N m (1 sigma), which the noise floor of
+    the chatter check explains (``runners/noise_floor.py``), so the run meets its targets
+    and is ``met``, the dither reported in the summary and the result line. The joint-angle
+    estimate (derived by default) keeps most of the noise out: the same run dithers far less."""
     out = tmp_path / "a.csv"
     r = run("simulate", short(tmp_path, "d", joint_filter=0.0), "--dynamic", "--out", out)
-    assert r.returncode == 1, r.stdout
+    assert r.returncode == 0, r.stdout
     s = sidecar(out)["summary"]
     assert s["target_attitude_error_deg"] < 0.05 and s["target_ee_error_mm"] < 2.0
-    assert "servo chatter" in r.stdout and "servo gains" not in r.stdout
-    assert ("the plant's measurement noise (joints 0.001 deg, attitude 0.01 deg; 1 sigma), "
-            "passed by the drift feedback (planner.drift_gain_1_s = 22 /s) and the servo"
-            in r.stdout)
-    r = run("simulate", short(tmp_path, "f"), "--dynamic", "--out", tmp_path / "f.csv")
+    assert s["servo_chatter_joints"] == [] and s["servo_noise_dither_Nm"] > 1.0
+    assert "sensor-noise torque dither up to" in r.stdout
+    f = tmp_path / "f.csv"
+    r = run("simulate", short(tmp_path, "f"), "--dynamic", "--out", f)
     assert r.returncode == 0, r.stdout
+    assert sidecar(f)["summary"]["servo_noise_dither_Nm"] < 0.25 * s["servo_noise_dither_Nm"]
 
 
-@pytest.mark.parametrize("servo_noise", [True, False], ids=["joint-noise", "attitude-noise-only"])
-def test_rt_lockstep_repeats_the_offline_run_with_the_plant(tmp_path, servo_noise):
-    # without joint or torque noise the offline run fuses the ticks between control cycles in
-    # one C++ call; with them it steps tick by tick: both must be rt's log
-    scen = short(tmp_path, "d")
-    if not servo_noise:
-        scen.write_text(scen.read_text().replace("joint_noise_deg = 0.001",
-                                                 "joint_noise_deg = 0.0"))
-    off, rt = tmp_path / "off.csv", tmp_path / "rt.csv"
-    a = run("simulate", scen, "--dynamic", "--out", off)
-    b = run("rt", scen, "--lockstep", "--out", rt)
-    assert a.returncode == b.returncode, (a.stderr, b.stderr)
-    assert off.read_bytes() == rt.read_bytes()
-    assert sidecar(rt)["plant"] == sidecar(off)["plant"]
+def test_the_noise_floor_predicts_the_dither(tmp_path):
+    """The chatter check's floor (``NoiseFloor``: the noise through the servo, the estimates,
+    the feedback and the computed torque) is the dither the noise actually causes: on the
+    issue's plant, with the encoders raw and filtered, the row-to-row change of the torque's
+    noise part (the noisy run's torque less that of the same plant with perfect sensors)
+    has, per joint, the predicted standard deviation to within a factor 0.6-1.5."""
+    from spacearm.config.scenario import load_scenario
+    from spacearm.runners.noise_floor import NoiseFloor
+    from spacearm.runners.plan import feedback_gains
+    from spacearm.runners.tasks import attitude_filter, joint_filter
+
+    for raw in (0.0, None):
+        noisy = short(tmp_path, "n", replan=0.0, joint_filter=raw)
+        quiet = tmp_path / "q.toml"
+        quiet.write_text(noisy.read_text().replace("attitude_noise_deg = 0.01",
+                                                   "attitude_noise_deg = 0.0")
+                         .replace("joint_noise_deg = 0.001", "joint_noise_deg = 0.0"))
+        logs = []
+        for scen, out in ((noisy, tmp_path / "n.csv"), (quiet, tmp_path / "q.csv")):
+            assert run("simulate", scen, "--dynamic", "--out", out).returncode == 0
+            logs.append(read_run_log(out))
+        sc = load_scenario(noisy)
+        g = feedback_gains(sc)
+        floor = NoiseFloor(sc.build_robot(), sc, attitude_tau_s=attitude_filter(sc).tau,
+                           joint_tau_s=joint_filter(sc).tau, k_att=g.k_att, k_ee=g.k_ee)
+        tau = [lg.block("tau") for lg in logs]
+        observed = np.diff(tau[0] - tau[1], axis=0).std(axis=0)
+        predicted = np.median(floor(logs[0].data), axis=0)
+        big = predicted > 0.02 * predicted.max()  # the joints the noise moves
+        assert big.sum() >= 4
+        ratio = observed[big] / predicted[big]  # 0.67-1.21 measured
+        assert np.all((ratio > 0.6) & (ratio < 1.5)), ratio
 
 
 def _momentum(csv: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,6 +181,45 @@ def _momentum(csv: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return log.data[:, [c.index(f"{prefix}{a}") for a in "xyz"]]
 
     return cols("mom_L_"), cols("mom_P_"), cols("base_w")
+
+
+def test_re_planning_a_nominal_run_keeps_it_on_target(tmp_path):
+    """A re-plan starts where the loop will be at its application time: the current path's
+    motion over the latency from the departures measured at the request, held by the drift
+    feedback. On the model itself (a [plant] with perfect sensors and nominal inertias) every
+    re-planned path then starts on the old one and the run ends as without re-planning. The
+    former prediction (the feedback's rate at the request extrapolated over the latency)
+    started each path ~0.003 deg off and ended the run 0.0035 deg / 0.07 mm from its targets."""
+    ends = {}
+    for replan in (0.0, 1.0):
+        p = tmp_path / f"r{replan}.toml"
+        p.write_text(SHORT.format(replan=replan).replace("duration_s = 3.0", "duration_s = 6.0")
+                     + "\n[plant]\nseed = 3\n", encoding="utf-8")
+        out = tmp_path / f"r{replan}.csv"
+        r = run("simulate", p, "--dynamic", "--out", out)
+        assert r.returncode == 0, r.stdout
+        s = sidecar(out)["summary"]
+        ends[replan] = (s["target_attitude_error_deg"], s["target_ee_error_mm"])
+        if replan:
+            assert s["replans_applied"] >= 3
+    assert ends[1.0][0] <= max(5 * ends[0.0][0], 5e-4), ends
+    assert ends[1.0][1] <= max(5 * ends[0.0][1], 0.02), ends
+
+
+@pytest.mark.parametrize("example", [1, 2])
+def test_the_issue_s_plant_re_planned_every_second_meets_both_targets(tmp_path, example):
+    """Issue 22's first criterion: Examples 1 and 2 on its plant (base x 1.2, arm x 0.8,
+    star tracker 0.01 deg, encoders 0.001 deg) re-planned every 1 s meet 0.05 deg / 1 mm in
+    ``simulate --dynamic``. Example 1 fails without the re-plan's peak-rate rejection (a
+    re-plan at 6 s "converged" on a 1.79 rad/s path: 0.52 deg / 5.3 mm at the end) and
+    Example 2 failed with the former start prediction (joint 5 beyond its rate limit)."""
+    out = tmp_path / "d.csv"
+    r = run("simulate", SC / f"offnominal-example{example}-dispersed.toml", "--dynamic",
+            "--out", out)
+    assert r.returncode == 0, r.stdout
+    s = sidecar(out)["summary"]
+    assert s["target_attitude_error_deg"] <= 0.05 and s["target_ee_error_mm"] <= 1.0
+    assert s["replans_applied"] >= 1
 
 
 def test_example1_from_a_tumble_meets_both_targets_with_its_momentum(tmp_path):

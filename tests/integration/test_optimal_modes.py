@@ -169,7 +169,7 @@ def test_a_re_plan_keeps_the_task_solve_s_constraints():
     rp = make_replanner(ctrl, sc)
     first, traj = ctrl.planner.problem, ctrl.planner.trajectory
     t = 3.0
-    r = rp.request(t, traj.attitude(t), ctrl.ws.r_com_world.copy(), traj.q(t), traj.dq(t))
+    r = rp.request(t, traj.attitude(t), ctrl.ws.r_com_world.copy(), traj.q(t))
     pr = r.problem
     assert pr.t0 == pytest.approx(t + rp.policy.window_s) and pr.profile is not None
     # the task's constraints, as its own solve kept them

@@ -421,7 +421,7 @@ class CentralTask:
                 rp.due(self.cycle) or (self._target_request and rp.room(t))):
             # solved now (deterministic, in iterations), followed from t + the latency on
             self._target_request = False
-            rp.request(t, s.base_quat_wxyz, ctrl.ws.r_com_world, self.q_ref, self.dq_ref)
+            rp.request(t, s.base_quat_wxyz, ctrl.ws.r_com_world, self.q_ref)
         self.cycle += 1
         bus.cycle[0] = self.cycle
         return FAULT_NONE if ok else FAULT_NONFINITE

@@ -10,12 +10,13 @@ times are on the run's clock and on its control-cycle grid, so every mode (``sim
   and system CoM, through the sensors of ``[plant]``) and the joint command ``q_cmd(t_r)``;
 * **latency**: the new path takes over at ``t_a = t_r + W``, ``W = P / 2`` rounded to whole
   control cycles (at least one): the time the solve is given. Its start is the state at
-  ``t_a`` *predicted* from the measurement by the current path's motion over ``[t_r, t_a]``:
-  its joint motion added to ``q_cmd(t_r)``, its attitude change in base axes applied to the
-  measured attitude (``R_meas R*(t_r)^T R*(t_a)``), the CoM moved at ``P / M``. The new path
-  starts there with the current path's joint rate and acceleration (``.basis.start_values``),
-  so the command is continuous, and ends at rest at the task's end ``T`` on the absolute
-  targets;
+  ``t_a`` as the loop will hold it: the current path's motion over ``[t_r, t_a]`` from the
+  departures measured at ``t_r``, which the drift feedback holds - the joint command's offset
+  from the path (``q_cmd(t_r) + q*(t_a) - q*(t_r)``), the measured attitude's rotation from
+  the path's (``R_meas R*(t_r)^T R*(t_a)``, world axes), the CoM moved at ``P / M``. The new
+  path starts there with the current path's joint rate and acceleration
+  (``.basis.start_values``), so the command is continuous, and ends at rest at the task's
+  end ``T`` on the absolute targets;
 * **budget, in iterations** (never a wall-clock stop): ``floor((W - REPLAN_FIXED_S) / c)``
   SLSQP iterations, at least one, with ``c = ITERATION_COST_S * n / 7`` the measured cost of
   one iteration of a warm re-solve of the shipped 7-joint robot (``benchmarks/replan.py``
@@ -33,7 +34,9 @@ times are on the run's clock and on its control-cycle grid, so every mode (``sim
   followed from that row on), ``2`` the solve reached its iteration budget (it overran: the
   current path is kept), ``3`` it ended on a path that misses the solve's own tolerances (the
   current path is kept). The summary counts them (``replans_applied``, ``replans_overrun``,
-  ``replans_rejected``).
+  ``replans_rejected``). A path whose peak joint rate (relative to the limits) exceeds
+  :data:`PEAK_RATE_GROWTH` times the task solve's is rejected too: a re-plan corrects the
+  path, it does not fly a new, faster manoeuvre.
 
 No re-plan is asked for once ``t_a`` would leave less than ``W`` of the motion (the last
 corrections are the drift feedback's), nor during the hold after it.
@@ -52,8 +55,8 @@ from .basis import start_values
 from .reference import OptimalTrajectory, reference_intervals
 from .solve import OptimalOptions, OptimalProblem, OptimalSolution, PathStart, solve_optimal
 
-__all__ = ["APPLIED", "ITERATION_COST_S", "OVERRUN", "REJECTED", "REPLAN_FIXED_S",
-           "REPLAN_INTERVALS", "Replan", "ReplanPolicy", "Replanner"]
+__all__ = ["APPLIED", "ITERATION_COST_S", "OVERRUN", "PEAK_RATE_GROWTH", "REJECTED",
+           "REPLAN_FIXED_S", "REPLAN_INTERVALS", "Replan", "ReplanPolicy", "Replanner"]
 
 #: the measured cost of one SLSQP iteration of a warm re-solve (s) for the shipped 7-joint
 #: robot (its evaluations included; ``benchmarks/replan.py``); scaled by ``n / 7``
@@ -62,6 +65,10 @@ ITERATION_COST_S = 0.02
 REPLAN_FIXED_S = 0.1
 #: the most intervals of a re-planned path's reference grid (its accuracy: docs/optimal.md)
 REPLAN_INTERVALS = 256
+#: a re-planned path whose peak joint rate (relative to the limits) exceeds this many times
+#: the task solve's is rejected (code 3): a re-plan corrects the path, it does not fly a
+#: new, faster manoeuvre the drift feedback then has to follow on a plant that is not the model
+PEAK_RATE_GROWTH = 2.0
 #: the ``replan`` column's codes
 APPLIED, OVERRUN, REJECTED = 1, 2, 3
 
@@ -121,43 +128,6 @@ class Replan:
                 "iterations": s.iterations, "stopped_by": s.stopped_by, "reason": s.reason,
                 "final_attitude_error_deg": math.degrees(s.final_attitude_error_rad),
                 "final_ee_error_mm": s.final_ee_error_m * 1e3}
-
-
-#: the RK4 steps of the prediction over the latency
-PREDICTION_STEPS = 16
-
-
-def predict_attitude(robot, R0: np.ndarray, L: np.ndarray, q_of, dq_of, t0: float,
-                     t1: float, steps: int = PREDICTION_STEPS) -> np.ndarray:
-    """The base attitude (world from base) at ``t1`` from ``R0`` at ``t0`` with the joints
-    on ``q_of(t)``, ``dq_of(t)`` and the angular momentum ``L`` (world): the model's
-    ``dR/dt = R [w_b]x``, ``w_b = I_S^-1 (R^T L - I_M dq)``, by RK4 in the Munthe-Kaas form
-    (``R = R0 exp(u)``, ``u' = Jr^-1(u) w_b``) on ``steps`` steps."""
-    import pinocchio as pin
-
-    from .zero_momentum import so3_exp, so3_right_jacobian_inv
-
-    model = robot.model
-    data = model.createData()
-    qp = pin.neutral(model)
-
-    def f(tt: float, R: np.ndarray, u: np.ndarray) -> np.ndarray:
-        qp[7:] = q_of(tt)
-        Ag = pin.computeCentroidalMap(model, data, qp)
-        wb = np.linalg.solve(Ag[3:6, 3:6], (R @ so3_exp(u)).T @ L - Ag[3:6, 6:] @ dq_of(tt))
-        return so3_right_jacobian_inv(u) @ wb
-
-    R = np.asarray(R0, dtype=float)
-    h = (t1 - t0) / steps
-    for k in range(steps):
-        tt = t0 + k * h
-        z = np.zeros(3)
-        k1 = f(tt, R, z)
-        k2 = f(tt + 0.5 * h, R, 0.5 * h * k1)
-        k3 = f(tt + 0.5 * h, R, 0.5 * h * k2)
-        k4 = f(tt + h, R, h * k3)
-        R = R @ so3_exp(h * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0)
-    return R
 
 
 class Handover:
@@ -231,6 +201,7 @@ class Replanner:
         #: collision model and its margins, the conditioning bound relative to the task's
         #: start)
         self.first = first
+        self.first_solution = planner.solution
         self.segment_start = first.p0.copy()  # the tube's straight line: the task's own
         self.t_end = planner.trajectory.t_end  # the path's end (a solved duration's too)
         P, L = momentum
@@ -260,36 +231,29 @@ class Replanner:
 
     # -- a re-plan ---------------------------------------------------------------------------
     def request(self, t: float, quat_meas: np.ndarray, r_g_meas: np.ndarray,
-                q_cmd: np.ndarray, dq_cmd: np.ndarray) -> Replan:
+                q_cmd: np.ndarray) -> Replan:
         """Solve the re-plan asked at ``t`` from the measured base attitude ``quat_meas``
-        (scalar first), system CoM ``r_g_meas`` (m, world) and joint command ``q_cmd``,
-        ``dq_cmd`` (rad, rad/s); it is :attr:`pending` until :meth:`take` at its application
-        time."""
+        (scalar first), system CoM ``r_g_meas`` (m, world) and joint command ``q_cmd``
+        (rad); it is :attr:`pending` until :meth:`take` at its application time."""
         pl = self.planner
         old = pl.trajectory
         w = self.policy.window_s
         t_a = t + w
         robot = pl.problem.robot
-        # the joints over the latency: the current path's motion from the command, with the
-        # command's departure from the path's rate (the feedback's) held
-        q_cmd = np.asarray(q_cmd, dtype=float)
-        bias = np.asarray(dq_cmd, dtype=float) - old.dq(t)
-        q_r = old.q(t)
-
-        def q_of(tt: float) -> np.ndarray:
-            return q_cmd + (old.q(tt) - q_r) + bias * (tt - t)
-
-        def dq_of(tt: float) -> np.ndarray:
-            return old.dq(tt) + bias
-
-        R_s = predict_attitude(robot, quat_to_matrix(quat_meas), self.L, q_of, dq_of, t, t_a)
+        # the state at t_a as the loop will hold it: the current path's motion over the
+        # latency from the measured departures at t_r, which the drift feedback holds
+        # (docs/optimal.md, "Re-planning": not the model's response, which is off by the
+        # plant's mismatch, nor the feedback's rate extrapolated, which it removes in 1/k)
+        q_s = np.asarray(q_cmd, dtype=float) + (old.q(t_a) - old.q(t))
+        E = quat_to_matrix(quat_meas) @ quat_to_matrix(old.attitude(t)).T  # world axes
+        R_s = E @ quat_to_matrix(old.attitude(t_a))
         # the new path starts with the current path's rate: the execution adds the feedback
         # on top, continuous through the handover (:class:`Handover`)
         start = PathStart(R=R_s, r_g=np.asarray(r_g_meas, dtype=float) + w * self.v_g,
                           v_g=self.v_g, L=self.L, dq=old.dq(t_a), ddq=old.ddq(t_a), t0=t_a)
-        q_s = q_of(t_a)
         horizon = self.t_end - t_a
         first = self.first
+
         pr = OptimalProblem(robot, q_s, np.zeros(3), self.att_target, horizon,
                             self.rate_limit, self.options, reactionless=self.reactionless,
                             start=start, p_target=self.ee_target,
@@ -297,6 +261,7 @@ class Replanner:
                             torque_limit=first.tau_lim_full,
                             collision=None if first.clear is None else first.clear.cm,
                             conditioning_reference=first.sigma0)
+        first_peak = self.first_solution.peak_rate_ratio
         warm = self.warm_start(pr, old)
         pr.cost_reference = warm.ravel().copy()  # the smallest smooth change of the path
         sol = solve_optimal(pr, warm)
@@ -304,6 +269,8 @@ class Replanner:
             code = OVERRUN
         elif not sol.success or not np.all(np.isfinite(sol.C)):
             code = REJECTED
+        elif sol.peak_rate_ratio > PEAK_RATE_GROWTH * max(first_peak, 1e-3):
+            code = REJECTED  # not a correction of the path: a new, faster manoeuvre
         else:
             code = APPLIED
         traj = None
