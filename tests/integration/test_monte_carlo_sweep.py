@@ -83,3 +83,25 @@ def test_a_monte_carlo_sweep_keeps_its_draws_and_each_row_re_runs_alone(tmp_path
         assert s["status"] == row["status"]
         assert meta["plant"]["base_inertia_scale"] == row["plant.base_inertia_scale"]
         assert meta["plant"]["seed"] == row["plant.seed"]
+
+
+def test_the_issue_s_monte_carlo_meets_in_at_least_19_of_20(tmp_path):
+    """Issue 22's last criterion, on the shipped sweep (sweeps/montecarlo-example1.toml): 20
+    dispersed Example 1 runs (base and arm inertias uniform +-20 %, attitude noise 0.01 deg)
+    meet 0.05 deg / 1 mm in at least 19, without re-planning and with it every second (20 /
+    20 each measured; before the chatter check's noise floor 12 and 2 did, the others failed
+    as 'chatter' on 0.1-0.3 N m of star-tracker dither)."""
+    out = tmp_path / "mc"
+    r = subprocess.run([sys.executable, "-m", "spacearm", "sweep",
+                        str(ROOT / "sweeps" / "montecarlo-example1.toml"), "--out", str(out)],
+                       capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr
+    rows = read_results(out).to_pylist()
+    assert len(rows) == 40
+    for period in (0.0, 1.0):
+        sel = [x for x in rows if x["replan_period_s"] == period]
+        assert len(sel) == 20
+        ok = [x for x in sel if x["success"]]
+        assert len(ok) >= 19, [(x["mc_run"], x["status"], x["reason"]) for x in sel
+                               if not x["success"]]
+        assert all(x["final_att_err_deg"] <= 0.05 and x["final_ee_err_mm"] <= 1.0 for x in ok)

@@ -157,6 +157,39 @@ def test_chatter_reason_names_its_cause(robot, planned, gains, says):
         assert "planned" not in why
 
 
+def test_a_chattering_episode_within_a_long_run_is_chatter(robot):
+    """The fraction is judged over any CHATTER_WINDOW_S of rows: a 1.2 s episode turning back
+    on every row within a 10 s run (12 % of its rows) is chatter, named with its window's end,
+    whichever batches the rows come in; a torque held over control cycles (a turn at most
+    every 10th row) and a smooth one are not; a run shorter than the window is judged whole."""
+    from spacearm.runners.watch import CHATTER_WINDOW_S
+
+    n_rows = 1001
+    t = np.arange(n_rows) * 0.01
+    tau = np.zeros((n_rows, robot.n))
+    tau[:, 0] = 3.0 * np.sin(t)  # smooth
+    tau[:, 2] = np.repeat(np.sin(np.arange(0, n_rows, 10) * 0.37) * 2.0, 10)[:n_rows]  # held
+    ep = (t >= 5.0) & (t < 6.2)
+    tau[ep, 1] = 5.0 * (-1.0) ** np.arange(int(ep.sum()))
+    rows = rows_with(robot, True, t, tau=tau, dq_ref=np.zeros((n_rows, robot.n)))
+    for cuts in ([n_rows], [77, 530, n_rows], list(range(13, n_rows, 13)) + [n_rows]):
+        w = ServoWatch(robot, np.full(robot.n, 100.0))
+        a = 0
+        for b in cuts:
+            w.update(rows[a:b])
+            a = b
+        assert w.chatter() == ["joint2"], cuts
+        assert w.turns[1] / (n_rows - 2) < 0.3 < w.window_frac[1]  # the whole run would pass
+        why = w.chatter_reason(algorithm="optimal", singularity="none", gains="robot")
+        assert f"of the {CHATTER_WINDOW_S:g} s ending at t = " in why
+        assert 6.0 <= w.window_t[1] <= 6.2 + CHATTER_WINDOW_S
+    short = ServoWatch(robot, np.full(robot.n, 100.0))
+    short.update(rows[470:540])  # 0.7 s, the episode's first 0.4 s: judged as a whole
+    assert short.chatter() == ["joint2"] and short.window_frac[1] == 0.0
+    why = short.chatter_reason(algorithm="optimal", singularity="none", gains="robot")
+    assert "% of the rows, by up to" in why
+
+
 def test_noise_explained_reversals_are_not_chatter(robot):
     """With a noise floor (the dither the sensors' noise explains, 1 sigma per row and
     joint), reversals within NOISE_SIGMAS of it are not counted and the largest floor is

@@ -34,6 +34,7 @@ from spacearm.telemetry.summary import row_batch
 
 __all__ = [
     "CHATTER_FRACTION",
+    "CHATTER_WINDOW_S",
     "ClearanceWatch",
     "HOLD_TOLERANCE_RAD",
     "NOISE_SIGMAS",
@@ -67,6 +68,9 @@ UNBOUNDED = 1e9
 #: smooth torque turns back only at its extrema, a torque held over control cycles once per
 #: cycle (1/10 of the rows at 1 kHz and 100 Hz), an unstable servo at nearly every row
 CHATTER_FRACTION = 0.3
+#: the span (s of the run's rows) over which the fraction is judged: any such span of rows
+#: (a whole run shorter than it), so that a chattering episode within a longer run counts
+CHATTER_WINDOW_S = 1.0
 #: the smallest torque change (fraction of the joint's torque limit, at most 1e4 N m) counted
 CHATTER_STEP = 1e-4
 #: the smallest planned-rate change counted as a turn (fraction of the velocity limit, or of
@@ -328,9 +332,10 @@ class ClearanceWatch:
 
 class ServoWatch:
     """Servo saturation (rows with a torque at its limit) and chatter
-    (:data:`CHATTER_FRACTION`) over the ``tau`` columns of a dynamic run's rows, and whether
-    the planned rates (``dq_ref``) chatter with it: then the planner, not the servo, is the
-    cause (:meth:`chatter_reason`)."""
+    (:data:`CHATTER_FRACTION` of the rows of any :data:`CHATTER_WINDOW_S`, or of the whole
+    run when it is shorter) over the ``tau`` columns of a dynamic run's rows, and whether
+    the planned rates (``dq_ref``) chatter with it in that window: then the planner, not the
+    servo, is the cause (:meth:`chatter_reason`)."""
 
     def __init__(self, robot: SpaceRobot, torque_limit: np.ndarray,
                  noise: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
@@ -341,7 +346,7 @@ class ServoWatch:
         n = robot.n
         L = layout(n, dynamic=True)
         self.n = n
-        self.i_tau, self.i_ref = L["tau"], L["dq_ref"]
+        self.i_t, self.i_tau, self.i_ref = L["t"].start, L["tau"], L["dq_ref"]
         self.tau_limit = np.asarray(torque_limit, dtype=float)
         self.chatter_step = CHATTER_STEP * np.minimum(self.tau_limit, 1e4)
         self.noise = noise
@@ -355,8 +360,17 @@ class ServoWatch:
         self.turns = np.zeros(n, dtype=np.int64)
         self.ref_turns = np.zeros(n, dtype=np.int64)
         self.turn_amp = np.zeros(n)
+        #: rows per window (set from the first rows' spacing)
+        self.window_rows = 0
+        #: per joint, the largest fraction of torque turns in a window, the planned rates'
+        #: turns in that window and the time (s) it ends
+        self.window_frac = np.zeros(n)
+        self.window_ref = np.zeros(n)
+        self.window_t = np.zeros(n)
         self._tail = np.zeros((0, 2 * n))  # the last two (tau, dq_ref) rows of the last batch
         self._tail_step = np.zeros((0, n))  # and their smallest counted torque turns
+        self._tail_t = np.zeros(0)  # and their times
+        self._hist = np.zeros((0, 2 * n))  # the last window's turns but one (torque, plan)
 
     def update(self, rows: np.ndarray) -> None:
         rows = row_batch(rows)
@@ -373,6 +387,11 @@ class ServoWatch:
             step = np.maximum(step, NOISE_SIGMAS * sig)
         seq = np.vstack([self._tail, np.hstack([tau, rows[:, self.i_ref]])])
         steps = np.vstack([self._tail_step, step])
+        times = np.concatenate([self._tail_t, rows[:, self.i_t]])
+        if not self.window_rows and len(times) >= 2:
+            dt_row = float(np.median(np.diff(times)))
+            self.window_rows = (max(3, int(round(CHATTER_WINDOW_S / dt_row)))
+                                if dt_row > 0.0 else 1 << 30)
         if len(seq) >= 3:
             d = np.diff(seq, axis=0)
             dt, dr = d[:, :n], d[:, n:]
@@ -383,20 +402,48 @@ class ServoWatch:
             # its change between two of its changes (rows without a change in between skipped)
             rturn = (dr[1:] * dr[:-1] < 0) & (np.abs(dr[1:]) > self.ref_step)
             self.ref_turns += rturn.sum(axis=0)
+            self._windows(np.hstack([turn, rturn]).astype(float), times[2:])
         self._tail = seq[-2:]
         self._tail_step = steps[-2:]
+        self._tail_t = times[-2:]
         self.rows += len(rows)
+
+    def _windows(self, flags: np.ndarray, t: np.ndarray) -> None:
+        """Slide the window over this batch's turns (``flags``: torque then planned, per
+        joint; ``t`` their rows' times)."""
+        W, n = self.window_rows, self.n
+        seq = np.vstack([self._hist, flags])
+        if len(seq) >= W:
+            c = np.vstack([np.zeros((1, 2 * n)), np.cumsum(seq, axis=0)])
+            sums = (c[W:] - c[:-W]) / W  # windows ending at seq rows W-1, W, ...
+            k = np.argmax(sums[:, :n], axis=0)
+            best = sums[k, np.arange(n)]
+            better = best > self.window_frac
+            t_end = np.concatenate([np.full(len(self._hist), np.nan), t])[W - 1:]
+            self.window_frac[better] = best[better]
+            self.window_ref[better] = sums[k, n + np.arange(n)][better]
+            self.window_t[better] = t_end[k][better]
+        self._hist = seq[-(W - 1):] if W > 1 else seq[:0]
+
+    def _fractions(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Per joint, the torque's and the plan's turn fractions the check judges, and
+        whether they are a window's (else the whole run's, shorter than a window)."""
+        if self.window_rows and self.rows - 2 >= self.window_rows:
+            return self.window_frac, self.window_ref, True
+        m = max(self.rows - 2, 1)
+        return self.turns / m, self.ref_turns / m, False
 
     def chatter(self) -> list[str]:
         """The joints whose servo torque chatters (:data:`CHATTER_FRACTION`)."""
         if self.rows < 3:
             return []
-        frac = self.turns / (self.rows - 2)
+        frac = self._fractions()[0]
         return [self.names[k] for k in range(self.n) if frac[k] > CHATTER_FRACTION]
 
     def planned_chatter(self, joint: int) -> float:
-        """The fraction of the rows in which the planned rate of ``joint`` turns back."""
-        return float(self.ref_turns[joint]) / max(self.rows - 2, 1)
+        """The fraction of the rows in which the planned rate of ``joint`` turns back (in the
+        window where its torque turns back most)."""
+        return float(self._fractions()[1][joint])
 
     def chatter_reason(self, *, algorithm: str, singularity: str, gains: str,
                        noise: str = "") -> str:
@@ -408,11 +455,14 @@ class ServoWatch:
         joints = self.chatter()
         if not joints:
             return ""
-        frac = self.turns / max(self.rows - 2, 1)
+        frac, _, windowed = self._fractions()
         k = self.names.index(joints[0])
+        where = (f" of the {CHATTER_WINDOW_S:g} s ending at t = {self.window_t[k]:.2f} s"
+                 if windowed else "")
         what = (f"servo chatter on joint {k + 1} '{joints[0]}'"
                 + (f" and {len(joints) - 1} more" if len(joints) > 1 else "")
-                + f" (its torque turns back in {100 * frac[k]:.0f}% of the rows, by up to "
+                + f" (its torque turns back in {100 * frac[k]:.0f}% of the rows{where}, "
+                "by up to "
                 f"{self.turn_amp[k]:.3g} N m)")
         planned = self.planned_chatter(k)
         if planned > 0.5 * CHATTER_FRACTION:
