@@ -27,7 +27,7 @@ import numpy as np
 
 from spacearm.config.scenario import load_scenario
 from spacearm.planners.optimal.replan import ITERATION_COST_S, REPLAN_FIXED_S
-from spacearm.runners.plan import attach_optimal, build_controller
+from spacearm.runners.plan import attach_optimal, build_controller, forget_solves
 from spacearm.runners.tasks import make_replanner
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,6 +41,7 @@ def bench(example: str, period: float, repeats: int, requests: int | None = None
                                          replan_period_s=period))
     robot = scen.build_robot()
     ctrl = build_controller(scen, robot, drift_feedback=True)
+    forget_solves()  # build_controller's solve is remembered: solve again, cold
     t0 = time.perf_counter()
     attach_optimal(ctrl, scen, robot)  # the cold solve (what build_controller already did)
     cold = time.perf_counter() - t0
@@ -56,7 +57,7 @@ def bench(example: str, period: float, repeats: int, requests: int | None = None
         for _ in range(repeats):
             rp.pending = None
             s = time.perf_counter()
-            r = rp.request(t, traj.attitude(t), r_g, traj.q(t), traj.dq(t))
+            r = rp.request(t, traj.attitude(t), r_g, traj.q(t))
             times.append(time.perf_counter() - s)
             iters.append(r.solution.iterations)
         k += 1

@@ -139,6 +139,22 @@ def test_noise_dither_at_the_derived_drift_gain_names_its_cause(tmp_path):
     assert sidecar(f)["summary"]["servo_noise_dither_Nm"] < 0.25 * s["servo_noise_dither_Nm"]
 
 
+@pytest.mark.parametrize("servo_noise", [True, False], ids=["joint-noise", "attitude-noise-only"])
+def test_rt_lockstep_repeats_the_offline_run_with_the_plant(tmp_path, servo_noise):
+    # without joint or torque noise the offline run fuses the ticks between control cycles in
+    # one C++ call; with them it steps tick by tick: both must be rt's log
+    scen = short(tmp_path, "d")
+    if not servo_noise:
+        scen.write_text(scen.read_text().replace("joint_noise_deg = 0.001",
+                                                 "joint_noise_deg = 0.0"))
+    off, rt = tmp_path / "off.csv", tmp_path / "rt.csv"
+    a = run("simulate", scen, "--dynamic", "--out", off)
+    b = run("rt", scen, "--lockstep", "--out", rt)
+    assert a.returncode == b.returncode, (a.stderr, b.stderr)
+    assert off.read_bytes() == rt.read_bytes()
+    assert sidecar(rt)["plant"] == sidecar(off)["plant"]
+
+
 def test_the_noise_floor_predicts_the_dither(tmp_path):
     """The chatter check's floor (``NoiseFloor``: the noise through the servo, the estimates,
     the feedback and the computed torque) is the dither the noise actually causes: on the

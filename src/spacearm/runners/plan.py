@@ -218,6 +218,12 @@ def _solve_key(scenario: Scenario, robot: SpaceRobot) -> str:
     return h.hexdigest()
 
 
+def forget_solves() -> None:
+    """Forget the remembered solves (:data:`_SOLVED`): the next attach solves anew (what a
+    benchmark of the cold solve needs)."""
+    _SOLVED.clear()
+
+
 def _remember(key: str, solved: tuple) -> None:
     _SOLVED[key] = solved
     _SOLVED.move_to_end(key)
