@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .pointwise import ACTIVATE, CAP
+
 __all__ = ["PLAN_FACTOR", "PathClearance"]
 
 #: the plan keeps this times each pair's margin, the runs check the margin itself: the rest is
@@ -40,8 +42,6 @@ class PathClearance:
     """The clearance of the paths of one :class:`~.solve.OptimalProblem` (module doc)."""
 
     def __init__(self, problem, collision) -> None:
-        from .solve import ACTIVATE, CAP
-
         self.pr = problem
         self.cm = collision
         self.ws = collision.workspace()

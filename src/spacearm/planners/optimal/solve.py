@@ -57,6 +57,7 @@ from spacearm.planners.optimal_modes import EE_PATHS, OBJECTIVES
 from ._blas import single_thread_blas
 from .basis import PathBasis, start_values
 from .clearance import PathClearance
+from .pointwise import CAP
 from .torque import FreeFloatingID
 from .zero_momentum import (
     ZeroMomentumPath,
@@ -72,12 +73,6 @@ _UNLIMITED = 1e9
 #: weight of the smoothness term that makes the ``time`` and ``base_rate`` objectives
 #: well posed (many paths have the same duration or base rate): rad^-2
 REGULARISATION = 1e-4
-#: a pointwise constraint (clearance, conditioning, torque) is clipped at this value: farther
-#: from its bound it is constant (zero gradient) and costs no derivative
-CAP = 1.0
-#: a pair, a conditioning point or a torque point is imposed when the fine check finds the
-#: path within this fraction of its bound (clearance: within margin (1 + this))
-ACTIVATE = 1.0
 #: torque points are imposed where the check finds a torque above this share of its bound
 TORQUE_ACTIVATE = 0.6
 #: the conditioning constraint's cap (in units of sigma at q0)
