@@ -17,6 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from spacearm.errors import InputError
+from spacearm.experiments.sweep.metrics import METRICS
 from spacearm.experiments.sweep.spec import Column
 from spacearm.telemetry.outputs import create_part, output_failure, publish
 
@@ -30,11 +31,7 @@ TAIL: tuple[tuple[str, pa.DataType], ...] = (
     ("mode", pa.string()), ("planner", pa.string()), ("robot", pa.string()),
     ("scenario_toml", pa.string()), ("status", pa.string()), ("reason", pa.string()),
     ("success", pa.bool_()),
-    ("final_att_err_deg", pa.float64()), ("final_ee_err_mm", pa.float64()),
-    ("max_att_err_deg", pa.float64()), ("max_ee_err_mm", pa.float64()),
-    ("peak_joint_rate_rad_s", pa.float64()), ("peak_joint_torque_Nm", pa.float64()),
-    ("singularity", pa.string()), ("rate_limit_cycles", pa.int64()),
-    ("min_sv_J_M_P", pa.float64()), ("wall_time_s", pa.float64()),
+    *((m.column, _TYPES[m.kind]) for m in METRICS), ("wall_time_s", pa.float64()),
 )
 
 

@@ -39,11 +39,11 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from spacearm.experiments.sweep.metrics import METRICS
+
 #: Result columns a worker fills (besides the inputs the client knows).
 RESULT_FIELDS: tuple[str, ...] = (
-    "status", "reason", "final_att_err_deg", "final_ee_err_mm", "max_att_err_deg",
-    "max_ee_err_mm", "peak_joint_rate_rad_s", "peak_joint_torque_Nm", "singularity",
-    "rate_limit_cycles", "min_sv_J_M_P", "wall_time_s",
+    "status", "reason", *(m.column for m in METRICS), "wall_time_s",
 )
 
 _DIR = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
@@ -166,20 +166,8 @@ def _materialise(robots: dict[str, str]) -> Path:
 
 
 def summary_fields(summary: dict[str, Any]) -> dict[str, Any]:
-    """The row's metric columns from a run summary (kinematic or dynamic)."""
-    g = summary.get
-    limited = g("rate_limit_engaged_rows", g("rate_limit_engaged_cycles"))
-    return {  # the final errors from the targets (what the verdict judges)
-        "final_att_err_deg": g("target_attitude_error_deg", g("final_attitude_error_deg")),
-        "final_ee_err_mm": g("target_ee_error_mm", g("final_ee_error_mm")),
-        "max_att_err_deg": g("max_attitude_error_deg"),
-        "max_ee_err_mm": g("max_ee_error_mm"),
-        "peak_joint_rate_rad_s": g("peak_joint_rate_rad_s"),
-        "peak_joint_torque_Nm": g("peak_joint_torque_Nm"),
-        "singularity": g("singularity"),
-        "rate_limit_cycles": None if limited is None else int(limited),
-        "min_sv_J_M_P": g("min_sv_J_M_P"),
-    }
+    """The row's metric columns from a run summary (kinematic or dynamic; :data:`METRICS`)."""
+    return {m.column: m.of(summary) for m in METRICS}
 
 
 def run_scenario_text(mode: str, toml: str, base_dir: Path, source: str = "run"):
