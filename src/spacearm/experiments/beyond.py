@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from spacearm.config.scenario import Scenario, load_scenario
-from spacearm.experiments.reproduce import default_scenario_dir, find_cases
+from spacearm.experiments.paths import default_scenario_dir
+from spacearm.experiments.reproduce import find_cases
 from spacearm.maths.attitude import attitude_error, quat_from_euler_zyx
 from spacearm.runners.plan import plan_scenario
 from spacearm.telemetry.outputs import write_text

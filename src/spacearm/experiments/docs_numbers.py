@@ -76,7 +76,8 @@ def _sweep_counts(path: Path) -> tuple[int, int, int]:
 def derived() -> dict[str, str]:
     """Every number the docs quote that the code gives without running anything."""
     from spacearm.experiments import beyond
-    from spacearm.experiments.reproduce import LOOPS, default_scenario_dir, find_cases
+    from spacearm.experiments.paths import default_scenario_dir
+    from spacearm.experiments.reproduce import LOOPS, find_cases
     from spacearm.planners import COMPARED
     from spacearm.planners.optimal.solve import OptimalOptions
 

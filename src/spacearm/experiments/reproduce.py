@@ -13,19 +13,13 @@ from typing import Any
 
 from spacearm.config.scenario import load_scenario
 from spacearm.errors import InputError
+from spacearm.experiments.paths import default_scenario_dir
 from spacearm.planners import COMPARED
 from spacearm.runners.plan import plan_scenario
 
 #: Feedback gains (1/s) of the closed-loop variant (the paper's Fig. 1 feeds kinematics back).
 CLOSED_LOOP_GAINS = 1.0
 _NAME = re.compile(r"^paper-example(\d)(?:-(.+))?\.toml$")
-
-
-def default_scenario_dir() -> Path:
-    here = Path(__file__).resolve().parents[3] / "scenarios"
-    if here.is_dir():
-        return here
-    return Path.cwd() / "scenarios"
 
 
 def find_cases(scen_dir: Path) -> list[tuple[int, str, Path]]:

@@ -12,9 +12,10 @@ origin, axis and CoM position and hence the kinematics are the shipped robot's; 
 example scenarios; T with ramps 0.2 T; gains k_ee = k_att = k), run by ``spacearm sweep``.
 
 Claims (notes X5-X7) are evaluated per variant and
-reading from the sweep's Parquet rows (:mod:`spacearm.experiments.sweep.paper_claims`) with the
-fixed criteria in :data:`CRITERIA` (chosen before any study result was seen, applied to every
-variant alike; see :func:`evaluate_claims`).
+reading from the sweep's Parquet rows with the fixed criteria in :data:`CRITERIA` (chosen
+before any study result was seen, applied to every variant alike; see :func:`evaluate_claims`):
+:func:`claims_step` is the sweep's post-processing step ``zhou2017``
+(:mod:`spacearm.experiments.sweep.post`), which writes ``claims.md`` and ``claims.json``.
 
 ``python -m spacearm.experiments.study --out DIR`` is an alias of
 ``spacearm sweep sweeps/paper-study.toml --out DIR``.
@@ -24,13 +25,18 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import math
+import re
+import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from spacearm.experiments.reproduce import default_scenario_dir
+from spacearm.experiments.paths import default_scenario_dir
+from spacearm.experiments.sweep.metrics import summary_row
+from spacearm.experiments.sweep.post import PostResult
 from spacearm.planners.registry import COMPARED, PAPER
 
 #: The planners the claims compare (the paper's three and ours).
@@ -250,6 +256,87 @@ def format_markdown(variants: list[dict[str, Any]], props: dict[str, dict[str, A
         lines.append(f"| {rid} | {p['total_mass_kg']:.0f} | {f(p['sv_I_M'])} | "
                      f"{f(p['sv_J_M_P'])} | {f(p['eig_J_M_P_J_M_pinv'])} |")
     return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- the sweep's rows
+
+#: the study's scenarios: ``paper-exampleN[-READING]`` (reading "main" when absent)
+_SCENARIO = re.compile(r"^paper-example(\d)(?:-(.+))?$")
+#: the run summary's keys a claim row keeps (docs/log-format.md, "The summary")
+ROW_KEYS = ("final_attitude_error_deg", "max_attitude_error_deg", "final_ee_error_mm",
+            "max_ee_error_mm", "peak_joint_rate_rad_s", "singularity",
+            "rate_limit_engaged_rows", "min_sv_J_M_P")
+
+
+def claim_row(r: dict[str, Any]) -> dict[str, Any]:
+    """A sweep row in the run summary's names (what :func:`evaluate_claims` reads)."""
+    return {"algorithm": r["planner"], "status": r["status"], "reason": r["reason"],
+            **summary_row(r, ROW_KEYS)}
+
+
+def _robot_of(r: dict[str, Any], out: Path):
+    from spacearm.config.scenario import parse_scenario
+
+    return parse_scenario(tomllib.loads(r["scenario_toml"]), "claims.toml", out).build_robot()
+
+
+def evaluate(rows: list[dict[str, Any]], out: Path) -> dict[str, Any]:
+    """Cells, variants and robot properties of the study, from the sweep rows: one cell per
+    (robot variant, T, k, example, reading), its rows (one per planner) through
+    :func:`evaluate_claims`, the variants through :func:`summarize`. Example and reading come
+    from the scenario's file name (``paper-exampleN[-READING].toml``)."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        m = _SCENARIO.match(str(r.get("scenario")))
+        if not m or r["mode"] != "kinematic":
+            continue
+        lf = float(r.get("link_mass_factor") or 1.0)
+        bf = float(r.get("base_mass_factor") or 1.0)
+        scen = tomllib.loads(r["scenario_toml"])
+        T = float(scen["task"]["duration_s"])
+        k = float(scen["planner"].get("k_ee", 0.0))
+        groups.setdefault((lf, bf, T, k, int(m.group(1)), m.group(2) or "main"), []).append(r)
+    props: dict[str, dict[str, Any]] = {}
+    base_kg: dict[tuple[float, float], float] = {}
+    cells = []
+    for (lf, bf, T, k, ex, reading), rs in groups.items():
+        if (lf, bf) not in base_kg:
+            robot = _robot_of(rs[0], out)
+            base_kg[(lf, bf)] = robot.link_masses[robot.base_link]
+            rid = robot_id(lf, base_kg[(lf, bf)])
+            props[rid] = {"link_factor": lf, "base_mass_kg": base_kg[(lf, bf)],
+                          **robot_properties(robot)}
+        bm = base_kg[(lf, bf)]
+        runs = {r["planner"]: claim_row(r) for r in rs}
+        cell = {"robot": robot_id(lf, bm), "link_factor": lf, "base_mass_kg": bm,
+                "duration_s": T, "gain": k, "example": ex, "reading": reading,
+                "keys": {r["planner"]: r["key"] for r in rs}, "runs": runs}
+        cell["claims"] = evaluate_claims([{"example": ex, **row} for row in runs.values()])
+        cells.append(cell)
+    order = {(c["link_factor"], c["base_mass_kg"], c["duration_s"], c["gain"]): i
+             for i, c in enumerate(sorted(cells, key=lambda c: (
+                 c["duration_s"] != 10.0 or c["gain"] != 0.0, c["link_factor"],
+                 c["base_mass_kg"], c["duration_s"], c["gain"])))}
+    cells.sort(key=lambda c: (order[(c["link_factor"], c["base_mass_kg"], c["duration_s"],
+                                     c["gain"])], c["example"], c["reading"] != "main",
+                              c["reading"]))
+    props = dict(sorted(props.items(), key=lambda kv: (kv[1]["link_factor"],
+                                                       kv[1]["base_mass_kg"])))
+    return {"criteria": CRITERIA, "robots": props, "variants": summarize(cells),
+            "cells": cells}
+
+
+def claims_step(rows: list[dict[str, Any]], out: Path) -> PostResult:
+    """The sweep's post-processing step ``zhou2017`` (``[sweep] claims = "zhou2017"``): writes
+    ``claims.json`` and ``claims.md`` for the rows of a sweep directory."""
+    from spacearm.telemetry.outputs import write_text
+
+    doc = evaluate(rows, out)
+    write_text(out / "claims.json", json.dumps(doc, indent=1, default=_json_default),
+               "the claims")
+    write_text(out / "claims.md", format_markdown(doc["variants"], doc["robots"]), "the claims")
+    return PostResult([out / "claims.md"],
+                      "The paper's claims, evaluated on these rows: [claims.md](claims.md)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from spacearm.errors import InputError
+from spacearm.experiments.sweep.post import run_step
 from spacearm.experiments.sweep.spec import Tolerances
 from spacearm.experiments.sweep.store import read_results
 from spacearm.telemetry.outputs import atomic_file, write_text
@@ -512,8 +513,9 @@ def _median(rows, col) -> float:
 
 
 def write_report(out: str | Path) -> list[Path]:
-    """(Re)write ``maps/<planner>.png``, ``summary.md`` (and ``claims.md`` for the paper
-    study) from the directory's results; returns the paths written."""
+    """(Re)write ``maps/<planner>.png``, ``summary.md`` (and the files of the sweep's
+    post-processing step, :mod:`.post`: ``claims.md`` for the paper study) from the
+    directory's results; returns the paths written."""
     out = Path(out)
     meta, rows = load_dir(out)
     written: list[Path] = []
@@ -529,13 +531,10 @@ def write_report(out: str | Path) -> list[Path]:
         fig = mc_figure(meta, rows, out / "maps" / "montecarlo.png")
         written.append(fig)
         text += "\n" + mc_markdown(meta, rows, fig, out)
-    if meta.get("claims") == "zhou2017" and rows:
-        from spacearm.experiments.sweep.paper_claims import claims_markdown
-
-        claims = claims_markdown(rows, out)
-        write_text(out / "claims.md", claims, "the claims")
-        written.append(out / "claims.md")
-        text += "\nThe paper's claims, evaluated on these rows: [claims.md](claims.md)\n"
+    if meta.get("claims") is not None and rows:
+        step = run_step(meta["claims"], rows, out, str(out / "sweep.json"))
+        written += step.written
+        text += "\n" + step.line + "\n"
     write_text(out / "summary.md", text, "the sweep summary")
     written.append(out / "summary.md")
     return written

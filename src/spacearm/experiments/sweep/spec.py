@@ -30,6 +30,7 @@ import numpy as np
 from spacearm.config.ranges import RANGES
 from spacearm.config.scenario import read_toml, value_kind
 from spacearm.errors import InputError
+from spacearm.experiments.sweep.post import check_name
 from spacearm.telemetry.budget import MAX_SWEEP_RUNS, SWEEP_RUN_BYTES, check_bytes
 
 #: Modes: how a run is simulated (``spacearm plan`` or ``spacearm simulate --dynamic``).
@@ -420,9 +421,8 @@ class _Reader:
         if not isinstance(desc, str):
             self.fail("sweep.description", f"expected a string, got {value_kind(desc)}")
         claims = sw.get("claims")
-        if claims is not None and claims != "zhou2017":
-            self.fail("sweep.claims", f"expected \"zhou2017\" (the paper's claims), "
-                                      f"got {value_kind(claims)}")
+        if claims is not None and (why := check_name(claims)):
+            self.fail("sweep.claims", f"{why}, got {value_kind(claims)}")
         tol = self.tolerances(doc.get("success", {}))
         common = self.keys("axes", doc.get("axes", {}), (*SCALAR_AXES, *GROUP_AXES))
         stages_raw = doc.get("stage", [{}])
