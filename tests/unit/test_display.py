@@ -123,7 +123,7 @@ def test_live_server_measures_displacement_from_the_runs_start():
     srv._ingest()
     srv._ingest()
     pc = srv.page_columns
-    got = np.array(list(srv._history), dtype=float)[:, [pc.index(f"ee_disp_{a}") for a in "xyz"]]
+    got = np.array(list(srv.hub.history), dtype=float)[:, [pc.index(f"ee_disp_{a}") for a in "xyz"]]
     np.testing.assert_allclose(got[:, 0], 0.01 * np.arange(6), atol=1e-12)
     np.testing.assert_allclose(got[:, 1:], 0, atol=0)
     # a new run on the same bus (time goes back): displacements start from its first row
@@ -131,5 +131,5 @@ def test_live_server_measures_displacement_from_the_runs_start():
     again[:, ee[0]] += 5.0
     batches[:] = [again]
     srv._ingest()
-    got = np.array(list(srv._history), dtype=float)[-6:, pc.index("ee_disp_x")]
+    got = np.array(list(srv.hub.history), dtype=float)[-6:, pc.index("ee_disp_x")]
     np.testing.assert_allclose(got, 0.01 * np.arange(6), atol=1e-12)

@@ -7,9 +7,10 @@ constant time; parameter changes validated all-or-nothing (known name, right typ
 range; never clamped), rate-limited and recorded; request, message and client-count caps; CSP
 ``default-src 'self'`` on every response; no access log (URLs may carry the token).
 
-The server holds the state and runs the loop (bind, poll the source, downsample, fan out,
-stop); the rules are :mod:`.security`'s, the routes and middlewares :mod:`.handlers`', the
-per-client queues :mod:`.fanout`'s and the MCAP file :mod:`.recording`'s.
+The server runs the loop (bind, poll the source, downsample, fan out, stop); the state it
+shares with the routes and middlewares (:mod:`.handlers`) is the hub's (:mod:`.hub`), the
+rules are :mod:`.security`'s, the per-client queues :mod:`.fanout`'s and the MCAP file
+:mod:`.recording`'s.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import signal
 import socket
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -32,28 +32,23 @@ from typing import Any
 import numpy as np
 from aiohttp import web
 
-from spacearm.monitor.fanout import Client
 from spacearm.monitor.foxglove import foxglove_channels
 from spacearm.monitor.handlers import Handlers
+from spacearm.monitor.hub import MonitorHub
 from spacearm.monitor.recording import Recording
 from spacearm.monitor.security import (
     LOCAL_HOSTS,
     ConnectionCap,
     Limits,
-    TokenBucket,
     validate_changes,
 )
 from spacearm.monitor.source import OVER_STATES, MonitorSource
-from spacearm.telemetry.display import derive, describe, display_columns, plots_for
+from spacearm.telemetry.display import derive
 from spacearm.telemetry.mcap import McapRecorder, dumps, dumps_clean, rows_to_lists
 
 __all__ = ["Limits", "MonitorServer", "run_monitor", "validate_changes"]
 
 log = logging.getLogger("spacearm.monitor")
-
-_STATIC_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
-                 ".txt": "text/plain", ".svg": "image/svg+xml"}
-
 
 
 class MonitorServer:
@@ -80,38 +75,20 @@ class MonitorServer:
                 "tunnel for remote use, or pass allow_remote=True deliberately)")
         if token is not None and len(token) < 16:
             raise ValueError("token must have at least 16 characters")
-        self.source = source
         self.host = host
         self.requested_port = int(port)
-        self.port = 0
-        self.token = token or secrets.token_urlsafe(24)
-        self.record_path = Path(record) if record is not None else None
+        #: the state the server and its handlers share (hub.py)
+        self.hub = MonitorHub(source, token or secrets.token_urlsafe(24), limits or Limits(),
+                              Path(record) if record is not None else None, bool(allow_embed))
         self.robot_meta = robot_meta
         self.view = view   # a ViewApi (view_api.py): the 3D view's routes, behind the guards
-        self.limits = limits or Limits()
         self.allow_remote = allow_remote
-        self.allow_embed = bool(allow_embed)
         self.extra_allowed_hosts = tuple(extra_allowed_hosts)
-        self.allowed_hosts: frozenset[str] = frozenset()
-        self.allowed_origins: frozenset[str] = frozenset()
-        self.recording = Recording(self.record_path)
-        self.columns = list(source.columns)   # the source's (recorded) columns
-        #: what the page gets: the columns with the display ones appended, their schema
-        #: entries and the plots (spacearm.telemetry.display)
-        self.page_columns = display_columns(self.columns)
-        self.schema = describe(self.page_columns)
-        self.plots = plots_for(self.page_columns)
         self._t_index = self.columns.index("t") if "t" in self.columns else None
-        self._handlers = Handlers(self)
-        self._clients: set[Client] = set()
-        self._bucket = TokenBucket(self.limits.post_rate, self.limits.post_burst)
-        self._history: deque[list] = deque(
-            maxlen=max(1, int(self.limits.history_s * self.limits.max_rows_per_s)))
+        self._handlers = Handlers(self.hub)
         self._last_sent_t = -math.inf
         #: the run's first row: displacements on the page are measured from it (display.derive)
         self._origin: np.ndarray | None = None
-        self._last_status: dict = {}
-        self._last_params: dict = {}
         self._run_over = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop_event: asyncio.Event | None = None
@@ -121,9 +98,60 @@ class MonitorServer:
         self._poll_task: asyncio.Task | None = None
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
-        self.param_log: list[dict] = []   # accepted changes (also recorded), newest last
 
     # -- properties -------------------------------------------------------------------------------
+    @property
+    def source(self) -> MonitorSource:
+        return self.hub.source
+
+    @property
+    def token(self) -> str:
+        return self.hub.token
+
+    @property
+    def limits(self) -> Limits:
+        return self.hub.limits
+
+    @property
+    def allow_embed(self) -> bool:
+        return self.hub.allow_embed
+
+    @property
+    def port(self) -> int:
+        """The bound port (0 before :meth:`start`)."""
+        return self.hub.port
+
+    @property
+    def record_path(self) -> Path | None:
+        return self.hub.record_path
+
+    @property
+    def recording(self) -> Recording:
+        return self.hub.recording
+
+    @property
+    def columns(self) -> list[str]:
+        """The source's (recorded) columns."""
+        return self.hub.columns
+
+    @property
+    def page_columns(self) -> list[str]:
+        """The columns the page gets: the source's with the display ones appended."""
+        return self.hub.page_columns
+
+    @property
+    def schema(self) -> list[dict]:
+        return self.hub.schema
+
+    @property
+    def plots(self) -> list[dict]:
+        return self.hub.plots
+
+    @property
+    def param_log(self) -> list[dict]:
+        """Accepted parameter changes (also recorded), newest last."""
+        return self.hub.param_log
+
     @property
     def recorder(self) -> McapRecorder | None:
         """The MCAP recorder (``None`` without ``record``): :attr:`recording`'s."""
@@ -154,8 +182,7 @@ class MonitorServer:
 
     @property
     def cookie_name(self) -> str:
-        # Cookies are not port-scoped: name per port so two monitors don't overwrite each other.
-        return f"spacearm_monitor_{self.port}"
+        return self.hub.cookie_name
 
     # -- lifecycle -------------------------------------------------------------------------------
     async def start(self) -> str:
@@ -171,15 +198,16 @@ class MonitorServer:
         except OSError:
             sock.close()
             raise
-        self.port = sock.getsockname()[1]
-        hosts = {f"{h}:{self.port}" for h in LOCAL_HOSTS}
+        hub = self.hub
+        hub.port = sock.getsockname()[1]
+        hosts = {f"{h}:{hub.port}" for h in LOCAL_HOSTS}
         if self.allow_remote and self.host != "127.0.0.1":
-            hosts.add(f"{self.host}:{self.port}")
+            hosts.add(f"{self.host}:{hub.port}")
         hosts.update(self.extra_allowed_hosts)
-        self.allowed_hosts = frozenset(hosts)
-        self.allowed_origins = frozenset(f"http://{h}" for h in hosts)
-        self.recording.open(self.columns, self._safe(self.source.scenario, {}), self.robot_meta,
-                            self._safe(self.source.params, {}),
+        hub.allowed_hosts = frozenset(hosts)
+        hub.allowed_origins = frozenset(f"http://{h}" for h in hosts)
+        hub.recording.open(hub.columns, hub.safe(hub.source.scenario, {}), self.robot_meta,
+                           hub.safe(hub.source.params, {}),
                             foxglove_channels(self.view.robots[0])
                             if self.view and self.view.robots else None)
         app = web.Application(middlewares=self._handlers.middlewares,
@@ -198,7 +226,7 @@ class MonitorServer:
         assert self._runner.server is not None
         self._cap = ConnectionCap(self._runner.server, self.limits.max_connections)
         self._listener = await self._loop.create_server(self._cap, sock=sock)
-        self._last_params = self._safe(self.source.params, {})
+        hub.last_params = hub.safe(hub.source.params, {})
         self._poll_task = asyncio.create_task(self._poll(), name="spacearm-monitor-poll")
         return self.url
 
@@ -222,7 +250,7 @@ class MonitorServer:
                 await self._poll_task
             self._poll_task = None
         self._drain_final()
-        for c in list(self._clients):
+        for c in list(self.hub.clients):
             with contextlib.suppress(Exception):
                 await c.ws.close(code=1001, message=b"monitor stopped")
         if self._listener is not None:
@@ -276,38 +304,9 @@ class MonitorServer:
         if self._thread is not None:
             self._thread.join(timeout)
 
-    # -- helpers ---------------------------------------------------------------------------------
-    def _safe(self, fn: Callable[[], Any], default: Any) -> Any:
-        try:
-            return fn()
-        except Exception:  # the source must never take the monitor down
-            log.exception("monitor: source call %s failed", getattr(fn, "__name__", fn))
-            return default
-
-    def _status(self) -> dict:
-        st = dict(self._last_status) if self._last_status else dict(
-            self._safe(self.source.status, {"state": "unknown"}))
-        st["recording"] = str(self.record_path) if self.record_path else None
-        st["recording_closed"] = self.recording.closed
-        if self.record_error:
-            st["recording_error"] = self.record_error
-        st["clients"] = len(self._clients)
-        return st
-
-    def _broadcast(self, msg: str) -> None:
-        for c in list(self._clients):
-            c.offer(msg)
-
-    def _telemetry_msg(self, client: Client, rows: list) -> str:
-        if not client.sent_columns:
-            client.sent_columns = True
-            return dumps_clean({"type": "telemetry", "columns": self.page_columns,
-                                "rows": rows})
-        return dumps_clean({"type": "telemetry", "rows": rows})
-
     # -- the poll loop ---------------------------------------------------------------------------
     def _ingest(self) -> None:
-        rows = self._safe(self.source.read_new, None)
+        rows = self.hub.safe(self.source.read_new, None)
         if rows is None or len(rows) == 0:
             return
         self.recording.add_rows(rows)
@@ -333,17 +332,17 @@ class MonitorServer:
                for r in rows_to_lists(derive(self.columns, rows[keep], origin))]
         if not out:
             return
-        self._history.extend(out)
-        if self._clients:
+        self.hub.history.extend(out)
+        if self.hub.clients:
             plain = dumps_clean({"type": "telemetry", "rows": out})
-            for c in list(self._clients):
-                c.offer(plain if c.sent_columns else self._telemetry_msg(c, out))
+            for c in list(self.hub.clients):
+                c.offer(plain if c.sent_columns else self.hub.telemetry_msg(c, out))
 
     def _drain_final(self) -> None:
         with contextlib.suppress(Exception):
             self._ingest()
         if self.recording.active:
-            self.recording.add_status(self._safe(self.source.status, {}))
+            self.recording.add_status(self.hub.safe(self.source.status, {}))
 
     async def _poll(self) -> None:
         lim = self.limits
@@ -355,12 +354,12 @@ class MonitorServer:
             now = time.monotonic()
             if now >= next_status:
                 next_status = now + 1.0 / lim.status_hz
-                self._last_status = dict(self._safe(self.source.status, {"state": "unknown"}))
-                self._broadcast(dumps({"type": "status", **self._status()}))
-                state = self._last_status.get("state")
+                self.hub.last_status = dict(self.hub.safe(self.source.status, {"state": "unknown"}))
+                self.hub.broadcast(dumps({"type": "status", **self.hub.status()}))
+                state = self.hub.last_status.get("state")
                 if self.recording.active and (now >= next_record or state != "running"):
                     next_record = now + lim.record_status_s
-                    self.recording.add_status(self._last_status)
+                    self.recording.add_status(self.hub.last_status)
                 if state in OVER_STATES and not self._run_over:
                     self._run_over = True
                     self._drain_final()     # the last rows and status, then a complete file
@@ -368,10 +367,10 @@ class MonitorServer:
                     log.info("monitor: run %s; recording closed", state)
             if now >= next_params:
                 next_params = now + 1.0
-                p = self._safe(self.source.params, self._last_params)
-                if p != self._last_params:
-                    self._last_params = p
-                    self._broadcast(dumps({"type": "params", "params": p}))
+                p = self.hub.safe(self.source.params, self.hub.last_params)
+                if p != self.hub.last_params:
+                    self.hub.last_params = p
+                    self.hub.broadcast(dumps({"type": "params", "params": p}))
             next_tick += period
             delay = next_tick - time.monotonic()
             if delay < -period:          # fell behind (a slow source): don't try to catch up
