@@ -232,7 +232,7 @@ def test_a_kinematic_run_says_it_does_not_simulate_the_plant(tmp_path):
 
 
 def test_the_monitor_refuses_a_new_target_the_planner_cannot_re_plan_to():
-    from spacearm.monitor.bus_source import BusSource
+    from spacearm.rt.bus_source import BusSource
     from spacearm.telemetry.bus import PROC_NAMES, STATS_FIELDS, Bus, BusLayout
 
     bus = Bus(BusLayout.for_joints(7, ring_rows=16))

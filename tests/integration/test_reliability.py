@@ -503,7 +503,7 @@ def test_every_scenario_number_has_a_range():
 def _bus_source():
     from spacearm.config.scenario import load_scenario
     from spacearm.control.servo_stability import effective_inertia
-    from spacearm.monitor.bus_source import BusSource
+    from spacearm.rt.bus_source import BusSource
     from spacearm.runners.tasks import default_params
     from spacearm.telemetry.bus import PROC_NAMES, STATS_FIELDS, Bus, BusLayout
 

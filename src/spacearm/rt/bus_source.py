@@ -6,6 +6,11 @@ tasks never wait for it; a reader that falls behind loses the oldest rows and co
 the tasks' timing from the statistics segment, and writes accepted parameter changes to the
 bus's parameter block, which the central controller and the joint controller apply at their
 next cycle boundary.
+
+It is the real-time executive's adapter to the monitor (it reads the bus the tasks write and
+starts the monitor's process for the supervisor), so it sits in ``rt/``, above the monitor it
+feeds: the monitor itself knows only the :class:`~spacearm.monitor.source.MonitorSource`
+protocol.
 """
 
 from __future__ import annotations

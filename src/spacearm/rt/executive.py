@@ -40,8 +40,8 @@ import numpy as np
 
 from spacearm.config.scenario import Scenario, load_scenario
 from spacearm.errors import InputError
-from spacearm.monitor.bus_source import start_monitor_process
 from spacearm.rt import launcher, machine, preemption, sched
+from spacearm.rt.bus_source import start_monitor_process
 from spacearm.rt.histogram import DurationHistogram
 from spacearm.runners.plan import open_run_log
 from spacearm.runners.tasks import (
