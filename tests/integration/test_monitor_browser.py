@@ -104,11 +104,11 @@ def test_parameter_change_takes_effect(page, server):
 
 def test_invalid_value_shows_rejection(page, server):
     before = api_params(server)["k_ee"]["value"]
-    page.fill("#param-k_ee", "100")
+    page.fill("#param-k_ee", "20000")
     page.click("#params-apply")
     result = page.locator("#params-result")
     expect(result).to_have_attribute("data-state", "rejected")
-    expect(result).to_contain_text(re.compile(r"422.*k_ee: 100 is above the maximum 50"))
+    expect(result).to_contain_text(re.compile(r"422.*k_ee: 20000 is above the maximum 10000"))
     page.fill("#param-k_ee", "")
     page.click("#params-apply")
     expect(result).to_contain_text("expects a number, got null")

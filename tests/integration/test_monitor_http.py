@@ -17,6 +17,7 @@ pytest.importorskip("mcap")
 import aiohttp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from spacearm.inputs import TUNABLES  # noqa: E402
 from spacearm.maths.attitude import euler_zyx_from_quat  # noqa: E402
 from spacearm.monitor.server import Limits, MonitorServer, run_monitor, validate_changes  # noqa: E402
 from spacearm.monitor.source import FakeSource  # noqa: E402
@@ -170,8 +171,12 @@ def test_get_params_schema(srv):
         assert set(p[name]) >= {"value", "min", "max", "type", "description"}
         assert p[name]["type"] == "float"
         assert p[name]["min"] <= p[name]["value"] <= p[name]["max"]
-    assert (p["sigma0"]["min"], p["sigma0"]["max"]) == (1e-12, 1e-1)
-    assert (p["nu"]["min"], p["nu"]["max"], p["k_ee"]["max"]) == (0.1, 1000.0, 50.0)
+    # one range for a scenario and a live change: the declaration's (spacearm.inputs)
+    assert (p["sigma0"]["min"], p["sigma0"]["max"]) == (1e-12, 1e3)
+    assert (p["nu"]["min"], p["nu"]["max"], p["k_ee"]["max"]) == (0.0, 1e4, 1e4)
+    assert p["nu"]["min_exclusive"] and not p["k_ee"]["min_exclusive"]
+    for t in TUNABLES:
+        assert (p[t.name]["min"], p[t.name]["max"]) == (t.input.lo, t.input.hi), t.name
 
 
 def test_post_valid_applied_and_recorded(srv):
@@ -200,7 +205,9 @@ BAD_BODIES = [
     (b'{"k_ee": Infinity}', "finite"),
     (b'{"k_ee": -Infinity}', "finite"),
     (b'{"k_ee": 1e999}', "finite"),
-    ({"k_ee": 50.0001}, "above the maximum"),
+    ({"k_ee": 10000.001}, "above the maximum"),
+    ({"nu": 0.0}, "not above the minimum"),      # nu > 0 (exclusive lower bound)
+    ({"lambda_b": 0.0}, "not above the minimum"),
     ({"k_ee": -1e-9}, "below the minimum"),
     ({"sigma0": 0.0}, "below the minimum"),
     ({"k_ee": 3.0, "nu": 1e6}, "above the maximum"),    # all-or-nothing

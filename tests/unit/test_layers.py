@@ -16,11 +16,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 PKG = ROOT / "src" / "spacearm"
 
-#: Bottom to top. ``base`` is the version (``_version``) and ``errors``; ``entry`` the command
+#: Bottom to top. ``base`` is the version (``_version``), ``errors`` and the declaration of
+#: every input (``inputs``); ``entry`` the command
 #: line, the notebook API (``api``) and the package root's ``__init__``, whose ``spacearm.run``
 #: imports the API on first use.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("base", ("spacearm._version", "spacearm.errors")),
+    ("base", ("spacearm._version", "spacearm.errors", "spacearm.inputs")),
     ("native", ("spacearm.native",)),
     ("maths", ("spacearm.maths",)),
     ("telemetry", ("spacearm.telemetry",)),

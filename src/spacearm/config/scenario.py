@@ -19,9 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
+from spacearm import inputs as _inputs
 from spacearm.config.ranges import RANGES
 from spacearm.control.central import COLLISION_KEEPS
 from spacearm.errors import InputError
+from spacearm.inputs import default as _d
 from spacearm.maths.inverse import METHODS
 from spacearm.model.collision import FRAMES, SHAPES, Obstacle, default_margin
 from spacearm.model.robot import BUILTIN_ROBOTS, SpaceRobot, State
@@ -69,11 +71,12 @@ _PP = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
 DEFAULT_MAX_JOINT_RATE = 10.0
 BLOW_UP_FACTOR = 2.0
 #: ``task.attitude_tolerance_deg`` / ``task.ee_tolerance_mm``: the acceptance defaults
-DEFAULT_ATTITUDE_TOLERANCE_DEG = 0.05
-DEFAULT_EE_TOLERANCE_MM = 1.0
+#: (:mod:`spacearm.inputs`, as every plain default below)
+DEFAULT_ATTITUDE_TOLERANCE_DEG = _d("task.attitude_tolerance_deg")
+DEFAULT_EE_TOLERANCE_MM = _d("task.ee_tolerance_mm")
 #: the global planner's solve tolerances default to these fractions of the acceptance
-PLAN_ATTITUDE_FRACTION = 0.2
-PLAN_EE_FRACTION = 0.1
+PLAN_ATTITUDE_FRACTION = _inputs.PLAN_ATTITUDE_FRACTION
+PLAN_EE_FRACTION = _inputs.PLAN_EE_FRACTION
 Vec3 = tuple[float, float, float]
 
 
@@ -158,8 +161,8 @@ class TaskSpec(_Tolerances):
     reactionless: bool
     #: the task's acceptance (what "met" means, docs/scenario.md): the final base attitude
     #: within this geodesic angle of its target, the end-effector within this distance
-    attitude_tolerance_rad: float = math.radians(0.05)
-    ee_tolerance_m: float = 1e-3
+    attitude_tolerance_rad: float = _inputs.TASK_ATTITUDE_TOLERANCE_RAD
+    ee_tolerance_m: float = _inputs.TASK_EE_TOLERANCE_M
     #: the base's angular velocity (world axes, rad/s) and the linear velocity of its frame
     #: origin (world, m/s) at t = 0, the joints at rest: the system's momentum, conserved
     #: from then on (docs/paper-notes.md, "Nonzero momentum")
@@ -208,32 +211,32 @@ class PlannerSpec(_Tolerances):
     rank_tol: float = _PP["rank_tol"]
     ctp_lambda_max: float = _PP["ctp_lambda_max"]
     ctp_epsilon: float = _PP["ctp_epsilon"]
-    k_ee: float = 0.0
-    k_att: float = 0.0
-    dt_s: float = 0.01
-    limit_avoidance: float = 0.0
-    collision_avoidance: float = 0.0
+    k_ee: float = _d("planner.k_ee")
+    k_att: float = _d("planner.k_att")
+    dt_s: float = _d("planner.dt_s")
+    limit_avoidance: float = _d("planner.limit_avoidance")
+    collision_avoidance: float = _d("planner.collision_avoidance")
     #: what the push apart keeps: ``"both"`` tasks, or the ``"attitude"`` task alone
     collision_avoidance_keeps: str = "both"
     # the global planner (algorithm "optimal"; docs/optimal.md)
-    attitude_tolerance_rad: float = math.radians(0.01)
-    ee_tolerance_m: float = 1e-4
+    attitude_tolerance_rad: float = _inputs.PLAN_ATTITUDE_TOLERANCE_RAD
+    ee_tolerance_m: float = _inputs.PLAN_EE_TOLERANCE_M
     ee_path_tolerance_m: float | None = None
     #: ``optimal``: the drift feedback of the dynamic runs (1/s; filled from the control period
     #: and the servo when the file does not give it: :func:`spacearm.control.gains.drift_gain`)
     drift_gain_1_s: float | None = None
     shape_terms: int | None = None  # None: 4, or 6 for reactionless tasks
     #: the global planner's budget, in solver iterations (deterministic): per round, rounds
-    max_iterations: int = 500
-    max_rounds: int = 4
+    max_iterations: int = int(_d("planner.max_iterations"))
+    max_rounds: int = int(_d("planner.max_rounds"))
     #: a wall-clock guard on the global planner's solve (s; 0 = none): a separate failure
-    time_limit_s: float = 0.0
+    time_limit_s: float = _d("planner.time_limit_s")
     #: how far inside the URDF position limits the global planner keeps the joints (rad)
-    joint_limit_margin_rad: float = math.radians(0.5)
+    joint_limit_margin_rad: float = math.radians(_d("planner.joint_limit_margin_deg"))
     #: the global planner re-solves from the measured state every this many seconds of a
     #: dynamic run (0 = never); ``replan_iterations``: the re-solve's budget in SLSQP
     #: iterations (None: derived from the period, planners/optimal/replan.py)
-    replan_period_s: float = 0.0
+    replan_period_s: float = _d("planner.replan_period_s")
     replan_iterations: int | None = None
     #: the dynamic runs' attitude estimate: the complementary filter's time constant (s; 0:
     #: the star tracker's measurement as it is; None: derived from ``[plant]``'s sensor
@@ -272,7 +275,7 @@ class SimulationSpec:
     ``kp`` (1/s^2), ``kd`` (1/s): computed-torque gains per joint; ``base_force_N``,
     ``base_torque_Nm``: constant external wrench on the base (world)."""
 
-    dynamics_dt_s: float = 0.001
+    dynamics_dt_s: float = _d("simulation.dynamics_dt_s")
     integrator: str = "rk4"
     kinematic: str = "continuous"
     max_joint_rate_rad_s: float = DEFAULT_MAX_JOINT_RATE
@@ -282,7 +285,7 @@ class SimulationSpec:
     base_torque_Nm: Vec3 = (0.0, 0.0, 0.0)
     #: ``spacearm rt``'s watchdog: ``stall_misses`` deadlines missed in a row is a stall;
     #: ``on_stall``: "stop" (the run fails) or "continue" (counted and reported)
-    stall_misses: int = 10
+    stall_misses: int = int(_d("simulation.stall_misses"))
     on_stall: str = "stop"
 
 
@@ -295,13 +298,13 @@ class ServoSpec:
     ``coupling``: what the derivation used; ``torque_limit_Nm`` per joint (URDF value 1e10 =
     unlimited); ``lag_s``: first-order actuator lag time constant (0 = none)."""
 
-    rate_hz: float = 1000.0
+    rate_hz: float = _d("servo.rate_hz")
     kp: tuple[float, ...] = ()
     kd: tuple[float, ...] = ()
     torque_limit_Nm: tuple[float, ...] = ()
-    lag_s: float = 0.002
+    lag_s: float = _d("servo.lag_s")
     bandwidth_rad_s: float = 0.0
-    damping_ratio: float = 1.0
+    damping_ratio: float = _d("servo.damping_ratio")
     gains: str = "robot"
     design_inertia_kg_m2: tuple[float, ...] = ()
     coupling: float = 1.0
@@ -718,12 +721,12 @@ def _parse_obstacles(source: str, data: Any) -> tuple[Obstacle, ...]:
 
 
 def _parse_task(t: _Table) -> TaskSpec:
-    duration = t.number("duration_s", 10.0, "s", minimum=0.0, strict=True)
-    ramp = t.number("ramp_s", 2.0, "s", minimum=0.0, strict=True)
+    duration = t.number("duration_s", _d("task.duration_s"), "s", minimum=0.0, strict=True)
+    ramp = t.number("ramp_s", _d("task.ramp_s"), "s", minimum=0.0, strict=True)
     if ramp > duration / 2:
         t.fail("ramp_s", f"expected 0 < ramp_s <= duration_s / 2 = {duration / 2:g} s, "
                          f"got {ramp:g}")
-    hold = t.number("hold_s", 0.0, "s", minimum=0.0)
+    hold = t.number("hold_s", _d("task.hold_s"), "s", minimum=0.0)
     disp = t.vector("ee_displacement_mm", 3, "mm", required=True)
     att = t.vector("base_attitude_deg", 3, "deg")
     reactionless = t.boolean("reactionless", False)
@@ -765,19 +768,21 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
         vals[key] = t.number(key, _PP[key], minimum=0.0, strict=strict)
     if vals["rank_tol"] >= 1.0:
         t.fail("rank_tol", f"expected 0 < rank_tol < 1, got {vals['rank_tol']:g}")
-    k_ee = t.number("k_ee", 0.0, "1/s", minimum=0.0)
-    k_att = t.number("k_att", 0.0, "1/s", minimum=0.0)
-    avoid = t.number("limit_avoidance", 0.0, "1/s", minimum=0.0)
-    repel = t.number("collision_avoidance", 0.0, "1/s", minimum=0.0)
+    k_ee = t.number("k_ee", PlannerSpec.k_ee, "1/s", minimum=0.0)
+    k_att = t.number("k_att", PlannerSpec.k_att, "1/s", minimum=0.0)
+    avoid = t.number("limit_avoidance", PlannerSpec.limit_avoidance, "1/s", minimum=0.0)
+    repel = t.number("collision_avoidance", PlannerSpec.collision_avoidance, "1/s",
+                     minimum=0.0)
     keeps = t.choice("collision_avoidance_keeps", COLLISION_KEEPS, "value", default="both")
-    dt = t.number("dt_s", 0.01, "s", minimum=0.0, strict=True)
+    dt = t.number("dt_s", PlannerSpec.dt_s, "s", minimum=0.0, strict=True)
     if dt > task.duration_s:
         t.fail("dt_s", f"expected dt_s <= task.duration_s = {task.duration_s:g} s, got {dt:g}")
     # the global planner's solve tolerances: tighter than the task's acceptance, by default a
     # fraction of it (the rest is the execution's budget; docs/scenario.md)
-    att_tol = t.number("attitude_tolerance_deg", math.degrees(task.attitude_tolerance_rad)
-                       * PLAN_ATTITUDE_FRACTION, "deg", minimum=0.0, strict=True)
-    ee_tol = t.number("ee_tolerance_mm", task.ee_tolerance_m * 1e3 * PLAN_EE_FRACTION, "mm",
+    att_tol = t.number("attitude_tolerance_deg",
+                       _inputs.plan_attitude_tolerance_deg(task.attitude_tolerance_rad), "deg",
+                       minimum=0.0, strict=True)
+    ee_tol = t.number("ee_tolerance_mm", _inputs.plan_ee_tolerance_mm(task.ee_tolerance_m), "mm",
                       minimum=0.0, strict=True)
     tube = None
     if t.get("ee_path_tolerance_mm") is not None:
@@ -796,10 +801,10 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     for key, v in (("max_iterations", iters), ("max_rounds", rounds)):
         if v < 1:
             t.fail(key, f"expected a whole number >= 1, got {t.get(key)!r}")
-    guard = t.number("time_limit_s", 0.0, "s", minimum=0.0)
+    guard = t.number("time_limit_s", PlannerSpec.time_limit_s, "s", minimum=0.0)
     margin = t.number("joint_limit_margin_deg", math.degrees(PlannerSpec.joint_limit_margin_rad),
                       "deg", minimum=0.0)
-    replan = t.number("replan_period_s", 0.0, "s", minimum=0.0)
+    replan = t.number("replan_period_s", PlannerSpec.replan_period_s, "s", minimum=0.0)
     if replan:
         k = replan / dt
         if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 2:
@@ -857,7 +862,7 @@ def default_blow_up_bound(robot: SpaceRobot, rate_limits: tuple[float, ...] | No
 
 def _parse_simulation(t: _Table, task: TaskSpec, n: int, robot_spec: RobotSpec,
                       robot: SpaceRobot) -> SimulationSpec:
-    dt = t.number("dynamics_dt_s", 0.001, "s", minimum=0.0, strict=True)
+    dt = t.number("dynamics_dt_s", SimulationSpec.dynamics_dt_s, "s", minimum=0.0, strict=True)
     if dt > task.duration_s:
         t.fail("dynamics_dt_s", f"expected dynamics_dt_s <= task.duration_s = "
                                 f"{task.duration_s:g} s, got {dt:g}")
@@ -870,11 +875,11 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int, robot_spec: RobotSpec,
             "max_joint_rate_rad_s",
             default_blow_up_bound(robot, robot_spec.joint_rate_limit_rad_s), "rad/s",
             minimum=0.0, strict=True),
-        kp=t.per_joint("kp", n, "1/s^2", default=400.0),
-        kd=t.per_joint("kd", n, "1/s", default=40.0),
+        kp=t.per_joint("kp", n, "1/s^2", default=_d("simulation.kp")),
+        kd=t.per_joint("kd", n, "1/s", default=_d("simulation.kd")),
         base_force_N=_vec3(t.vector("base_force_N", 3, "N") or (0.0, 0.0, 0.0)),
         base_torque_Nm=_vec3(t.vector("base_torque_Nm", 3, "N m") or (0.0, 0.0, 0.0)),
-        stall_misses=t.whole("stall_misses", 10, "deadlines"),
+        stall_misses=t.whole("stall_misses", SimulationSpec.stall_misses, "deadlines"),
         on_stall=t.choice("on_stall", ("stop", "continue"), "stall action", default="stop"),
     )
 
@@ -886,8 +891,8 @@ def _parse_servo(t: _Table, n: int, robot: SpaceRobot, q0: tuple[float, ...]) ->
         torque = tuple(robot.effort_limits)
     else:
         torque = t.per_joint("torque_limit_Nm", n, "N m", positive=True)
-    rate = t.number("rate_hz", 1000.0, "Hz", minimum=0.0, strict=True)
-    lag = t.number("lag_s", 0.002, "s", minimum=0.0)
+    rate = t.number("rate_hz", ServoSpec.rate_hz, "Hz", minimum=0.0, strict=True)
+    lag = t.number("lag_s", ServoSpec.lag_s, "s", minimum=0.0)
     bw = t.get("bandwidth_rad_s")
     bw = None if bw is None else t.number("bandwidth_rad_s", 0.0, "rad/s", minimum=0.0,
                                           strict=True)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spacearm.inputs import default
 from spacearm.maths.attitude import attitude_error, attitude_error_f, quat_from_euler_zyx
 from spacearm.maths.trajectory import HoldAttitude, LinearPath, SlerpAttitudePath, Trapezoid
 from spacearm.model.robot import SpaceRobot, State
@@ -111,7 +112,7 @@ class CentralController:
         gains: ControlGains | None = None,
         rate_limit: np.ndarray | None = None,
         hold_limits: bool = False,
-        dt: float = 0.01,
+        dt: float = default("planner.dt_s"),
         limit_avoidance: float = 0.0,
         collision_avoidance: float = 0.0,
         collision=None,

@@ -38,6 +38,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from spacearm.inputs import default
+
 if TYPE_CHECKING:
     from spacearm.model.robot import SpaceRobot
 
@@ -46,7 +48,7 @@ __all__ = ["ServoDesign", "default_bandwidth", "drift_gain", "design_servo_gains
            "fastest_mode", "servo_instability", "workspace_samples", "DEFAULT_DAMPING_RATIO"]
 
 #: default damping ratio of the servo loop (critical damping)
-DEFAULT_DAMPING_RATIO = 1.0
+DEFAULT_DAMPING_RATIO = default("servo.damping_ratio")
 #: configurations sampled (besides q0) to bound the coupling of the joints
 DEFAULT_SAMPLES = 32
 

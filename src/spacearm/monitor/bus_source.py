@@ -27,6 +27,7 @@ from spacearm.telemetry.bus import (
     FAULT,
     FINISHED,
     MISSES,
+    PARAM_MIN_EXCLUSIVE,
     PARAM_NAMES,
     PARAM_SPECS,
     PERIODS,
@@ -135,7 +136,8 @@ class BusSource:
     def params(self) -> dict[str, dict]:
         vals = self.bus.get_params()
         return {
-            name: {"value": vals[name], "min": lo, "max": hi, "type": typ, "description": desc}
+            name: {"value": vals[name], "min": lo, "max": hi, "type": typ, "description": desc,
+                   "min_exclusive": name in PARAM_MIN_EXCLUSIVE}
             for name, (lo, hi, typ, desc) in PARAM_SPECS.items()
         }
 

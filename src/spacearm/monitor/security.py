@@ -79,8 +79,9 @@ def validate_changes(table: dict[str, dict], changes: Any) -> tuple[dict[str, An
 
     A change is accepted only if the name is known, the value has the declared type (a JSON
     number that is not a boolean for ``float``; an integer for ``int``; ``true``/``false`` for
-    ``bool``), is finite and lies within ``[min, max]``. Nothing is clamped. The caller applies
-    ``accepted`` only when ``errors`` is empty (all-or-nothing).
+    ``bool``), is finite and lies within ``[min, max]`` (``(min, max]`` with ``min_exclusive``).
+    Nothing is clamped. The caller applies ``accepted`` only when ``errors`` is empty
+    (all-or-nothing).
     """
     if not isinstance(changes, dict):
         return {}, {"": "the body must be a JSON object {NAME: value, ...}"}
@@ -116,6 +117,8 @@ def validate_changes(table: dict[str, dict], changes: Any) -> tuple[dict[str, An
             continue
         if lo is not None and x < lo:
             errors[name] = f"{name}: {_fmt(value)} is below the minimum {_fmt(lo)}"
+        elif lo is not None and x == lo and spec.get("min_exclusive"):
+            errors[name] = f"{name}: {_fmt(value)} is not above the minimum {_fmt(lo)}"
         elif hi is not None and x > hi:
             errors[name] = f"{name}: {_fmt(value)} is above the maximum {_fmt(hi)}"
         else:

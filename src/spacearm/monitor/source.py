@@ -14,11 +14,10 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from spacearm.config.scenario import PlannerSpec
+from spacearm.inputs import TUNABLES, default
 from spacearm.maths.attitude import quat_from_euler_zyx
-from spacearm.planners.base import PlannerParams
 from spacearm.telemetry import schema
-from spacearm.telemetry.bus import PARAM_SPECS
+from spacearm.telemetry.bus import PARAM_MIN_EXCLUSIVE, PARAM_SPECS
 
 __all__ = ["FAKE_PARAMS", "FakeSource", "MonitorSource"]
 
@@ -57,15 +56,12 @@ class MonitorSource(Protocol):
 
 def _fake_params() -> dict[str, tuple[Any, Any, Any, str, str]]:
     """The bus's tunables (ranges and descriptions: :data:`~spacearm.telemetry.bus.PARAM_SPECS`,
-    values: the planner's and the scenario's defaults) and two parameters only the fake has
+    values: the declared defaults, :mod:`spacearm.inputs`) and two parameters only the fake has
     (an int and a bool, to exercise the monitor's types)."""
-    pp = PlannerParams()
-    values = {"sigma0": pp.sigma0, "nu": pp.nu, "k_ee": PlannerSpec.k_ee,
-              "k_att": PlannerSpec.k_att, "lambda_b": pp.lambda_b, "lambda_x": pp.lambda_x,
-              "servo_kp_scale": 1.0, "servo_kd_scale": 1.0,
-              # the targets: a fake run's (no re-plan behind them)
-              "target_roll_deg": 3.0, "target_pitch_deg": 3.0, "target_yaw_deg": 0.0,
-              "target_ee_x_mm": -35.0, "target_ee_y_mm": 105.0, "target_ee_z_mm": 70.0}
+    values = {t.name: default(t.key) for t in TUNABLES if t.index is None}
+    # the targets: a fake run's (no re-plan behind them)
+    values.update({"target_roll_deg": 3.0, "target_pitch_deg": 3.0, "target_yaw_deg": 0.0,
+                   "target_ee_x_mm": -35.0, "target_ee_y_mm": 105.0, "target_ee_z_mm": 70.0})
     out: dict[str, tuple[Any, Any, Any, str, str]] = {
         k: (values[k], lo, hi, ty, desc) for k, (lo, hi, ty, desc) in PARAM_SPECS.items()}
     out["log_every"] = (1, 1, 1000, "int", "log one row every N control cycles")
@@ -139,7 +135,7 @@ class FakeSource:
     def params(self) -> dict[str, dict]:
         with self._lock:
             return {k: {"value": self._values[k], "min": lo, "max": hi, "type": ty,
-                        "description": desc}
+                        "description": desc, "min_exclusive": k in PARAM_MIN_EXCLUSIVE}
                     for k, (_, lo, hi, ty, desc) in FAKE_PARAMS.items()}
 
     def apply_params(self, changes: dict[str, float]) -> None:

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from spacearm.inputs import default
 from spacearm.maths.inverse import InverseSpec
 from spacearm.telemetry.summary import SINGULARITY_NAMES
 
@@ -38,7 +39,8 @@ SINGULARITY_TASK = 3
 
 @dataclass
 class PlannerParams:
-    """Parameters shared by the planners (SI). Defaults are the paper's (sec. 4.2).
+    """Parameters shared by the planners (SI). Defaults are the paper's (sec. 4.2), declared
+    with every input in :mod:`spacearm.inputs`.
 
     ``inverse`` is the robust inverse for ``I_M`` (sigma0_I) and, with ``sigma0_J``, for the
     end-effector blocks; ``lambda_b``/``lambda_x`` weight EJ's rows (eq. 18); ``rank_tol`` is
@@ -48,17 +50,17 @@ class PlannerParams:
     """
 
     inverse: str = "svf"
-    sigma0: float = 5e-7
+    sigma0: float = default("planner.sigma0")
     sigma0_J: float | None = None  # None: same as sigma0
-    nu: float = 15.0
-    damping: float = 1e-3
-    lambda_max: float = 0.05
-    epsilon: float = 0.05
-    lambda_b: float = 1.0
-    lambda_x: float = 1.0
-    rank_tol: float = 1e-3
-    ctp_lambda_max: float = 0.1
-    ctp_epsilon: float = 0.02
+    nu: float = default("planner.nu")
+    damping: float = default("planner.damping")
+    lambda_max: float = default("planner.lambda_max")
+    epsilon: float = default("planner.epsilon")
+    lambda_b: float = default("planner.lambda_b")
+    lambda_x: float = default("planner.lambda_x")
+    rank_tol: float = default("planner.rank_tol")
+    ctp_lambda_max: float = default("planner.ctp_lambda_max")
+    ctp_epsilon: float = default("planner.ctp_epsilon")
 
     def spec_I(self) -> InverseSpec:
         return InverseSpec(self.inverse, sigma0=self.sigma0, nu=self.nu, damping=self.damping,

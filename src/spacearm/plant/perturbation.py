@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from spacearm.inputs import default
 from spacearm.maths.attitude import quat_exp, quat_mul
 from spacearm.model.variant import inertial_table, urdf_variant
 
@@ -61,14 +62,14 @@ class PlantSpec:
     """``[plant]``: how the simulated robot differs from its controllers' model (module doc).
     Values in the file's units; the ``*_rad`` properties give SI."""
 
-    seed: int = 0
-    base_inertia_scale: float = 1.0
-    arm_inertia_scale: float = 1.0
-    com_offset_mm: float = 0.0
-    attitude_noise_deg: float = 0.0
-    rate_noise_deg_s: float = 0.0
-    joint_noise_deg: float = 0.0
-    torque_noise_Nm: float = 0.0
+    seed: int = int(default("plant.seed"))
+    base_inertia_scale: float = default("plant.base_inertia_scale")
+    arm_inertia_scale: float = default("plant.arm_inertia_scale")
+    com_offset_mm: float = default("plant.com_offset_mm")
+    attitude_noise_deg: float = default("plant.attitude_noise_deg")
+    rate_noise_deg_s: float = default("plant.rate_noise_deg_s")
+    joint_noise_deg: float = default("plant.joint_noise_deg")
+    torque_noise_Nm: float = default("plant.torque_noise_Nm")
     links: dict[str, LinkPlant] = field(default_factory=dict)
 
     @property

@@ -41,19 +41,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spacearm.inputs import TUNABLES
 from spacearm.telemetry import schema
 
 MAGIC = 0x5350_4152_4D42  # "SPARMB"
 VERSION = 2
 HEADER = 16
-#: Tunable parameters carried on the bus (issue: monitor), in slot order.
-PARAM_NAMES = (
-    "sigma0", "nu", "k_ee", "k_att", "lambda_b", "lambda_x", "servo_kp_scale", "servo_kd_scale",
-    "target_roll_deg", "target_pitch_deg", "target_yaw_deg", "target_ee_x_mm",
-    "target_ee_y_mm", "target_ee_z_mm",
-)
+#: Tunable parameters carried on the bus (issue: monitor), in slot order: the declaration's
+#: (:data:`spacearm.inputs.TUNABLES`).
+PARAM_NAMES: tuple[str, ...] = tuple(t.name for t in TUNABLES)
 #: the task's targets among the tunables: a change re-plans (the global planner only)
-TARGET_PARAMS = PARAM_NAMES[8:14]
+TARGET_PARAMS: tuple[str, ...] = tuple(t.name for t in TUNABLES if t.key.startswith("task."))
 CONTROL = 8
 #: Slots of the control block (READY: the current period's deadline in ns, set by the clock).
 STOP, FAULT, FAULT_TASK, FINISHED, TICKS, PERIODS, MISSES, READY = range(CONTROL)
@@ -64,29 +62,13 @@ PROC_NAMES = ("clock", "dynamics", "central", "joint")
 #: rt.executive.LOOP_T0), and the clock's heartbeat (ns, monotonic; the supervisor's watchdog
 #: over the clock).
 STATS_FIELDS = 9
-#: Declared ranges of the tunables: name -> (min, max, type, description). Changes outside a
-#: range are rejected by the monitor (never clamped).
+#: Declared ranges of the tunables: name -> (min, max, type, description), the physical
+#: range of the input each sets (:mod:`spacearm.inputs`: one range for a scenario and a live
+#: change). Changes outside a range are rejected by the monitor (never clamped).
 PARAM_SPECS: dict[str, tuple[float, float, str, str]] = {
-    "sigma0": (1e-12, 1e-1, "float",
-               "SVF bound sigma0 of I_M and J_M (eq. 33): gain 1/sigma0 at a zero singular value"),
-    "nu": (0.1, 1000.0, "float", "SVF shape factor nu (eq. 33)"),
-    "k_ee": (0.0, 50.0, "float", "end-effector position feedback gain (1/s); 0 = open loop"),
-    "k_att": (0.0, 50.0, "float", "base attitude feedback gain (1/s); 0 = open loop"),
-    "lambda_b": (1e-6, 1e6, "float", "EJ weight of the base task (eq. 18)"),
-    "lambda_x": (1e-6, 1e6, "float", "EJ weight of the end-effector task (eq. 18)"),
-    "servo_kp_scale": (0.01, 10.0, "float", "scale on the joint servos' stiffness kp"),
-    "servo_kd_scale": (0.01, 10.0, "float", "scale on the joint servos' damping kd"),
-    # the targets (task.base_attitude_deg, task.ee_displacement_mm; their ranges): a change
-    # makes the global planner re-plan to them (docs/monitor.md, "A new target")
-    "target_roll_deg": (-360.0, 360.0, "float", "base attitude target: roll (deg, absolute)"),
-    "target_pitch_deg": (-360.0, 360.0, "float", "base attitude target: pitch (deg)"),
-    "target_yaw_deg": (-360.0, 360.0, "float", "base attitude target: yaw (deg)"),
-    "target_ee_x_mm": (-1e5, 1e5, "float",
-                       "end-effector target: x from its start (mm, world)"),
-    "target_ee_y_mm": (-1e5, 1e5, "float", "end-effector target: y from its start (mm)"),
-    "target_ee_z_mm": (-1e5, 1e5, "float", "end-effector target: z from its start (mm)"),
-}
-assert tuple(PARAM_SPECS) == PARAM_NAMES
+    t.name: (t.input.lo, t.input.hi, "float", t.doc) for t in TUNABLES}
+#: the tunables whose lower bound (0) is exclusive (a weight or a bound that must not be 0)
+PARAM_MIN_EXCLUSIVE: frozenset[str] = frozenset(t.name for t in TUNABLES if t.input.positive)
 
 
 @dataclass(frozen=True)

@@ -256,7 +256,8 @@
       tr.insertCell().appendChild(inp);
       const range = tr.insertCell();
       range.className = "range";
-      range.textContent = p.type === "bool" ? "bool" : "[" + p.min + ", " + p.max + "]";
+      range.textContent = p.type === "bool" ? "bool"
+        : (p.min_exclusive ? "(" : "[") + p.min + ", " + p.max + "]";
     }
   }
 

@@ -48,6 +48,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize
 
+from spacearm.inputs import PLAN_ATTITUDE_TOLERANCE_RAD, PLAN_EE_TOLERANCE_M, default
 from spacearm.maths.attitude import quat_to_matrix
 from spacearm.maths.trajectory import Trapezoid
 from spacearm.model.conditioning import task_matrix
@@ -115,8 +116,8 @@ class OptimalOptions:
     ``continuation``: on a failed direct solve, continue in the slew angle and in ``T``.
     """
 
-    attitude_tolerance_rad: float = math.radians(0.01)
-    ee_tolerance_m: float = 1e-4
+    attitude_tolerance_rad: float = PLAN_ATTITUDE_TOLERANCE_RAD
+    ee_tolerance_m: float = PLAN_EE_TOLERANCE_M
     path_tolerance_m: float | None = None
     ee_path: str = "segment"
     ramp_fraction: float = 0.2
@@ -126,10 +127,10 @@ class OptimalOptions:
     check_points: int = 9
     rate_margin: float = 0.995
     singularity_weight: float = 1e-3
-    max_iterations: int = 500
-    max_rounds: int = 4
-    time_limit_s: float = 0.0
-    joint_limit_margin_rad: float = math.radians(0.5)
+    max_iterations: int = int(default("planner.max_iterations"))
+    max_rounds: int = int(default("planner.max_rounds"))
+    time_limit_s: float = default("planner.time_limit_s")
+    joint_limit_margin_rad: float = math.radians(default("planner.joint_limit_margin_deg"))
     conditioning_margin: float = 0.2
     torque_fraction: float = 0.8
     clearance_buffer: float = 0.05
