@@ -59,12 +59,12 @@ PLAN_ATTITUDE_FRACTION = 0.2
 PLAN_EE_FRACTION = 0.1
 
 INPUTS: tuple[Input, ...] = (
-    _i("robot.ee_offset_m", -100.0, 100.0, "m", "a point on the last link, within 100 m",
-       derived="the robot's"),
+    _i("robot.ee_offset_m", -100.0, 100.0, "m", "a point on the last link, within 100 m", 0.0),
     _i("robot.q0_deg", -3600.0, 3600.0, "deg", "ten turns either way", derived="the robot's"),
     _i("robot.joint_rate_limit_rad_s", 0.0, 1e10, "rad/s", "1e10 is a URDF's 'unlimited'",
        derived="the URDF's velocity limits"),
-    _i("robot.locked_joints", -3600.0, 1e5, "deg or mm", "a lock angle or a finger stroke"),
+    _i("robot.locked_joints", -3600.0, 1e5, "deg or mm", "a lock angle or a finger stroke",
+       derived="0, or the nearest limit"),
     _i("task.duration_s", 1e-3, 1e6, "s", "1 ms to 11.6 days of motion", 10.0),
     _i("task.ramp_s", 0.0, 5e5, "s", "at most half the longest motion", 2.0, positive=True),
     _i("task.hold_s", 0.0, 1e6, "s", "up to 11.6 days", 0.0),
@@ -81,10 +81,9 @@ INPUTS: tuple[Input, ...] = (
     # sigma0: the SVF's gain at a zero singular value is 1/sigma0 (eq. 33), so 0 is the bare
     # pseudo-inverse's infinite gain, and below 1e-12 the bound lies under the rounding of the
     # SVD's singular values (eps * s_max ~ 1e-14 for I_M of 1-100 kg m^2): no filter at all
-    _i("planner.sigma0", 1e-12, 1e3, "",
-       "a singular-value bound of I_M (kg m^2) / J_M (m); > 1e-12: above the SVD's rounding",
-       5e-7),
-    _i("planner.sigma0_J", 1e-12, 1e3, "", "as sigma0", derived="= sigma0"),
+    _i("planner.sigma0", 1e-12, 1e3, "kg m^2",
+       "a singular-value bound of I_M; > 1e-12: above the SVD's rounding", 5e-7),
+    _i("planner.sigma0_J", 1e-12, 1e3, "m", "as sigma0, of J_M", derived="= sigma0"),
     _i("planner.nu", 0.0, 1e4, "", "SVF shape factor", 15.0, positive=True),
     _i("planner.damping", 0.0, 1e6, "", "damped least-squares factor", 1e-3),
     _i("planner.lambda_max", 0.0, 1e6, "", "maximal damping", 0.05),

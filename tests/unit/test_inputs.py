@@ -1,0 +1,180 @@
+"""The declaration of every input (spacearm/inputs.py) is the one source: docs/scenario.md's
+tables print its units and defaults, the code's defaults and ranges are its own, and the bus
+carries its tunables in its order."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from spacearm import inputs
+from spacearm.config import scenario as S
+from spacearm.config.ranges import RANGES
+from spacearm.inputs import INPUTS, LIVE_TABLE, TUNABLES, lookup
+
+ROOT = Path(__file__).resolve().parents[2]
+DOC = (ROOT / "docs" / "scenario.md").read_text()
+
+
+def documented_rows() -> list[tuple[str, str, str, str]]:
+    """(``table.key``, type, unit, default) of every row of the tables under '### `[table]`'."""
+    out = []
+    for m in re.finditer(r"^### `\[(\w+)\]`.*?\n(.*?)(?=^### |^## |\Z)", DOC, re.M | re.S):
+        table, body = m.group(1), m.group(2)
+        for line in body.splitlines():
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cells) != 5 or not cells[0].startswith("`") or cells[0] == "key":
+                continue
+            for key in re.findall(r"`(\w+)`", cells[0]):
+                out.append((f"{table}.{key}", cells[1], cells[2], cells[3]))
+    return out
+
+
+ROWS = [r for r in documented_rows() if r[0] in RANGES]
+
+
+def unit_agrees(doc: str, unit: str) -> bool:
+    """A documented unit cell names the declared unit: equal, ``-`` for none, or the unit
+    followed by a parenthesis (``- (times s_max(J_M), m)``)."""
+    want = unit or "-"
+    return doc == want or doc.startswith(want + " (")
+
+
+def plain_number(cell: str) -> list[float] | None:
+    """The number(s) of a default cell (``1e-3``, ``[0, 0, 0]``), None for prose."""
+    cell = cell.strip().strip("`")
+    try:
+        return [float(cell)]
+    except ValueError:
+        pass
+    m = re.fullmatch(r"\[([^\]]*)\]", cell)
+    if m:
+        try:
+            return [float(x) for x in m.group(1).split(",")]
+        except ValueError:
+            return None
+    return None
+
+
+def test_rows_found():
+    assert len(ROWS) >= 50, len(ROWS)
+    assert {k.split(".")[0] for k, *_ in ROWS} >= {"robot", "task", "planner", "simulation",
+                                                  "servo", "plant"}
+
+
+@pytest.mark.parametrize("key,ty,unit,default", ROWS, ids=[r[0] for r in ROWS])
+def test_documented_row_is_the_declaration(key, ty, unit, default):
+    d = lookup(key)
+    assert unit_agrees(unit, d.unit), \
+        f"docs/scenario.md: {key} unit {unit!r}, declared {d.unit or '-'!r} (spacearm/inputs.py)"
+    shown = plain_number(default)
+    if d.default is None:
+        assert shown is None, f"docs/scenario.md: {key} default {default!r}, declared derived " \
+                              f"({d.derived})"
+    else:
+        assert shown is not None and all(x == d.default for x in shown), \
+            f"docs/scenario.md: {key} default {default!r}, declared {d.default:g}"
+    if d.positive:  # the type column says "> 0" (or "0 < ... ")
+        assert "> 0" in ty or "0 <" in ty, f"docs/scenario.md: {key} type {ty!r}, declared > 0"
+
+
+def test_every_file_input_is_documented_with_its_table():
+    documented = {k for k, *_ in documented_rows()}
+    missing = [i.key for i in INPUTS if not i.key.startswith(LIVE_TABLE + ".")
+               and i.key not in documented and not i.key.startswith("plant.links.")]
+    assert not missing, f"declared but not in docs/scenario.md's tables: {missing}"
+
+
+def test_every_declared_default_lies_in_its_range():
+    for i in INPUTS:
+        assert i.lo <= i.hi, i.key
+        if i.default is not None:
+            assert i.contains(i.default), (i.key, i.default)
+        else:
+            assert i.derived, f"{i.key}: no default and no word on how it is found"
+
+
+def test_the_code_defaults_are_the_declared_ones(tmp_path):
+    from spacearm.planners.base import PlannerParams
+    from spacearm.planners.optimal.solve import OptimalOptions
+    from spacearm.plant.perturbation import PlantSpec
+
+    pp = PlannerParams()
+    for f in dataclasses.fields(PlannerParams):
+        key = f"planner.{f.name}"
+        if key in RANGES and lookup(key).default is not None:
+            assert getattr(pp, f.name) == lookup(key).default, key
+    opt = OptimalOptions()
+    assert opt.max_iterations == lookup("planner.max_iterations").default
+    assert opt.max_rounds == lookup("planner.max_rounds").default
+    assert opt.time_limit_s == lookup("planner.time_limit_s").default
+    assert opt.joint_limit_margin_rad == math.radians(lookup("planner.joint_limit_margin_deg")
+                                                      .default)
+    ps = PlantSpec()
+    for f in dataclasses.fields(PlantSpec):
+        if f"plant.{f.name}" in RANGES:
+            assert getattr(ps, f.name) == lookup(f"plant.{f.name}").default, f.name
+    # a minimal file resolves to the declared defaults (in the file's units), and the specs'
+    # own defaults (a PlannerSpec built in code) are what a file without the key resolves to
+    p = tmp_path / "minimal.toml"
+    p.write_text('[robot]\nbuiltin = "zhou2017"\n[task]\nee_displacement_mm = [10.0, 0, 0]\n'
+                 'base_attitude_deg = [1.0, 0, 0]\n[planner]\nalgorithm = "optimal"\n'
+                 '[simulation]\n[servo]\n[plant]\n')
+    scen = S.load_scenario(p)
+    checked = 0
+    for i in INPUTS:
+        table, _, name = i.key.partition(".")
+        spec = getattr(scen, table, None)
+        if spec is None or i.default is None or not hasattr(spec, name):
+            continue
+        got = getattr(spec, name)
+        got = got if isinstance(got, tuple) else (got,)
+        assert all(g == i.default for g in got), (i.key, got, i.default)
+        checked += 1
+    assert checked >= 30, checked
+    fields = {f.name: f.default for f in dataclasses.fields(S.PlannerSpec)}
+    assert fields["attitude_tolerance_rad"] == scen.planner.attitude_tolerance_rad
+    assert fields["ee_tolerance_m"] == scen.planner.ee_tolerance_m
+    assert fields["dt_s"] == scen.planner.dt_s
+    assert opt.attitude_tolerance_rad == scen.planner.attitude_tolerance_rad
+    assert opt.ee_tolerance_m == scen.planner.ee_tolerance_m
+    task = {f.name: f.default for f in dataclasses.fields(S.TaskSpec)}
+    assert task["attitude_tolerance_rad"] == scen.task.attitude_tolerance_rad
+    assert task["ee_tolerance_m"] == scen.task.ee_tolerance_m
+
+
+def test_the_bus_carries_the_declared_tunables():
+    from spacearm.telemetry.bus import PARAM_MIN_EXCLUSIVE, PARAM_NAMES, PARAM_SPECS, TARGET_PARAMS
+
+    assert PARAM_NAMES == tuple(t.name for t in TUNABLES)
+    assert TARGET_PARAMS == tuple(t.name for t in TUNABLES if t.key.startswith("task."))
+    for t in TUNABLES:
+        lo, hi, _, doc = PARAM_SPECS[t.name]
+        assert (lo, hi, doc) == (t.input.lo, t.input.hi, t.doc)
+        assert (t.name in PARAM_MIN_EXCLUSIVE) == t.input.positive
+    # docs/rt.md lists the params block's slots in the bus's order
+    rt = (ROOT / "docs" / "rt.md").read_text()
+    line = next(ln for ln in rt.splitlines() if ln.startswith("| params |"))
+    assert re.findall(r"\b(?:" + "|".join(PARAM_NAMES) + r")\b", line) == list(PARAM_NAMES)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.stem)
+def test_the_runs_start_the_bus_inside_its_ranges(path):
+    """A run's start values are values the monitor accepts (one range for both)."""
+    from spacearm.runners.tasks import default_params
+    from spacearm.telemetry.bus import PARAM_NAMES
+
+    scen = S.load_scenario(path)
+    vals = default_params(scen)
+    assert tuple(vals) == PARAM_NAMES
+    for t in TUNABLES:
+        assert t.input.contains(vals[t.name]), (t.name, vals[t.name])
+
+
+def test_fractions_are_the_parsers():
+    assert S.PLAN_ATTITUDE_FRACTION == inputs.PLAN_ATTITUDE_FRACTION
+    assert S.PLAN_EE_FRACTION == inputs.PLAN_EE_FRACTION
