@@ -12,15 +12,24 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import difflib
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
 from spacearm import inputs as _inputs
 from spacearm.config.ranges import RANGES
+from spacearm.config.toml_reader import (
+    MAX_TOML_DEPTH,  # noqa: F401 (re-exported: the reader's limit, config/toml_reader.py)
+    check_keys,
+    close_hint,
+    fail_at,
+    finite_number,
+    is_number,
+    one_line,
+    read_toml,
+    value_kind,
+)
 from spacearm.control.central import COLLISION_KEEPS
 from spacearm.errors import InputError
 from spacearm.inputs import default as _d
@@ -365,46 +374,6 @@ def _jsonable(v: Any) -> Any:
 # ------------------------------------------------------------------------------ loading
 
 
-def read_toml(path: str | Path, kind: str) -> tuple[str, dict[str, Any]]:
-    """The text and the table of the TOML file ``path`` (a ``kind`` such as "scenario
-    file"); InputError with one line naming the file if it cannot be read or parsed."""
-    source = str(path)
-    try:
-        text = Path(path).read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"{source}: cannot read {kind} ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{source}: not a UTF-8 text file") from None
-    deep = InputError(f"{source}: arrays or tables nested more than {MAX_TOML_DEPTH} levels "
-                      f"deep (no {kind} value nests more than a few)")
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: TOML syntax error: {_one_line(str(exc))}") from None
-    except RecursionError:  # e.g. 100 000 nested arrays
-        raise deep from None
-    if _depth(doc) > MAX_TOML_DEPTH:  # nothing downstream (copies, checks) may recurse deeply
-        raise deep
-    return text, doc
-
-
-#: The deepest nesting of arrays and tables a scenario or sweep file may have.
-MAX_TOML_DEPTH = 32
-
-
-def _depth(doc: Any) -> int:
-    """How deeply ``doc`` nests (iteratively: the value may be deeper than the stack)."""
-    deepest, stack = 0, [(doc, 1)]
-    while stack:
-        v, d = stack.pop()
-        if isinstance(v, dict | list):
-            deepest = max(deepest, d)
-            if deepest > MAX_TOML_DEPTH:
-                break
-            stack.extend((x, d + 1) for x in (v.values() if isinstance(v, dict) else v))
-    return deepest
-
-
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
     """Read and validate a scenario file.
 
@@ -453,7 +422,7 @@ def parse_scenario(
         if key in ARRAYS:
             continue
         if key not in TABLES:
-            hint = _hint(key, TABLES + ARRAYS)
+            hint = close_hint(key, TABLES + ARRAYS)
             raise InputError(
                 f"{source}: {key}: unknown table{hint} (expected: "
                 f"{', '.join(TABLES + ARRAYS)})"
@@ -588,7 +557,7 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
             kinds = joint_kinds(urdf_path, builtin)
         except InputError as exc:
             t.fail("builtin" if builtin is not None else "urdf",
-                   f"cannot load the robot: {_one_line(str(exc))}")
+                   f"cannot load the robot: {one_line(str(exc))}")
         locked = locks_in_si(kinds, locked_in)
         kw["locked_joints"] = locked
     try:
@@ -607,7 +576,7 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
             key = "ee_offset_m"
         elif "locked_joints" in msg:
             key = "locked_joints"
-        t.fail(key, f"cannot load the robot: {_one_line(msg)}")
+        t.fail(key, f"cannot load the robot: {one_line(msg)}")
     n = robot.n
     if q0_deg is None:
         q0_rad = tuple(robot.q0)
@@ -622,7 +591,7 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
     limits: tuple[float, ...] | None
     if rate is None:
         limits = tuple(robot.velocity_limits)
-    elif rate is False or (_is_number(rate) and rate == 0):
+    elif rate is False or (is_number(rate) and rate == 0):
         limits = None
     elif rate is True:
         t.fail("joint_rate_limit_rad_s", "expected a number (rad/s), "
@@ -940,7 +909,7 @@ def _parse_plant(t: _Table, robot: SpaceRobot) -> PlantSpec:
         known = urdf_links(robot.urdf_text)
         for name, tab in raw.items():
             if name not in known:
-                t.fail(f"links.{name}", f"unknown link{_hint(name, tuple(known))} (the "
+                t.fail(f"links.{name}", f"unknown link{close_hint(name, tuple(known))} (the "
                                         f"robot's links: {', '.join(known)})")
             lt = _Table(t.source, f"plant.links.{name}", tab if isinstance(tab, dict) else None,
                         _PLANT_LINK_KEYS)
@@ -991,36 +960,8 @@ def _warn_rank(source: str, robot: SpaceRobot, task: TaskSpec) -> None:
         UserWarning, stacklevel=3)
 
 
-
 def _vec3(v: Any) -> Vec3:
     return (float(v[0]), float(v[1]), float(v[2]))
-
-
-def _one_line(s: str) -> str:
-    return " ".join(s.split())
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
-
-def value_kind(v: Any) -> str:
-    """A TOML value as an error message names it ("string 'x'", "an array of 3", ...)."""
-    if isinstance(v, bool):
-        return f"boolean {str(v).lower()}"
-    if isinstance(v, str):
-        return f"string {v!r}"
-    if isinstance(v, int | float):
-        return f"number {v!r}"
-    if isinstance(v, list):
-        return f"an array of {len(v)}"
-    return "a table" if isinstance(v, dict) else type(v).__name__
-    return type(v).__name__ + f" {v!s}"
-
-
-def _hint(key: str, options: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(key, options, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 class _Table:
@@ -1033,13 +974,10 @@ class _Table:
         if data is None and required:
             raise InputError(f"{source}: {name}: missing table [{name}]")
         self.data = data or {}
-        for key in self.data:
-            if key not in keys:
-                self.fail(key, f"unknown key{_hint(key, keys)} (expected one of: "
-                               f"{', '.join(keys)})")
+        check_keys(self.data, keys, self.fail)
 
     def fail(self, key: str, what: str) -> NoReturn:
-        raise InputError(_one_line(f"{self.source}: {self.name}.{key}: {what}"))
+        fail_at(self.source, f"{self.name}.{key}", what)
 
     def get(self, key: str) -> Any:
         return self.data.get(key)
@@ -1075,13 +1013,7 @@ class _Table:
         return v
 
     def _float(self, key: str, v: Any, unit: str, where: str = "") -> float:
-        u = f" ({unit})" if unit else ""
-        if not _is_number(v):
-            self.fail(key, f"expected a number{u}{where}, got {value_kind(v)}")
-        x = float(v)
-        if not math.isfinite(x):
-            self.fail(key, f"expected a finite number{u}{where}, got {v!r}")
-        return x
+        return finite_number(v, unit, lambda why: self.fail(key, why), where)
 
     def _in_range(self, key: str, x: float, v: Any, where: str = "") -> float:
         """``x`` if within the key's physical range (:data:`spacearm.config.ranges.RANGES`)."""
@@ -1143,7 +1075,7 @@ class _Table:
             vals = tuple(self._float(key, x, unit, f" at index {i}") for i, x in enumerate(v))
             if len(vals) != n:
                 self.fail(key, f"expected {n} numbers ({unit}), one per joint, got {len(vals)}")
-        elif _is_number(v):
+        elif is_number(v):
             vals = (self._float(key, v, unit),) * n
         else:
             self.fail(key, f"expected {what}, got {value_kind(v)}")

@@ -14,7 +14,6 @@ referenced as ``robots/<name>-<sha>.urdf``, relative to the sweep's output direc
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import json
@@ -28,7 +27,15 @@ from typing import Any, NoReturn
 import numpy as np
 
 from spacearm.config.ranges import RANGES
-from spacearm.config.scenario import read_toml, value_kind
+from spacearm.config.toml_reader import (
+    check_keys,
+    close_hint,
+    fail_at,
+    finite_number,
+    is_number,
+    read_toml,
+    value_kind,
+)
 from spacearm.errors import InputError
 from spacearm.telemetry.budget import MAX_SWEEP_RUNS, SWEEP_RUN_BYTES, check_bytes
 
@@ -251,49 +258,26 @@ def load_sweep(path: str | Path) -> SweepPlan:
     return _Reader(str(path), p.resolve().parent, text).read(doc)
 
 
-def _fail(src: str, where: str, what: str) -> NoReturn:
-    raise InputError(" ".join(f"{src}: {where}: {what}".split()))
-
-
-def _hint(key: str, options) -> str:
-    close = difflib.get_close_matches(key, list(options), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
-def _is_num(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
-
 class _Reader:
     def __init__(self, src: str, base_dir: Path, text: str) -> None:
         self.src, self.dir, self.text = src, base_dir, text
 
     def fail(self, where: str, what: str) -> NoReturn:
-        _fail(self.src, where, what)
+        fail_at(self.src, where, what)
 
     def keys(self, where: str, tab: Any, allowed) -> dict[str, Any]:
         if not isinstance(tab, dict):
             self.fail(where, f"expected a table, got {value_kind(tab)}")
-        for k in tab:
-            if k not in allowed:
-                self.fail(f"{where}.{k}" if where else k,
-                          f"unknown key{_hint(k, allowed)} (expected one of: "
-                          f"{', '.join(allowed)})")
+        check_keys(tab, allowed, lambda k, why: self.fail(f"{where}.{k}" if where else k, why))
         return tab
 
     def num(self, where: str, v: Any, unit: str = "") -> float:
-        u = f" ({unit})" if unit else ""
-        if not _is_num(v):
-            self.fail(where, f"expected a number{u}, got {value_kind(v)}")
-        x = float(v)
-        if not math.isfinite(x):
-            self.fail(where, f"expected a finite number{u}, got {v!r}")
-        return x
+        return finite_number(v, unit, lambda why: self.fail(where, why))
 
     # -- the value of an axis: a list, a range or random samples -------------------------------
     def values(self, where: str, v: Any, unit: str = "", *, minimum: float | None = None,
                strict: bool = False, maximum: float | None = None) -> list[float]:
-        if _is_num(v):
+        if is_number(v):
             vals = [self.num(where, v, unit)]
         elif isinstance(v, list):
             if not v:
@@ -381,13 +365,13 @@ class _Reader:
         if options is not None:
             for x in items:
                 if x not in options:
-                    self.fail(where, f"unknown value {x!r}{_hint(x, options)} (expected one "
+                    self.fail(where, f"unknown value {x!r}{close_hint(x, options)} (expected one "
                                      f"of: {', '.join(options)})")
         return list(dict.fromkeys(items))
 
     def vectors(self, where: str, v: Any) -> list[tuple[str, tuple[float, float, float]]]:
         """Directions: "x", "y", "z" or [ax, ay, az] (normalised); one or a list of them."""
-        items = v if isinstance(v, list) and (not v or not _is_num(v[0])) else [v]
+        items = v if isinstance(v, list) and (not v or not is_number(v[0])) else [v]
         if not items:
             self.fail(where, "empty axis (give at least one direction)")
         self.budget(where, len(items), "directions")
@@ -510,7 +494,7 @@ class _Reader:
                 self.fail(w, f"{x:g} is outside the physical range of {key} [{r[0]:g}, "
                              f"{r[1]:g}] {r[2]}")
 
-        if _is_num(v):
+        if is_number(v):
             x = self.num(where, v)
             in_range(where, x)
             return ("value", x)
@@ -662,7 +646,7 @@ class _Expander:
                 poses = tab["deg"]
                 if not isinstance(poses, list) or not poses:
                     r.fail(f"{w}.deg", "expected a non-empty list of joint-angle lists (deg)")
-                if _is_num(poses[0]):
+                if is_number(poses[0]):
                     poses = [poses]
                 r.budget(f"{w}.deg", len(poses), "poses")
                 out = []
@@ -900,7 +884,7 @@ def run_key(mode: str, scenario_toml: str) -> str:
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
-    if _is_num(v):
+    if is_number(v):
         return repr(float(v) + 0.0)  # + 0.0: -0.0 and 0.0 are one value
     if isinstance(v, str):
         return json.dumps(v)
