@@ -14,6 +14,7 @@ import pytest
 from spacearm import inputs
 from spacearm.config import scenario as S
 from spacearm.config.ranges import RANGES
+from spacearm.errors import InputError
 from spacearm.inputs import INPUTS, LIVE_TABLE, TUNABLES, lookup
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -178,3 +179,24 @@ def test_the_runs_start_the_bus_inside_its_ranges(path):
 def test_fractions_are_the_parsers():
     assert S.PLAN_ATTITUDE_FRACTION == inputs.PLAN_ATTITUDE_FRACTION
     assert S.PLAN_EE_FRACTION == inputs.PLAN_EE_FRACTION
+
+
+POSITIVE = [i.key for i in INPUTS if i.positive and not i.key.startswith(LIVE_TABLE + ".")]
+
+
+@pytest.mark.parametrize("key", POSITIVE)
+def test_the_parser_refuses_zero_where_declared_positive(tmp_path, key):
+    """``positive`` in the declaration is what the parser enforces: 0 stops with one line."""
+    table, _, name = key.partition(".")
+    doc = {"robot": {"builtin": '"zhou2017"'},
+           "task": {"ee_displacement_mm": "[10.0, 0, 0]", "base_attitude_deg": "[1.0, 0, 0]"},
+           "planner": {"algorithm": '"optimal"'}}
+    doc.setdefault(table, {})[name] = "0.0"
+    text = "".join(f"[{t}]\n" + "".join(f"{k} = {v}\n" for k, v in kv.items())
+                   for t, kv in doc.items())
+    p = tmp_path / "zero.toml"
+    p.write_text(text)
+    with pytest.raises(InputError) as e:
+        S.load_scenario(p)
+    msg = str(e.value)
+    assert "\n" not in msg and f"{key}:" in msg, msg
