@@ -11,6 +11,7 @@ next cycle boundary.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import signal
 import sys
@@ -35,7 +36,6 @@ from spacearm.telemetry.bus import (
     STOP,
     TARGET_PARAMS,
     Bus,
-    BusLayout,
     detach,
 )
 
@@ -196,47 +196,48 @@ class BusSource:
         return self._scenario
 
 
-def _monitor_main(cfg: dict, scenario: dict, opts: dict, robot_meta: dict, events,
+def _monitor_main(cfg: Any, scenario: dict, opts: dict, robot_meta: dict, events,
                   scene: Any = None, verdicts=None) -> None:
     """Entry point of the monitor process (SCHED_OTHER, not pinned to the real-time CPU).
 
     Tells the supervisor on ``events``: ``("ready", url)`` once serving/recording, or
     ``("input", message)`` if it cannot start (port taken, recording not writable), then
     ``("error", message)`` if the recording fails during the run. ``scene``: the 3D view's
-    robot (None: no 3D view)."""
+    robot (None: no 3D view); ``cfg``: the children's settings (the executive's frozen
+    ``ChildConfig``, read by attribute)."""
     from multiprocessing import shared_memory
 
     from spacearm.telemetry import lifeline
     from spacearm.telemetry.outputs import OutputError
 
-    lifeline.hold(cfg["parent_pid"])  # dies with the supervisor (a fork of its fork server)
+    lifeline.hold(cfg.parent_pid)  # dies with the supervisor (a fork of its fork server)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor stops us with SIGTERM
     try:
         cpus = os.sched_getaffinity(0)
-        if cfg.get("cpu") is not None and len(cpus) > 1:
-            os.sched_setaffinity(0, cpus - {cfg["cpu"]})
+        if cfg.cpu is not None and len(cpus) > 1:
+            os.sched_setaffinity(0, cpus - {cfg.cpu})
     except OSError:
         pass
     from spacearm.config.scenario import load_scenario
     from spacearm.control.servo_stability import effective_inertia
     from spacearm.runners.tasks import RowCompleter
 
-    scen = load_scenario(cfg["scenario_path"], overrides=cfg.get("overrides"))
+    scen = load_scenario(cfg.scenario_path, overrides=cfg.overrides)
     robot = scen.build_robot()
     servo = {"kp": list(scen.servo.kp), "kd": list(scen.servo.kd),
              "inertia": [float(v) for v in effective_inertia(robot)],
              "dt": 1.0 / scen.servo.rate_hz, "lag_s": scen.servo.lag_s,
              "joints": list(robot.joint_names)}
-    layout = BusLayout(**cfg["layout"])
-    bus_shm = shared_memory.SharedMemory(cfg["bus_name"])
-    stats_shm = shared_memory.SharedMemory(cfg["stats_name"])
+    layout = cfg.layout
+    bus_shm = shared_memory.SharedMemory(cfg.bus_name)
+    stats_shm = shared_memory.SharedMemory(cfg.stats_name)
     bus = Bus(layout, bus_shm.buf, create=False)
     stats = np.ndarray((len(PROC_NAMES), STATS_FIELDS), dtype=np.float64,
                        buffer=stats_shm.buf)
-    source = BusSource(bus, stats, scenario, cfg["servo_dt"],
-                       completer=RowCompleter(robot, scen) if cfg.get("defer_log", True)
+    source = BusSource(bus, stats, scenario, cfg.servo_dt,
+                       completer=RowCompleter(robot, scen) if cfg.defer_log
                        else None, servo=servo,
-                       stall_misses=cfg.get("stall_misses"), expect_verdict=verdicts is not None,
+                       stall_misses=cfg.stall_misses, expect_verdict=verdicts is not None,
                        targets={"algorithm": scen.planner.algorithm,
                                 "reactionless": scen.task.reactionless})
     if opts.get("record"):  # a recording with a gap is not the run's recording
@@ -375,7 +376,9 @@ class MonitorProcess:
         self.proc.join(timeout)
 
 
-def start_monitor_process(ctx, child_cfg: dict, scen, opts: dict) -> MonitorProcess:
+def start_monitor_process(ctx, child_cfg: Any, scen, opts: dict) -> MonitorProcess:
+    """Start the monitor's process; ``child_cfg``: the children's settings (the executive's
+    frozen ``ChildConfig``), here with the servo period of the scenario."""
     robot = scen.build_robot()
     from spacearm.runners.plan import robot_meta as sidecar_robot
 
@@ -383,8 +386,7 @@ def start_monitor_process(ctx, child_cfg: dict, scen, opts: dict) -> MonitorProc
     robot_meta = {**sidecar_robot(robot), "joints": list(robot.joint_names),
                   "base_link": robot.base_link, "ee_link": robot.ee_link, "n": robot.n,
                   "ee_offset": list(robot.ee_offset)}
-    cfg = dict(child_cfg)
-    cfg["servo_dt"] = 1.0 / scen.servo.rate_hz
+    cfg = dataclasses.replace(child_cfg, servo_dt=1.0 / scen.servo.rate_hz)
     from spacearm.model.scene import scene_for_robot
 
     scene = scene_for_robot(robot)   # the 3D view's robot (link poses are computed in the page)

@@ -11,4 +11,4 @@ from spacearm.telemetry import lifeline
 lifeline.arm_fork_server()
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import spacearm.rt.executive  # noqa: E402,F401  (the children's entry points and their imports)
+import spacearm.rt.executive  # noqa: E402,F401  (all of rt: the children, rt.children, and theirs)
