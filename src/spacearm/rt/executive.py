@@ -29,8 +29,8 @@ from pathlib import Path
 from typing import Any
 
 from spacearm.errors import InputError
-from spacearm.monitor.bus_source import start_monitor_process
 from spacearm.rt import launcher, machine, preemption, sched
+from spacearm.rt.bus_source import start_monitor_process
 from spacearm.rt.checks import RtConfig, RunPlan, check_outputs, check_watchdog, plan_run
 from spacearm.rt.children import (
     LOOP_T0,

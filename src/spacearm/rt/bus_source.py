@@ -6,6 +6,11 @@ tasks never wait for it; a reader that falls behind loses the oldest rows and co
 the tasks' timing from the statistics segment, and writes accepted parameter changes to the
 bus's parameter block, which the central controller and the joint controller apply at their
 next cycle boundary.
+
+It is the real-time executive's adapter to the monitor (it reads the bus the tasks write and
+starts the monitor's process for the supervisor), so it sits in ``rt/``, above the monitor it
+feeds: the monitor itself knows only the :class:`~spacearm.monitor.source.MonitorSource`
+protocol.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from spacearm.monitor.source import OVER_STATES
+from spacearm.rt.children import ChildConfig
 from spacearm.runners.tasks import fault_reason
 from spacearm.telemetry import schema
 from spacearm.telemetry.bus import (
@@ -196,15 +202,14 @@ class BusSource:
         return self._scenario
 
 
-def _monitor_main(cfg: Any, scenario: dict, opts: dict, robot_meta: dict, events,
+def _monitor_main(cfg: ChildConfig, scenario: dict, opts: dict, robot_meta: dict, events,
                   scene: Any = None, verdicts=None) -> None:
     """Entry point of the monitor process (SCHED_OTHER, not pinned to the real-time CPU).
 
     Tells the supervisor on ``events``: ``("ready", url)`` once serving/recording, or
     ``("input", message)`` if it cannot start (port taken, recording not writable), then
     ``("error", message)`` if the recording fails during the run. ``scene``: the 3D view's
-    robot (None: no 3D view); ``cfg``: the children's settings (the executive's frozen
-    ``ChildConfig``, read by attribute)."""
+    robot (None: no 3D view); ``cfg``: the children's settings."""
     from multiprocessing import shared_memory
 
     from spacearm.telemetry import lifeline
@@ -376,9 +381,9 @@ class MonitorProcess:
         self.proc.join(timeout)
 
 
-def start_monitor_process(ctx, child_cfg: Any, scen, opts: dict) -> MonitorProcess:
-    """Start the monitor's process; ``child_cfg``: the children's settings (the executive's
-    frozen ``ChildConfig``), here with the servo period of the scenario."""
+def start_monitor_process(ctx, child_cfg: ChildConfig, scen, opts: dict) -> MonitorProcess:
+    """Start the monitor's process, with the children's settings (``child_cfg``) and the
+    scenario's servo period."""
     robot = scen.build_robot()
     from spacearm.runners.plan import robot_meta as sidecar_robot
 
