@@ -110,7 +110,7 @@ def plan_run(cfg: RtConfig, out_csv: str | Path | None) -> RunPlan:
     if not (isinstance(cfg.ring_rows, int) and 16 <= cfg.ring_rows <= 2**24):
         raise InputError(f"ring_rows {cfg.ring_rows!r}: expected a whole number 16..2**24")
     return RunPlan(scen, timing, robot, BusLayout.for_joints(robot.n, ring_rows=cfg.ring_rows),
-                 per_period, duration, n_ticks, -(-n_ticks // per_period), out_csv, warm)
+                   per_period, duration, n_ticks, -(-n_ticks // per_period), out_csv, warm)
 
 
 def check_watchdog(cfg: RtConfig, scen: Scenario) -> RtConfig:

@@ -139,7 +139,7 @@ def run_rt(
     # no deep idle states while the run lasts (waking from them costs hundreds of us here)
     qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
     drain = Drain(bus, None, progress, RowCompleter(robot, scen) if cfg.defer_log else None,
-                   robot=robot, scen=scen)
+                  robot=robot, scen=scen)
     clock_watch = None if cfg.lockstep else ClockWatch(1.0 / cfg.rate_hz,
                                                        int(cfg.stall_misses),
                                                        cfg.on_stall == "stop", seg.stats)
@@ -210,8 +210,8 @@ def run_rt(
                 "segments": [seg.bus_name, seg.stats_name],
                 "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
         status, reason = supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal, mon,
-                                    int(cfg.stall_misses), foreign, robot=robot,
-                                    scen=scen, clock_watch=clock_watch)
+                                   int(cfg.stall_misses), foreign, robot=robot,
+                                   scen=scen, clock_watch=clock_watch)
     except Interrupted as exc:
         status, reason = "interrupted", str(exc)
     except RuntimeError as exc:
@@ -239,7 +239,7 @@ def run_rt(
             status, reason = "failed", "; ".join([*keep, drain.message()])
         stats = collect_stats(results, procs)
         summary, outcome = verdict(plan, bus, drain, stats, clock_watch, status, reason,
-                                    opt_record, cfg)
+                                   opt_record, cfg)
         status, reason = outcome.status, outcome.reason
         mreport = machine_section(machine0, child_cfg, foreign)
         attribute_preemption(stats, procs, preempted_by, tracer, mreport)

@@ -85,7 +85,7 @@ class Interrupted(Exception):
 
 
 def start_tasks(ctx, child_cfg: ChildConfig, sems: dict, results, procs: dict,
-                 stop_signal: list[int]) -> None:
+                stop_signal: list[int]) -> None:
     """Start the task processes (:data:`TASK_PROCESSES`) into ``procs``, all at once, and
     wait until all are built and attached (before the first deadline)."""
     for proc in TASK_PROCESSES:
@@ -171,9 +171,9 @@ class Drain:
 
 
 def supervise(bus: Bus, procs: dict, drain: Drain, period_s: float,
-               stop_signal: list[int], mon, stall_misses: int, foreign: dict,
-               robot: Any = None, scen: Scenario | None = None,
-               clock_watch: ClockWatch | None = None) -> tuple[str, str]:
+              stop_signal: list[int], mon, stall_misses: int, foreign: dict,
+              robot: Any = None, scen: Scenario | None = None,
+              clock_watch: ClockWatch | None = None) -> tuple[str, str]:
     """Drain the rows until the run finishes, faults, stalls, is stopped, loses a process or
     its recording; returns (status, reason). Notes the other real-time processes seen."""
     ours = {os.getpid(), *(p.pid for p in procs.values())}
@@ -293,7 +293,7 @@ def collect_stats(results, procs: dict) -> dict[str, Any]:
 
 
 def verdict(plan: RunPlan, bus: Bus, drain: Drain, stats: dict, clock_watch,
-             status: str, reason: str, opt_record: dict | None, cfg: RtConfig):
+            status: str, reason: str, opt_record: dict | None, cfg: RtConfig):
     """The run's summary and verdict (:mod:`spacearm.runners.outcome`), from the rows the
     supervisor drained and the processes' statistics: the checks of ``simulate --dynamic`` in
     the same order, plus the real-time ones (stalls of any task or of the clock)."""

@@ -60,8 +60,8 @@ STOP, FAULT, FAULT_TASK, FINISHED, TICKS, PERIODS, MISSES, READY = range(CONTROL
 #: The real-time processes, in the order of the statistics segment's rows.
 PROC_NAMES = ("clock", "dynamics", "central", "joint")
 #: Per process in the statistics segment: count, last_us, max_us, misses, p50_us, p99_us, the
-#: task process's phase (rt.executive.PHASE), when its loop began (ns, monotonic;
-#: rt.executive.LOOP_T0), and the clock's heartbeat (ns, monotonic; the supervisor's watchdog
+#: task process's phase (rt.children.PHASE), when its loop began (ns, monotonic;
+#: rt.children.LOOP_T0), and the clock's heartbeat (ns, monotonic; the supervisor's watchdog
 #: over the clock).
 STATS_FIELDS = 9
 #: Declared ranges of the tunables: name -> (min, max, type, description). Changes outside a
