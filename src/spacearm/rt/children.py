@@ -107,7 +107,7 @@ class ChildConfig:
     warm_start: tuple[list[float], float] | None
 
 
-def attach(name: str) -> shared_memory.SharedMemory:
+def _attach(name: str) -> shared_memory.SharedMemory:
     """Attach to a segment the supervisor created. Spawned children share the supervisor's
     resource tracker, so the (idempotent) registration here is undone by the supervisor's
     unlink; if the supervisor itself is killed, the tracker unlinks the segment."""
@@ -138,8 +138,8 @@ def _child_setup(cfg: ChildConfig, name: str) -> tuple[Any, Any, Any, Any]:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor coordinates shutdown
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     layout = cfg.layout
-    bus_shm = attach(cfg.bus_name)
-    stats_shm = attach(cfg.stats_name)
+    bus_shm = _attach(cfg.bus_name)
+    stats_shm = _attach(cfg.stats_name)
     bus = Bus(layout, bus_shm.buf, create=False)
     stats = np.ndarray((len(PROC_NAMES), STATS_FIELDS), dtype=np.float64,
                        buffer=stats_shm.buf)
