@@ -225,6 +225,13 @@
     return p.type === "bool" ? "" : String(p.value);
   }
 
+  // a range bound, short: powers of ten as 1e12 / 1e-12 (the range column stays narrow)
+  function fmtBound(x) {
+    const a = Math.abs(x);
+    if (a !== 0 && (a >= 1e5 || a < 1e-3)) return x.toExponential().replace("e+", "e");
+    return String(x);
+  }
+
   function buildParams(table) {
     params = table;
     const body = $("params").tBodies[0];
@@ -257,7 +264,7 @@
       const range = tr.insertCell();
       range.className = "range";
       range.textContent = p.type === "bool" ? "bool"
-        : (p.min_exclusive ? "(" : "[") + p.min + ", " + p.max + "]";
+        : (p.min_exclusive ? "(" : "[") + fmtBound(p.min) + ", " + fmtBound(p.max) + "]";
     }
   }
 
