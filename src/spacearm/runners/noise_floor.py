@@ -122,7 +122,7 @@ class NoiseFloor:
         n = self.n
         Gp = self._inverse(G)
         ff = H / self.dt  # per unit change of dq: the feed-forward
-        damp = H * self.kd_c[:, None] + np.diag(self.kd_s)  # and the damping
+        damp = H * self.kd_c[None, :] + np.diag(self.kd_s)  # and the damping: H* diag(kd_c)
         d = ws.p_ee_world - state.base_pos_world
         cross = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
         if self.att[0]:
