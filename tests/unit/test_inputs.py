@@ -10,6 +10,7 @@ import re
 from pathlib import Path
 
 import pytest
+from helpers import scenario_doc
 
 from spacearm import inputs
 from spacearm.config import scenario as S
@@ -18,21 +19,12 @@ from spacearm.errors import InputError
 from spacearm.inputs import INPUTS, LIVE_TABLE, TUNABLES, lookup
 
 ROOT = Path(__file__).resolve().parents[2]
-DOC = (ROOT / "docs" / "scenario.md").read_text()
+DOC = scenario_doc.DOC
 
 
 def documented_rows() -> list[tuple[str, str, str, str]]:
-    """(``table.key``, type, unit, default) of every row of the tables under '### `[table]`'."""
-    out = []
-    for m in re.finditer(r"^### `\[(\w+)\]`.*?\n(.*?)(?=^### |^## |\Z)", DOC, re.M | re.S):
-        table, body = m.group(1), m.group(2)
-        for line in body.splitlines():
-            cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            if len(cells) != 5 or not cells[0].startswith("`") or cells[0] == "key":
-                continue
-            for key in re.findall(r"`(\w+)`", cells[0]):
-                out.append((f"{table}.{key}", cells[1], cells[2], cells[3]))
-    return out
+    """(``table.key``, type, unit, default) of every row of docs/scenario.md's key tables."""
+    return [(f"{t}.{k}", ty, unit, d) for t, k, ty, unit, d in scenario_doc.documented_rows()]
 
 
 ROWS = [r for r in documented_rows() if r[0] in RANGES]

@@ -5,13 +5,13 @@ defaults, or the parser's where it resolves them, e.g. gains broadcast to n join
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
+from helpers import scenario_doc
 
 from spacearm.config.scenario import load_scenario
 
-DOC = (Path(__file__).resolve().parents[2] / "docs" / "scenario.md").read_text()
+DOC = scenario_doc.DOC
 MINIMAL = """[robot]
 builtin = "zhou2017"
 
@@ -25,17 +25,8 @@ algorithm = "ctp"
 
 
 def documented_defaults() -> list[tuple[str, str, str]]:
-    """(table, key, default cell) of every row of the tables under '### `[table]`'."""
-    out = []
-    for m in re.finditer(r"^### `\[(\w+)\]`.*?\n(.*?)(?=^### |^## |\Z)", DOC, re.M | re.S):
-        table, body = m.group(1), m.group(2)
-        for line in body.splitlines():
-            cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            if len(cells) != 5 or not cells[0].startswith("`") or cells[0] == "key":
-                continue
-            for key in re.findall(r"`(\w+)`", cells[0]):
-                out.append((table, key, cells[3]))
-    return out
+    """(table, key, default cell) of every row of docs/scenario.md's key tables."""
+    return [(t, k, d) for t, k, _, _, d in scenario_doc.documented_rows()]
 
 
 def parse_default(cell: str):
