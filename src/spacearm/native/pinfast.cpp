@@ -18,6 +18,9 @@
 //   .nq, .nv, .n
 //   servo_tick(tau_state, q, dq, q_cmd, q_ref, dq_ref, tau_ff, kp, kd, limit, alpha, t,
 //              t_cycle)                         JointTask's per-tick command and servo
+//   ZeroMomentum(momentum).integrate / .task_matrices
+//                                               the global planner's zero-momentum path and
+//                                               its task matrices (planners/optimal)
 //
 // The servo command and servo are the operations of spacearm.runners.tasks.JointTask.step and
 // JointServo.step in their order, one rounding each (the build passes -ffp-contract=off), so
@@ -39,15 +42,18 @@
 #include <cstring>
 #include <deque>
 #include <exception>
+#include <algorithm>
 #include <new>
 #include <string>
 #include <vector>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <Eigen/LU>
 
 #include "pinocchio/algorithm/aba.hpp"
 #include "pinocchio/algorithm/centroidal.hpp"
+#include "pinocchio/algorithm/centroidal-derivatives.hpp"
 #include "pinocchio/algorithm/crba.hpp"
 #include "pinocchio/algorithm/rnea.hpp"
 #include "pinocchio/algorithm/joint-configuration.hpp"
@@ -1851,12 +1857,316 @@ PyObject * Loop_run(LoopObject * self, PyObject * const * args, Py_ssize_t nargs
     return nullptr;
   return Py_BuildValue("lii", k, task, code);
 }
+// ==== the zero-momentum path (spacearm.planners.optimal.zero_momentum) ======================
+// ZeroMomentumPath's integration of a joint path at zero momentum with its exact sensitivities
+// (the 4th-order Magnus method on the Gauss points; see that module's docstring), and the
+// global planner's task matrices G at the points of a path with their central differences
+// (OptimalProblem.scaled_G). The same formulas in the same order as the Python references
+// (evaluate_reference, scaled_G); Pinocchio's C++ computeCentroidalMap and
+// computeCentroidalDynamicsDerivatives where those call its Python bindings, Eigen's LU where
+// they call numpy.linalg.solve: equal to rounding (tests/parity/test_fast_zero_momentum.py).
+struct ZeroMomentum
+{
+  Momentum * mom = nullptr; // the model, and the workspace that task_matrices fills
+  pinocchio::Data data;
+  VectorXd qpin, v, a;
+  pinocchio::Data::Matrix6x dh_dq, dhdot_dq, dhdot_dv, dhdot_da;
+  std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> Sq, Sdq;
+  std::vector<Eigen::Matrix3d> Rg;
+  std::vector<double> x; // a State vector: the base at the identity, the joints set per point
+  Holder hold;
+};
+
+typedef struct
+{
+  PyObject_HEAD ZeroMomentum * core;
+} ZeroMomentumObject;
+
+PyTypeObject ZeroMomentumType = {PyVarObject_HEAD_INIT(nullptr, 0)};
+
+typedef Eigen::Matrix<double, 3, 3, Eigen::RowMajor> Mat3R;
+
+// so3_exp of zero_momentum.py: I + (sin t / t) K + ((1 - cos t) / t^2) K^2 (t^2 < 1e-16: the
+// series I + K + K^2 / 2)
+inline Eigen::Matrix3d so3_exp(const Eigen::Vector3d & w)
+{
+  const double th2 = w.dot(w);
+  Eigen::Matrix3d K;
+  K << 0.0, -w[2], w[1], w[2], 0.0, -w[0], -w[1], w[0], 0.0;
+  const Eigen::Matrix3d KK = K * K;
+  if (th2 < 1e-16)
+    return Eigen::Matrix3d::Identity() + K + 0.5 * KK;
+  const double th = std::sqrt(th2);
+  return Eigen::Matrix3d::Identity() + (std::sin(th) / th) * K + ((1.0 - std::cos(th)) / th2) * KK;
+}
+
+// ZeroMomentum(momentum): over the model of a Momentum (the same URDF and inertias)
+PyObject * ZeroMomentum_new(PyTypeObject * type, PyObject * args, PyObject *)
+{
+  PyObject * momo;
+  if (!PyArg_ParseTuple(args, "O!", &MomentumType, &momo))
+    return nullptr;
+  ZeroMomentumObject * self = reinterpret_cast<ZeroMomentumObject *>(type->tp_alloc(type, 0));
+  if (!self)
+    return nullptr;
+  ZeroMomentum * z = nullptr;
+  try
+  {
+    z = self->core = new ZeroMomentum();
+    z->mom = reinterpret_cast<MomentumObject *>(z->hold.keep(momo))->core;
+    const pinocchio::Model & model = z->mom->model;
+    z->data = pinocchio::Data(model);
+    z->qpin = pinocchio::neutral(model);
+    z->v.setZero(model.nv);
+    z->a.setZero(model.nv);
+    for (auto * M : {&z->dh_dq, &z->dhdot_dq, &z->dhdot_dv, &z->dhdot_da})
+      M->setZero(6, model.nv);
+    z->x.assign(static_cast<size_t>(z->mom->xsize()), 0.0);
+    z->x[3] = 1.0; // the base quaternion w
+  }
+  catch (const std::exception & ex)
+  {
+    Py_DECREF(self);
+    PyErr_SetString(PyExc_RuntimeError, ex.what());
+    return nullptr;
+  }
+  return reinterpret_cast<PyObject *>(self);
+}
+
+void ZeroMomentum_dealloc(ZeroMomentumObject * self)
+{
+  delete self->core;
+  self->core = nullptr;
+  Py_TYPE(self)->tp_free(reinterpret_cast<PyObject *>(self));
+}
+
+// integrate(N, m, h, qg, dqg, B0g, B1g, R0, R, W, dphi, dW): the attitude along the path whose
+// joint angles and rates at the 2N Gauss points are qg, dqg (2N x n; rad, rad/s), from R0
+// (world from base) with intervals of h (s): R (N+1 x 3 x 3) at the interval ends, W (2N x 3)
+// the base rate at the Gauss points (base frame, rad/s); with dphi (N+1 x 3 x m n) the attitude
+// Jacobians per path coefficient, the basis values B0g (2N x m) and their time derivatives B1g;
+// with dW (2N x 3 x m n, needs dphi) the base rate's Jacobians. dphi, dW may be None.
+PyObject * ZeroMomentum_integrate(ZeroMomentumObject * self, PyObject * const * args, Py_ssize_t nargs)
+{
+  if (nargs != 12)
+  {
+    PyErr_SetString(PyExc_TypeError, "integrate(N, m, h, qg, dqg, B0g, B1g, R0, R, W, dphi, dW)");
+    return nullptr;
+  }
+  ZeroMomentum & z = *self->core;
+  const int n = z.mom->n;
+  long N = 0, m = 0;
+  double h = 0.0;
+  if (!get_nsteps(args[0], N) || !get_nsteps(args[1], m) || !get_double(args[2], h, "h"))
+    return nullptr;
+  if (N < 1 || m < 1 || !(h > 0.0))
+  {
+    PyErr_SetString(PyExc_ValueError, "N >= 1, m >= 1 and h > 0");
+    return nullptr;
+  }
+  const bool derivs = args[10] != Py_None, rates = args[11] != Py_None;
+  if (rates && !derivs)
+  {
+    PyErr_SetString(PyExc_ValueError, "dW needs dphi");
+    return nullptr;
+  }
+  const Py_ssize_t G2 = 2 * N, mn = m * n;
+  Buf bq, bdq, bB0, bB1, bR0, bR, bW, bphi, bdW;
+  if (
+    !get_buf(args[3], bq, G2 * n, false, "qg") || !get_buf(args[4], bdq, G2 * n, false, "dqg")
+    || !get_buf(args[5], bB0, G2 * m, false, "B0g") || !get_buf(args[6], bB1, G2 * m, false, "B1g")
+    || !get_buf(args[7], bR0, 9, false, "R0") || !get_buf(args[8], bR, (N + 1) * 9, true, "R")
+    || !get_buf(args[9], bW, G2 * 3, true, "W")
+    || (derivs && !get_buf(args[10], bphi, (N + 1) * 3 * mn, true, "dphi"))
+    || (rates && !get_buf(args[11], bdW, G2 * 3 * mn, true, "dW")))
+    return nullptr;
+  const pinocchio::Model & model = z.mom->model;
+  pinocchio::Data & d = z.data;
+  const double *qg = bq.ptr(), *dqg = bdq.ptr(), *B0 = bB0.ptr(), *B1 = bB1.ptr();
+  double * W = bW.ptr();
+  z.Sdq.resize(static_cast<size_t>(G2));
+  z.Rg.resize(static_cast<size_t>(G2));
+  if (derivs)
+    z.Sq.resize(static_cast<size_t>(G2));
+  try
+  {
+    for (Py_ssize_t g = 0; g < G2; ++g)
+    {
+      for (int j = 0; j < n; ++j)
+        z.qpin[7 + j] = qg[g * n + j];
+      pinocchio::computeCentroidalMap(model, d, z.qpin);
+      const Eigen::Matrix3d IS = d.Ag.block<3, 3>(3, 3);
+      const Eigen::PartialPivLU<Eigen::Matrix3d> lu(IS);
+      z.Sdq[g] = -lu.solve(d.Ag.block(3, 6, 3, n));
+      const Eigen::Map<const VectorXd> dq(dqg + g * n, n);
+      const Eigen::Vector3d w = z.Sdq[g] * dq;
+      for (int i = 0; i < 3; ++i)
+        W[g * 3 + i] = w[i];
+      if (derivs)
+      {
+        z.v.segment<3>(3) = w;
+        z.v.tail(n) = dq;
+        pinocchio::computeCentroidalDynamicsDerivatives(
+          model, d, z.qpin, z.v, z.a, z.dh_dq, z.dhdot_dq, z.dhdot_dv, z.dhdot_da);
+        z.Sq[g] = -lu.solve(z.dh_dq.block(3, 6, 3, n));
+      }
+    }
+  }
+  catch (const std::exception & ex)
+  {
+    PyErr_SetString(PyExc_RuntimeError, ex.what());
+    return nullptr;
+  }
+  // the attitude: R_{k+1} = R_k exp(theta_k), theta the 4th-order Magnus term
+  constexpr double GP = 0.28867513459481287; // sqrt(3) / 6
+  const double c_mag = std::sqrt(3.0) / 12.0 * h * h;
+  Eigen::Map<Mat3R> R0(bR.ptr());
+  R0 = Eigen::Map<const Mat3R>(bR0.ptr());
+  Eigen::Matrix3d Rk = R0;
+  for (long k = 0; k < N; ++k)
+  {
+    const Eigen::Map<const Eigen::Vector3d> w1(W + 6 * k), w2(W + 6 * k + 3);
+    const Eigen::Vector3d th = 0.5 * h * (w1 + w2) + c_mag * w1.cross(w2);
+    if (derivs)
+    {
+      z.Rg[2 * k] = Rk * so3_exp((0.5 - GP) * th);
+      z.Rg[2 * k + 1] = Rk * so3_exp((0.5 + GP) * th);
+    }
+    Rk = Rk * so3_exp(th);
+    Eigen::Map<Mat3R>(bR.ptr() + 9 * (k + 1)) = Rk;
+  }
+  if (!derivs)
+    Py_RETURN_NONE;
+  // delta_phi: each Gauss point adds (h/2) R_g (S_q B0 + S_dq B1) per coefficient
+  double * phi = bphi.ptr();
+  std::fill(phi, phi + 3 * mn, 0.0);
+  std::vector<double> acc(static_cast<size_t>(3 * mn));
+  Eigen::Matrix<double, 3, Eigen::Dynamic> Mg(3, n), Pg(3, n);
+  for (long k = 0; k < N; ++k)
+  {
+    std::fill(acc.begin(), acc.end(), 0.0);
+    for (long g = 2 * k; g < 2 * k + 2; ++g)
+    {
+      Mg.noalias() = z.Rg[g] * z.Sq[g];
+      Mg *= 0.5 * h;
+      Pg.noalias() = z.Rg[g] * z.Sdq[g];
+      Pg *= 0.5 * h;
+      for (long kk = 0; kk < m; ++kk)
+      {
+        const double b0 = B0[g * m + kk], b1 = B1[g * m + kk];
+        for (int r = 0; r < 3; ++r)
+          for (int j = 0; j < n; ++j)
+            acc[r * mn + kk * n + j] += b0 * Mg(r, j) + b1 * Pg(r, j);
+      }
+    }
+    const double * prev = phi + k * 3 * mn;
+    double * next = phi + (k + 1) * 3 * mn;
+    for (Py_ssize_t i = 0; i < 3 * mn; ++i)
+      next[i] = prev[i] + acc[i];
+  }
+  if (rates)
+  {
+    double * dW = bdW.ptr();
+    for (Py_ssize_t g = 0; g < G2; ++g)
+      for (long kk = 0; kk < m; ++kk)
+      {
+        const double b0 = B0[g * m + kk], b1 = B1[g * m + kk];
+        for (int r = 0; r < 3; ++r)
+          for (int j = 0; j < n; ++j)
+            dW[(g * 3 + r) * mn + kk * n + j] = b0 * z.Sq[g](r, j) + b1 * z.Sdq[g](r, j);
+      }
+  }
+  Py_RETURN_NONE;
+}
+
+// G = [-L I_S^-1 I_M; J_G] (6 x n, row-major into out) of the Momentum's workspace at joint
+// angles q (the base at the identity): OptimalProblem.scaled_G
+inline void task_matrix_at(ZeroMomentum & z, const double * q, double L, double * out)
+{
+  Momentum & c = *z.mom;
+  const int n = c.n;
+  std::memcpy(z.x.data() + 7, q, sizeof(double) * static_cast<size_t>(n));
+  c.compute(z.x.data());
+  for (int r = 0; r < 3; ++r)
+    for (int j = 0; j < n; ++j)
+    {
+      double s = c.ISinv[3 * r] * c.IM[j];
+      s += c.ISinv[3 * r + 1] * c.IM[n + j];
+      s += c.ISinv[3 * r + 2] * c.IM[2 * n + j];
+      out[r * n + j] = s * -L;
+    }
+  std::memcpy(out + 3 * n, c.JG, sizeof(double) * static_cast<size_t>(3 * n));
+}
+
+// task_matrices(P, qs, L, eps, G, plus, minus): G (P x 6 x n) at the P joint vectors qs
+// (P x n, rad); with plus and minus (P x n x 6 x n, or None) also at q +- eps e_j
+PyObject * ZeroMomentum_task_matrices(ZeroMomentumObject * self, PyObject * const * args, Py_ssize_t nargs)
+{
+  if (nargs != 7)
+  {
+    PyErr_SetString(PyExc_TypeError, "task_matrices(P, qs, L, eps, G, plus, minus)");
+    return nullptr;
+  }
+  ZeroMomentum & z = *self->core;
+  const int n = z.mom->n;
+  long P = 0;
+  double L = 0.0, eps = 0.0;
+  if (!get_nsteps(args[0], P) || !get_double(args[2], L, "L") || !get_double(args[3], eps, "eps"))
+    return nullptr;
+  const bool fd = args[5] != Py_None;
+  Buf bq, bG, bp, bm;
+  if (
+    !get_buf(args[1], bq, P * n, false, "qs") || !get_buf(args[4], bG, P * 6 * n, true, "G")
+    || (fd && (!get_buf(args[5], bp, P * n * 6 * n, true, "plus")
+               || !get_buf(args[6], bm, P * n * 6 * n, true, "minus"))))
+    return nullptr;
+  std::vector<double> q(static_cast<size_t>(n));
+  try
+  {
+    for (Py_ssize_t p = 0; p < P; ++p)
+    {
+      const double * qp = bq.ptr() + p * n;
+      task_matrix_at(z, qp, L, bG.ptr() + p * 6 * n);
+      if (!fd)
+        continue;
+      for (int j = 0; j < n; ++j)
+      {
+        std::copy(qp, qp + n, q.begin());
+        q[j] += eps;
+        task_matrix_at(z, q.data(), L, bp.ptr() + (p * n + j) * 6 * n);
+        q[j] = qp[j];
+        q[j] -= eps;
+        task_matrix_at(z, q.data(), L, bm.ptr() + (p * n + j) * 6 * n);
+      }
+    }
+  }
+  catch (const std::exception & ex)
+  {
+    PyErr_SetString(PyExc_RuntimeError, ex.what());
+    return nullptr;
+  }
+  Py_RETURN_NONE;
+}
+
 // ---- method tables of the fused types ------------------------------------------------------
 PyMethodDef Momentum_methods[] = {
   {"compute", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(Momentum_compute)),
    METH_FASTCALL,
    "compute(state): the momentum quantities at a State (or its vector x) into the bound "
    "workspace arrays (Workspace.compute)."},
+  {nullptr, nullptr, 0, nullptr}};
+
+PyMethodDef ZeroMomentum_methods[] = {
+  {"integrate",
+   reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(ZeroMomentum_integrate)),
+   METH_FASTCALL,
+   "integrate(N, m, h, qg, dqg, B0g, B1g, R0, R, W, dphi, dW): the zero-momentum attitude "
+   "along a path (4th-order Magnus) and its Jacobians (ZeroMomentumPath.evaluate)."},
+  {"task_matrices",
+   reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(ZeroMomentum_task_matrices)),
+   METH_FASTCALL,
+   "task_matrices(P, qs, L, eps, G, plus, minus): the scaled task matrices G at joint vectors "
+   "and at q +- eps e_j (OptimalProblem.scaled_G)."},
   {nullptr, nullptr, 0, nullptr}};
 
 PyMethodDef Tprns_methods[] = {
@@ -2038,7 +2348,11 @@ PyMODINIT_FUNC PyInit__pinfast(void)
                    "Joint(momentum, shared, arrays, settings): the joint task's tick.")
     || !ready_type(LoopType, "spacearm.native._pinfast.Loop", sizeof(LoopObject), Loop_new,
                    reinterpret_cast<destructor>(Loop_dealloc), Loop_methods,
-                   "Loop(engine, central, joint, arrays, settings): the offline ticks."))
+                   "Loop(engine, central, joint, arrays, settings): the offline ticks.")
+    || !ready_type(ZeroMomentumType, "spacearm.native._pinfast.ZeroMomentum", sizeof(ZeroMomentumObject),
+                   ZeroMomentum_new, reinterpret_cast<destructor>(ZeroMomentum_dealloc), ZeroMomentum_methods,
+                   "ZeroMomentum(momentum): the global planner's zero-momentum path integration "
+                   "and task matrices over a Momentum's model."))
     return nullptr;
   PyObject * m = PyModule_Create(&pinfast_module);
   if (!m)
@@ -2055,7 +2369,8 @@ PyMODINIT_FUNC PyInit__pinfast(void)
     PyTypeObject * type;
     const char * name;
   } fused[] = {{&MomentumType, "Momentum"}, {&TprnsType, "Tprns"}, {&CentralType, "Central"},
-               {&JointType, "Joint"}, {&LoopType, "Loop"}};
+               {&JointType, "Joint"}, {&LoopType, "Loop"},
+               {&ZeroMomentumType, "ZeroMomentum"}};
   for (auto & f : fused)
   {
     Py_INCREF(f.type);

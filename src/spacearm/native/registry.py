@@ -155,4 +155,21 @@ REGISTRY: tuple[NativePair, ...] = (
         ("parity/test_fast_loop.py::test_example1_fused_equals_per_tick",
          "parity/test_fast_loop.py::test_uneven_end_and_substeps",
          "parity/test_fast_loop.py::test_random_robot_blow_up_same_tick"), bitwise=True),
+    NativePair(
+        "the global planner's zero-momentum path: the attitude along a joint path with its "
+        "exact sensitivities (4th-order Magnus)", "pinfast", ("ZeroMomentum.integrate",),
+        "spacearm.planners.optimal.zero_momentum:ZeroMomentumPath.evaluate",
+        "spacearm.planners.optimal.zero_momentum:ZeroMomentumPath.evaluate_reference",
+        ("parity/test_fast_zero_momentum.py::test_native_integration_equals_reference",
+         "parity/test_fast_zero_momentum.py::test_native_integration_on_a_real_arm",
+         "parity/test_fast_zero_momentum.py::test_solve_with_the_twin_equals_the_reference_solve"
+         )),
+    NativePair(
+        "the global planner's task matrices G along a path and at q +- eps e_j", "pinfast",
+        ("ZeroMomentum.task_matrices",),
+        "spacearm.planners.optimal.solve:OptimalProblem.task_matrices",
+        "spacearm.planners.optimal.solve:OptimalProblem.scaled_G",
+        ("parity/test_fast_zero_momentum.py::test_native_task_matrices_equal_reference",
+         "parity/test_fast_zero_momentum.py::test_solve_with_the_twin_equals_the_reference_solve"
+         )),
 )

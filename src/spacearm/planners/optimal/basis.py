@@ -24,7 +24,10 @@ import numpy as np
 from numpy.polynomial import legendre as L
 from numpy.polynomial import polynomial as P
 
-__all__ = ["PathBasis", "start_values"]
+__all__ = ["MEMO_SIZE", "PathBasis", "start_values"]
+
+#: point sets whose basis values a :class:`PathBasis` remembers (oldest forgotten first)
+MEMO_SIZE = 64
 
 #: ``g(s) = s - 6 s^3 + 8 s^4 - 3 s^5`` and ``k(s) = s^2 / 2 - 3 s^3 / 2 + 3 s^4 / 2 - s^5 / 2``
 #: (module doc), coefficients in powers of ``s``
@@ -62,12 +65,23 @@ class PathBasis:
         self._d1 = [P.polyder(p) for p in self._p]
         self._d2 = [P.polyder(p, 2) for p in self._p]
         self._d3 = [P.polyder(p, 3) for p in self._p]
+        self._memo: dict[tuple[bytes, int], np.ndarray] = {}
 
     def values(self, s: np.ndarray, order: int = 0) -> np.ndarray:
-        """Basis values (``order`` = 0) or their ``order``-th derivative in ``s``: (len(s), m)."""
+        """Basis values (``order`` = 0) or their ``order``-th derivative in ``s``: (len(s), m),
+        read-only (the solver asks for the same points at every iteration: remembered, up to
+        :data:`MEMO_SIZE` point sets)."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
-        polys = (self._p, self._d1, self._d2, self._d3)[order]
-        return np.stack([P.polyval(s, p) for p in polys], axis=1)
+        key = (s.tobytes(), order)
+        out = self._memo.get(key)
+        if out is None:
+            polys = (self._p, self._d1, self._d2, self._d3)[order]
+            out = np.stack([P.polyval(s, p) for p in polys], axis=1)
+            out.setflags(write=False)
+            if len(self._memo) >= MEMO_SIZE:
+                self._memo.pop(next(iter(self._memo)))
+            self._memo[key] = out
+        return out
 
     def smoothness_hessian(self) -> np.ndarray:
         """``H`` (m x m) with ``int_0^1 |d^2 q / ds^2|^2 ds = sum_j C[:, j]^T H C[:, j]``."""

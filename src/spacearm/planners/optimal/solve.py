@@ -62,6 +62,7 @@ from .pointwise import CAP
 from .torque import FreeFloatingID
 from .zero_momentum import (
     ZeroMomentumPath,
+    native_twin,
     skew,
     so3_left_jacobian_inv,
     so3_log,
@@ -339,6 +340,8 @@ class OptimalProblem:
         # -- conditioning (:mod:`spacearm.model.conditioning`)
         self._gws = robot.workspace()
         self._gstate = robot.state()
+        #: the C++ twin of :meth:`task_matrices` (None: the Python reference)
+        self._gnative = native_twin(robot, self._gws)
         self.sigma0 = (self.sigma_min(self.q0)[0] if conditioning_reference is None
                        else float(conditioning_reference))
         self.sigma_thr = options.conditioning_margin * self.sigma0
@@ -535,9 +538,37 @@ class OptimalProblem:
     def _sing_nodes(self) -> np.ndarray:
         return np.linspace(0.0, 1.0, 11)
 
+    def task_matrices(self, qs: np.ndarray, eps: float | None = None,
+                      use_native: bool | None = None):
+        """:meth:`scaled_G` at each joint vector of ``qs`` (P x n, rad) as one array (P x 6 x
+        n) and, with ``eps``, at ``q +- eps e_j`` (two arrays P x n x 6 x n, else None); through
+        the C++ twin when it is in use (``use_native=False``: the Python reference)."""
+        qs = np.ascontiguousarray(qs, dtype=float)
+        P, n = len(qs), self.n
+        G = np.empty((P, 6, n))
+        plus = minus = None
+        if eps is not None:
+            plus, minus = np.empty((P, n, 6, n)), np.empty((P, n, 6, n))
+        nat = None if use_native is False else self._gnative
+        if nat is not None:
+            nat.task_matrices(P, qs, self.L, 0.0 if eps is None else eps, G, plus, minus)
+            return G, plus, minus
+        for k, q in enumerate(qs):
+            G[k] = self.scaled_G(q)
+            if eps is None:
+                continue
+            for j in range(n):
+                qp = q.copy()
+                qp[j] += eps
+                plus[k, j] = self.scaled_G(qp)
+                qm = q.copy()
+                qm[j] -= eps
+                minus[k, j] = self.scaled_G(qm)
+        return G, plus, minus
+
     def _node_G(self, x: np.ndarray, s: np.ndarray, grad: bool, tag: str) -> dict:
         """Scaled ``G`` at the path's points ``s`` and, with ``grad``, at ``q +- eps e_j``
-        (cached per path and point set)."""
+        (:meth:`task_matrices`; cached per path and point set)."""
         key = x[: self.nx].tobytes()
         if key != self._gkey:
             self._gkey, self._gcache = key, {}
@@ -546,22 +577,13 @@ class OptimalProblem:
         if ent is None or (grad and "plus" not in ent):
             C = x[: self.nx].reshape(self.m, self.n)
             qs = self.zm.joint_path(C, s)
-            ent = ent or {"q": qs, "G": [self.scaled_G(q) for q in qs]}
             if grad:
                 eps = 1e-6
-                plus, minus = [], []
-                for q in qs:
-                    pl, mi = [], []
-                    for j in range(self.n):
-                        qp = q.copy()
-                        qp[j] += eps
-                        qm = q.copy()
-                        qm[j] -= eps
-                        pl.append(self.scaled_G(qp))
-                        mi.append(self.scaled_G(qm))
-                    plus.append(pl)
-                    minus.append(mi)
+                G, plus, minus = self.task_matrices(qs, eps)
+                ent = ent or {"q": qs, "G": G}
                 ent["plus"], ent["minus"], ent["eps"] = plus, minus, eps
+            else:
+                ent = {"q": qs, "G": self.task_matrices(qs)[0]}
             self._gcache[tag] = ent
         return ent
 
@@ -573,21 +595,18 @@ class OptimalProblem:
         B = self.basis.values(s)
         g = np.zeros(self.nx)
 
-        def ld(G):
-            sign, v = np.linalg.slogdet(G @ G.T)
-            return -v if sign > 0 else 1e3
+        def ld(G):  # -log det(G G^T) of each stacked G (1e3 where not positive)
+            sign, v = np.linalg.slogdet(G @ np.swapaxes(G, -1, -2))
+            return np.where(sign > 0, -v, 1e3)
 
         # the scaling of G's attitude rows by L shifts log det by a constant: compared with
         # the unscaled matrix of the cost's definition the value moves by 6 log L, not the
         # gradient
         shift = 6.0 * math.log(self.L)
-        val = sum(ld(G) for G in ent["G"]) + len(s) * shift
-        if grad:
-            eps = ent["eps"]
-            for k in range(len(s)):
-                dq = np.array([(ld(ent["plus"][k][j]) - ld(ent["minus"][k][j])) / (2 * eps)
-                               for j in range(self.n)])
-                g += np.kron(B[k], dq)
+        val = float(ld(ent["G"]).sum()) + len(s) * shift
+        if grad:  # d/dC of sum_k ld(G(q(s_k))): sum_k B[k] (x) dld/dq (central differences)
+            dq = (ld(ent["plus"]) - ld(ent["minus"])) / (2 * ent["eps"])  # points x n
+            g = (B.T @ dq).ravel()
         k = len(s)
         return val / k, g / k
 
@@ -604,12 +623,7 @@ class OptimalProblem:
         s = self.cond_s
         tau = COND_SMOOTH * self.sigma0
         ent = self._node_G(xf, s, False, "cond")
-        svals, parts = [], []
-        for G in ent["G"]:
-            U, S, Vt = np.linalg.svd(G, full_matrices=False)
-            svals.append(S)
-            parts.append((U, Vt))
-        svals = np.array(svals)  # points x 6
+        Us, svals, Vts = np.linalg.svd(ent["G"], full_matrices=False)  # svals: points x 6
         windows = [np.arange(a, min(a + COND_WINDOW, len(s)))
                    for a in range(0, len(s), COND_WINDOW)]
         g = np.empty(len(windows))
@@ -631,11 +645,8 @@ class OptimalProblem:
             for a, k in enumerate(idx):
                 if W[a].max() < 1e-12:
                     continue
-                U, Vt = parts[k]
-                row = np.empty(self.n)
-                for j in range(self.n):
-                    dG = (ent["plus"][k][j] - ent["minus"][k][j]) / (2 * eps)
-                    row[j] = float(np.einsum("ai,ab,ib,i->", U, dG, Vt, W[a]))
+                dG = (ent["plus"][k] - ent["minus"][k]) / (2 * eps)  # n x 6 x n
+                row = np.einsum("ai,jab,ib,i->j", Us[k], dG, Vts[k], W[a])
                 J[w] += np.kron(B[k], row) / self.sigma0
         return g, J
 

@@ -34,17 +34,40 @@ end-effector point and nothing else.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from spacearm.model.robot import SpaceRobot
+from spacearm.native import loader
 
 from .basis import start_values
 
-__all__ = ["ZeroMomentumPath", "PathEval", "so3_exp", "so3_log", "so3_left_jacobian_inv",
-           "skew"]
+__all__ = ["ZeroMomentumPath", "PathEval", "native_twin", "so3_exp", "so3_log",
+           "so3_left_jacobian_inv", "skew"]
+
+_pinfast = loader.pinfast()
+_ZeroMomentum = getattr(_pinfast, "ZeroMomentum", None) if _pinfast is not None else None
+#: one C++ twin per robot (its model and a workspace of its own; :func:`native_twin`)
+_TWINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def native_twin(robot: SpaceRobot, workspace=None):
+    """The C++ twin of the zero-momentum integration and of the task matrices
+    (``spacearm.native._pinfast.ZeroMomentum``) over ``workspace``'s C++ momentum pass (one
+    of its own per robot when None), or None when the compiled module is not in use."""
+    if _ZeroMomentum is None:
+        return None
+    if workspace is None:
+        twin = _TWINS.get(robot)
+        if twin is None:
+            ws = robot.workspace()
+            twin = None if ws.native is None else _ZeroMomentum(ws.native)
+            _TWINS[robot] = twin
+        return twin
+    return None if workspace.native is None else _ZeroMomentum(workspace.native)
 
 _G = math.sqrt(3.0) / 6.0  # Gauss-Legendre points at 1/2 -+ sqrt(3)/6 of each interval
 #: the two-stage Gauss-Legendre tableau (Butcher's a_ij; weights 1/2, 1/2)
@@ -118,11 +141,14 @@ class ZeroMomentumPath:
 
     def __init__(self, robot: SpaceRobot, basis, q0: np.ndarray, duration_s: float,
                  intervals: int, *, start_motion: np.ndarray | None = None,
-                 R0: np.ndarray | None = None, L_world: np.ndarray | None = None) -> None:
+                 R0: np.ndarray | None = None, L_world: np.ndarray | None = None,
+                 use_native: bool | None = None) -> None:
         """``start_motion``: the fixed start terms ``[T dq0; T^2 ddq0]`` (2 x n, rad; None: the
         path starts at rest, :func:`.basis.start_values`); ``R0``: the attitude at the start
         (world from base; identity); ``L_world``: the total angular momentum (kg m^2/s, world,
-        about the CoM; None or zero: the zero-momentum Magnus path)."""
+        about the CoM; None or zero: the zero-momentum Magnus path); ``use_native``: the
+        Magnus path through its C++ twin (None: when built, ``SPACEARM_NATIVE``; False: the
+        Python reference :meth:`evaluate_reference`; True: required)."""
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
@@ -154,6 +180,14 @@ class ZeroMomentumPath:
         self._a = np.zeros(self.model.nv)
         self.integrations = 0
         self.fid = robot.ee_frame_id
+        self.native = None if use_native is False else native_twin(robot)
+        if use_native and self.native is None:
+            raise RuntimeError("the C++ zero-momentum path (spacearm.native._pinfast) is not "
+                               "available")
+        if self.native is not None:  # its inputs, C-contiguous float64
+            self.B0g = np.ascontiguousarray(self.B0g, dtype=float)
+            self.B1g = np.ascontiguousarray(self.B1g, dtype=float)
+            self.R0 = np.ascontiguousarray(self.R0, dtype=float)
 
     # -- pointwise quantities --------------------------------------------------------------
     def _set_q(self, q: np.ndarray) -> np.ndarray:
@@ -226,17 +260,33 @@ class ZeroMomentumPath:
     def evaluate(self, C: np.ndarray, derivs: bool = True, rates: bool = False) -> PathEval:
         """Integrate the attitude along the path ``C`` (m, n); with ``derivs`` the Jacobians;
         with ``rates`` (and ``derivs``) also the base angular velocity at the Gauss points and
-        its Jacobian (:class:`PathEval`)."""
-        self.integrations += 1
-        N, n = self.N, self.n
-        mC = C.shape[0]
+        its Jacobian (:class:`PathEval`). The zero-momentum path runs in C++ when the twin is
+        in use (:meth:`evaluate_reference`: the Python reference)."""
+        return self._evaluate(C, derivs, rates, self.native)
+
+    def evaluate_reference(self, C: np.ndarray, derivs: bool = True,
+                           rates: bool = False) -> PathEval:
+        """:meth:`evaluate` in Python (the reference of the C++ twin)."""
+        return self._evaluate(C, derivs, rates, None)
+
+    def _gauss_joints(self, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joint angles (rad) and rates (rad/s) of the path ``C`` at the Gauss points."""
         qg = self.B0g @ C + self.q0
         dqg = self.B1g @ C
         if self.D is not None:
             qg = qg + self.F0g
             dqg = dqg + self.F1g
+        return qg, dqg
+
+    def _evaluate(self, C: np.ndarray, derivs: bool, rates: bool, native) -> PathEval:
+        self.integrations += 1
+        qg, dqg = self._gauss_joints(C)
         if self.L is not None:
             return self._evaluate_momentum(C, qg, dqg, derivs, rates)
+        if native is not None:
+            return self._evaluate_native(C, qg, dqg, derivs, rates)
+        N, n = self.N, self.n
+        mC = C.shape[0]
         m, d, a = self.model, self.data, self._a
         qp, v = self._qpin, self._v
         IS = np.empty((2 * N, 3, 3))
@@ -287,6 +337,26 @@ class ZeroMomentumPath:
             return PathEval(R, dphi, d_T, J_d_T)
         dW = (np.einsum("gk,gaj->gakj", self.B0g, Sq)
               + np.einsum("gk,gaj->gakj", self.B1g, Sdq)).reshape(2 * N, 3, mC * n)
+        return PathEval(R, dphi, d_T, J_d_T, W=W, dW=dW)
+
+    def _evaluate_native(self, C: np.ndarray, qg: np.ndarray, dqg: np.ndarray, derivs: bool,
+                         rates: bool) -> PathEval:
+        """The zero-momentum Magnus path of :meth:`evaluate` by the C++ twin (the same
+        formulas in the same order; equal to rounding, tests/parity)."""
+        N, n = self.N, self.n
+        mC = C.shape[0]
+        R = np.empty((N + 1, 3, 3))
+        W = np.empty((2 * N, 3))
+        dphi = np.empty((N + 1, 3, mC * n)) if derivs else None
+        dW = np.empty((2 * N, 3, mC * n)) if derivs and rates else None
+        self.native.integrate(N, mC, self.T / N, np.ascontiguousarray(qg),
+                              np.ascontiguousarray(dqg), self.B0g, self.B1g, self.R0, R, W,
+                              dphi, dW)
+        d_T, J_d_T = self.ee_offset(self.final_q(C))
+        if not derivs:
+            return PathEval(R, np.zeros((0,)), d_T, J_d_T)
+        if not rates:
+            return PathEval(R, dphi, d_T, J_d_T)
         return PathEval(R, dphi, d_T, J_d_T, W=W, dW=dW)
 
     # -- nonzero angular momentum ------------------------------------------------------------
