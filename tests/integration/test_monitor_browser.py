@@ -18,8 +18,9 @@ pytest.importorskip("aiohttp")
 sync_api = pytest.importorskip("playwright.sync_api")
 expect = sync_api.expect
 
+from helpers.fake_source import FakeSource  # noqa: E402
+
 from spacearm.monitor.server import MonitorServer  # noqa: E402
-from spacearm.monitor.source import FakeSource  # noqa: E402
 from spacearm.telemetry.schema import unit_of  # noqa: E402
 
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic",

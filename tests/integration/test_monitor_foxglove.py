@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from helpers.fake_source import FakeSource
 from mcap.reader import make_reader
 
 from spacearm.model import SpaceRobot
 from spacearm.model.scene import quat_matrix, scene_for_robot
 from spacearm.monitor import foxglove as fx
 from spacearm.monitor.server import MonitorServer
-from spacearm.monitor.source import FakeSource
 from spacearm.monitor.view_api import ViewApi
 
 pytest.importorskip("aiohttp")

@@ -16,11 +16,11 @@ pytest.importorskip("mcap")
 
 import aiohttp  # noqa: E402
 import numpy as np  # noqa: E402
+from helpers.fake_source import FakeSource  # noqa: E402
 
 from spacearm.inputs import TUNABLES  # noqa: E402
 from spacearm.maths.attitude import euler_zyx_from_quat  # noqa: E402
 from spacearm.monitor.server import Limits, MonitorServer, run_monitor, validate_changes  # noqa: E402
-from spacearm.monitor.source import FakeSource  # noqa: E402
 from spacearm.telemetry import schema  # noqa: E402
 
 

@@ -14,13 +14,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.views import make_runs
 
 pytest.importorskip("mcap")
 pytest.importorskip("aiohttp")
 
+from helpers.fake_source import FakeSource  # noqa: E402
+
 from spacearm.errors import InputError  # noqa: E402
 from spacearm.monitor.server import MonitorServer  # noqa: E402
-from spacearm.monitor.source import FakeSource  # noqa: E402
 from spacearm.telemetry.mcap import (  # noqa: E402
     PARAMS_TOPIC,
     STATUS_TOPIC,
@@ -200,9 +202,17 @@ def test_export_bad_input(tmp_path):
         export_mcap(junk, "xlsx")
 
 
-def _start_monitor(args: list[str], tmp_path: Path) -> tuple[subprocess.Popen, str]:
+@pytest.fixture(scope="module")
+def played_log(tmp_path_factory) -> Path:
+    """A 4 s kinematic run of example 1 (100 rows/s) for ``python -m spacearm.monitor --play``."""
+    (path,) = make_runs(tmp_path_factory.mktemp("play"), ("tprns",), duration=4.0)
+    return path
+
+
+def _start_monitor(args: list[str], tmp_path: Path, log: Path) -> tuple[subprocess.Popen, str]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "spacearm.monitor", "--fake", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "spacearm.monitor", "--play", str(log),
+                             *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, cwd=tmp_path)
     line = proc.stdout.readline()
@@ -210,9 +220,9 @@ def _start_monitor(args: list[str], tmp_path: Path) -> tuple[subprocess.Popen, s
     return proc, line.split()[1]
 
 
-def test_kill_9_keeps_complete_chunks(tmp_path):
+def test_kill_9_keeps_complete_chunks(tmp_path, played_log):
     path = tmp_path / "killed.mcap"
-    proc, _ = _start_monitor(["--record", str(path)], tmp_path)
+    proc, _ = _start_monitor(["--record", str(path)], tmp_path, played_log)
     try:
         time.sleep(2.3)
         os.kill(proc.pid, signal.SIGKILL)
@@ -231,7 +241,7 @@ def test_kill_9_keeps_complete_chunks(tmp_path):
     # the footer is missing: the seeking reader's summary can't be used ...
     columns, rows, changes, meta = read_mcap(part)
     assert meta["_file"]["complete"] is False
-    assert meta["scenario"]["name"] == "fake"
+    assert meta["scenario"]["name"] == "paper-example1"
     # ... yet every complete chunk (flushed at least once a second) is there
     assert len(rows) >= 50 and rows.shape[1] == len(columns)
     assert np.all(np.diff(rows[:, 0]) > 0) and rows[0, 0] == 0.0
@@ -240,9 +250,9 @@ def test_kill_9_keeps_complete_chunks(tmp_path):
     assert out[0].exists()
 
 
-def test_sigterm_finishes_the_file(tmp_path):
+def test_sigterm_finishes_the_file(tmp_path, played_log):
     path = tmp_path / "term.mcap"
-    proc, _ = _start_monitor(["--record", str(path)], tmp_path)
+    proc, _ = _start_monitor(["--record", str(path)], tmp_path, played_log)
     try:
         time.sleep(0.8)
         proc.send_signal(signal.SIGTERM)

@@ -629,10 +629,11 @@ def test_mesh_files_come_only_from_the_robots_directories(tmp_path):
     """/api/mesh served any .stl/.dae the URDF named, absolute paths and links included."""
     import http.client
 
+    from helpers.fake_source import FakeSource
+
     from spacearm.model.robot import SpaceRobot
     from spacearm.model.scene import scene_for_robot
     from spacearm.monitor.server import MonitorServer
-    from spacearm.monitor.source import FakeSource
     from spacearm.monitor.view_api import ViewApi
 
     urdf = _mesh_robot(tmp_path)
@@ -666,8 +667,9 @@ def test_idle_and_half_open_connections_time_out_under_a_cap():
     import socket
     import time
 
+    from helpers.fake_source import FakeSource
+
     from spacearm.monitor.server import Limits, MonitorServer
-    from spacearm.monitor.source import FakeSource
 
     srv = MonitorServer(FakeSource(), limits=Limits(max_connections=8, idle_s=1.0, body_s=0.5))
     srv.start_in_thread()

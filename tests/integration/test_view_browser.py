@@ -29,13 +29,13 @@ if not os.path.exists(CHROMIUM):
     pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)", allow_module_level=True)
 sync_api = pytest.importorskip("playwright.sync_api")
 expect = sync_api.expect
+from helpers.fake_source import FakeSource  # noqa: E402
 from helpers.views import make_runs, write_stl  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from spacearm.model import SpaceRobot  # noqa: E402
 from spacearm.model.scene import scene_for_robot  # noqa: E402
 from spacearm.monitor.server import MonitorServer  # noqa: E402
-from spacearm.monitor.source import FakeSource  # noqa: E402
 from spacearm.monitor.view_api import ViewApi  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -107,8 +107,9 @@ def test_end_effector_displacement_is_from_the_runs_first_row():
 
 
 def test_live_server_measures_displacement_from_the_runs_start():
+    from helpers.fake_source import FakeSource
+
     from spacearm.monitor.server import MonitorServer
-    from spacearm.monitor.source import FakeSource
 
     src = FakeSource()
     srv = MonitorServer(src)

@@ -36,12 +36,14 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("maths", ("spacearm.maths",)),
     ("telemetry", ("spacearm.telemetry",)),
     ("model", ("spacearm.model",)),
+    # the monitor serves any MonitorSource and replays logs: it needs the telemetry schema and
+    # the robot's scene, never a planner, the plant, the controllers, a scenario or a runner
+    ("monitor", ("spacearm.monitor",)),
     ("planners", ("spacearm.planners",)),
     ("plant", ("spacearm.plant",)),
     ("control", ("spacearm.control",)),
     ("config", ("spacearm.config",)),
     ("runners", ("spacearm.runners",)),
-    ("monitor", ("spacearm.monitor",)),
     ("rt", ("spacearm.rt",)),
     ("experiments", ("spacearm.experiments",)),
     ("entry", ("spacearm", "spacearm.cli", "spacearm.__main__", "spacearm.api")),
@@ -224,6 +226,14 @@ def test_the_checker_sees_upward_imports():
     assert upward(typing, "spacearm.plant.dynamics") == ["spacearm.control.servo"]
     down = "from spacearm.maths.attitude import quat_mul\nimport spacearm.errors\n"
     assert upward(down, "spacearm.control.central") == []
+    # the monitor sits below the run machinery: a test stand-in that needs a scenario or a
+    # planner (the old FakeSource) belongs in tests/helpers, not in the package
+    run = ("from spacearm.config.scenario import load_scenario\n"
+           "def f():\n    from spacearm.planners.registry import PLANNERS\n")
+    assert upward(run, "spacearm.monitor.source") == ["spacearm.config.scenario",
+                                                      "spacearm.planners.registry"]
+    assert upward("from spacearm.model.scene import robot_scene\n",
+                  "spacearm.monitor.replay") == []
 
 
 def test_architecture_doc_lists_the_layers():

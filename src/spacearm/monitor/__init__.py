@@ -1,19 +1,18 @@
 """The monitor: a non-real-time process that serves a live page of a run, takes online parameter
 changes and records MCAP. See ``docs/monitor.md``.
 
-``source`` (the :class:`MonitorSource` protocol, :class:`FakeSource`) and ``recorder`` need only
-numpy and ``mcap``; ``server`` needs ``aiohttp`` and is imported lazily.
+``source`` (the :class:`MonitorSource` protocol) and ``recorder`` need only numpy and ``mcap``;
+``server`` needs ``aiohttp`` and is imported lazily. ``python -m spacearm.monitor --play RUN``
+plays a finished run through the live monitor (``replay.PlaybackSource``).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from spacearm.monitor.source import FAKE_PARAMS, FakeSource, MonitorSource
+from spacearm.monitor.source import MonitorSource
 
 __all__ = [
-    "FAKE_PARAMS",
-    "FakeSource",
     "Limits",
     "McapRecorder",
     "MonitorServer",

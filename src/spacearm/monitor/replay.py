@@ -1,19 +1,25 @@
-"""Replay of finished runs: ``spacearm view RUN...`` serves the monitor page on logs.
+"""Replay of finished runs: ``spacearm view RUN...`` serves the monitor page on logs, and
+``python -m spacearm.monitor --play RUN`` plays one through the live monitor.
 
 A run is a CSV run log (with its ``.json`` sidecar and ``.urdf`` copy), its Parquet export or
 an MCAP recording. Each becomes a :class:`Run` (columns, rows, label, robot scene); the page
 gets them all from ``GET /api/scene`` and plays them back itself (play, pause, speed, a time
 slider that moves the 3D view and a cursor in every plot). Several runs are overlaid, each in
 its own colour. The server is the live monitor's (same token, Host and Origin checks) over a
-:class:`ReplaySource` that produces no new rows and takes no parameters.
+:class:`ReplaySource` that produces no new rows and takes no parameters. A
+:class:`PlaybackSource` instead hands the live monitor a run's rows at their logged times, as
+if the run were happening now (the demo without a real-time run: plots, 3D view, recording).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import threading
+import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -23,7 +29,8 @@ import numpy as np
 from spacearm.errors import InputError
 from spacearm.model.scene import RobotScene, robot_scene, with_visuals
 
-__all__ = ["MAX_ROWS", "ReplaySource", "Run", "load_run", "serve_view", "view_api"]
+__all__ = ["MAX_ROWS", "PlaybackSource", "ReplaySource", "Run", "load_run", "serve_view",
+           "view_api"]
 
 #: Rows per run sent to the page (longer runs are thinned evenly; the last row is kept).
 MAX_ROWS = 5_000
@@ -38,6 +45,11 @@ class Run:
     scene: RobotScene
     scenario: dict
     status: str
+    #: the run's reason for its status ("" when it gave none)
+    reason: str = ""
+    #: the robot as the run's metadata names it (joints, links, offset, loader notes): what a
+    #: recording of the run needs for a run-log sidecar (docs/log-format.md)
+    robot: dict = field(default_factory=dict)
 
 
 def _scene_from_meta(path: Path, urdf_text: str | None, meta: dict, scenario: dict,
@@ -119,7 +131,13 @@ def load_run(path: str | os.PathLike[str]) -> Run:
         if urdf_text is None and copy.is_file():
             urdf_text = copy.read_text(encoding="utf-8")
         status = str(meta.get("status", "unknown"))
+        reason = str(meta.get("reason") or "")
         joints = meta.get("joints")
+        robot = {**(meta.get("robot") if isinstance(meta.get("robot"), dict) else {}),
+                 **{k: v for k, v in (("joints", joints), ("base_link", meta.get("base_link")),
+                                      ("ee_link", meta.get("ee_link")),
+                                      ("n", meta.get("n_joints")),
+                                      ("ee_offset", meta.get("ee_offset"))) if v is not None}}
     elif suffix == ".mcap":
         from spacearm.telemetry.mcap import read_mcap
         columns, rows, _changes, metadata = read_mcap(p)
@@ -132,6 +150,7 @@ def load_run(path: str | os.PathLike[str]) -> Run:
         from spacearm.telemetry.mcap import recording_urdf
         urdf_text = recording_urdf(p)
         status = "complete" if metadata.get("_file", {}).get("complete") else "cut short"
+        reason = ""
     else:
         raise InputError(f"{p}: unknown run format {p.suffix!r} (expected a .csv run log, "
                          "a .parquet export or a .mcap recording)")
@@ -145,7 +164,8 @@ def load_run(path: str | os.PathLike[str]) -> Run:
                if c not in columns]
     if missing:
         raise InputError(f"{p}: the log lacks the columns {missing} the robot needs")
-    return Run(p, _label(meta, scenario, p), columns, rows, scene, scenario, status)
+    return Run(p, _label(meta, scenario, p), columns, rows, scene, scenario, status, reason,
+               robot if isinstance(robot, dict) else {})
 
 
 def _thin(rows: np.ndarray, cap: int = MAX_ROWS) -> np.ndarray:
@@ -215,6 +235,65 @@ class ReplaySource:
 
     def scenario(self) -> dict:
         return self.runs[0].scenario
+
+
+#: a played run's end state: its own verdict when it has one (docs/cli.md, "Outcomes")
+_VERDICTS = ("met", "missed", "failed", "interrupted")
+
+
+class PlaybackSource:
+    """A finished run played live, a :class:`~spacearm.monitor.source.MonitorSource`: its rows
+    (all of them, at the log's resolution) come out when ``speed`` x the wall time since the
+    first :meth:`read_new` reaches their ``t``; then the run is over with its own verdict
+    (``met``, ``missed``, ...; ``finished`` for a run without one). No parameters: a played
+    run cannot take a change."""
+
+    def __init__(self, run: Run, speed: float = 1.0) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise InputError(f"--speed {speed}: must be a number > 0")
+        self.run = run
+        self.speed = float(speed)
+        self.columns = list(run.columns)
+        t = run.rows[:, self.columns.index("t")]
+        self._offset = t - t[0]   # s after the first row
+        if not np.all(np.diff(self._offset) >= 0):
+            raise InputError(f"{run.path}: column 't' does not increase: not one run to play")
+        self._lock = threading.Lock()
+        self._t0: float | None = None
+        self._produced = 0
+
+    def read_new(self) -> np.ndarray:
+        with self._lock:
+            now = time.monotonic()
+            if self._t0 is None:
+                self._t0 = now
+            due = int(np.searchsorted(self._offset, (now - self._t0) * self.speed, "right"))
+            out = self.run.rows[self._produced:due]
+            self._produced = max(self._produced, due)
+            return out.copy()
+
+    def params(self) -> dict[str, dict]:
+        return {}
+
+    def apply_params(self, changes: dict[str, float]) -> None:
+        raise ValueError("a played run takes no parameter changes")
+
+    def status(self) -> dict:
+        with self._lock:
+            k = self._produced
+        t = float(self.run.rows[k - 1, self.columns.index("t")]) if k else 0.0
+        if k < len(self.run.rows):
+            state, reason = "running", f"playing {self.run.path} at {self.speed:g}x"
+        else:
+            state = self.run.status if self.run.status in _VERDICTS else "finished"
+            reason = self.run.reason or f"played {self.run.path}"
+        out = {"state": state, "t": t, "reason": reason, "timing": {}, "cycles": k}
+        if state in _VERDICTS:   # the run's own verdict, as the supervisor's would be
+            out["outcome"] = {"status": state, "reason": reason}
+        return out
+
+    def scenario(self) -> dict:
+        return self.run.scenario
 
 
 def serve_view(paths: Sequence[str | os.PathLike[str]], port: int = 0,
