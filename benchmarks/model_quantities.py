@@ -55,8 +55,8 @@ def main() -> None:
     robot = SpaceRobot.builtin("zhou2017")
     states = _states(robot, args.states, args.seed)
     fast = robot.workspace()
-    ref = Workspace(robot, use_kernels=False)
-    ctypes_path = Workspace(robot, use_native=False) if fast.impl == "native" else None
+    ref = Workspace(robot, use_native=False)
+    ctypes_path = Workspace(robot, use_native="kernels") if fast.impl == "pinfast" else None
     for s in states[:200]:  # warm up
         fast.compute(s)
         ref.compute(s)

@@ -10,7 +10,7 @@ to >= 10,000 cycles.
   step (``sa_tprns_svf``) in one call (``_pinfast.Tprns.plan``), no Python per cycle; without
   it ``ws.compute(state); planner.step(...)`` (the kernels through ctypes);
 * baseline, same run and states: a straightforward numpy implementation of the same equation:
-  ``Workspace(robot, use_kernels=False).compute(state)``, then eq. 41 with one
+  ``Workspace(robot, use_native=False).compute(state)``, then eq. 41 with one
   ``np.linalg.svd`` per SVF inverse, the residuals, and ``np.linalg.svd`` of ``J_M P`` (the
   SVDs of I_M and J_M reused for the diagnostics).
 
@@ -93,14 +93,14 @@ def main() -> None:
     print(f"example 1: {len(rows)} states, robot n={robot.n}, params {params}")
     ws = robot.workspace()
     planner = TPRNS(robot.n, params)
-    assert planner.uses_kernel, "the TP-RNS kernel is not available"
-    ws_np = Workspace(robot, use_kernels=False)
+    assert planner.uses_native, "the TP-RNS kernel is not available"
+    ws_np = Workspace(robot, use_native=False)
     eye = np.eye(robot.n)
 
     # same numbers (dq to 1e-10 of its size; R1, R2 to the size of their terms)
     worst = 0.0
     flags_equal = True
-    fused = ws.native is not None and planner._fast.fused(ws) is not None
+    fused = ws.pinfast is not None and planner._native.fused(ws) is not None
     print(f"ours: {'one C++ call (momentum + TP-RNS)' if fused else 'ws.compute + planner.step'}")
     for st, w_b, x_dot in rows:
         res = planner.plan(ws, st, w_b, x_dot)

@@ -26,9 +26,9 @@ def test_computed_torque_fast_equals_python(name):
     n = robot.n
     rng = np.random.default_rng(5)
     kp, kd = np.linspace(50.0, 150.0, n), 20.0
-    fast = ComputedTorque(robot, kp=kp, kd=kd, use_fast=True)
-    ref = ComputedTorque(robot, kp=kp, kd=kd, use_fast=False)
-    assert fast.fast and not ref.fast
+    fast = ComputedTorque(robot, kp=kp, kd=kd, use_native=True)
+    ref = ComputedTorque(robot, kp=kp, kd=kd, use_native=False)
+    assert fast.uses_native and not ref.uses_native
     out = np.zeros(n)
     for _ in range(50):
         s = state_from(robot, random_state(rng, n))
@@ -51,8 +51,8 @@ def test_non_finite_reported():
     z = np.zeros(robot.n)
     bad = z.copy()
     bad[2] = np.nan
-    for use_fast in (True, False):
-        ct = ComputedTorque(robot, use_fast=use_fast)
+    for use_native in (True, False):
+        ct = ComputedTorque(robot, use_native=use_native)
         out = np.zeros(robot.n)
         assert ct.torque_into(s, z, z, z, out)
         assert not ct.torque_into(s, bad, z, z, out)

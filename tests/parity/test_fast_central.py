@@ -2,7 +2,7 @@
 
 ``CentralController.impl``: "arrays" (the readable numpy equations, the reference), "floats"
 (the same arithmetic in Python floats: attitude ``*_f`` helpers, ``Trapezoid.s_sdot``,
-``LinearPath.position_velocity_f``, ``*.attitude_omega_f``) and "c" (the kernels
+``LinearPath.position_velocity_f``, ``*.attitude_omega_f``) and "native" (the kernels
 ``sa_central_refs`` / ``sa_central_post``). Everything that feeds the plant is equal bit for
 bit; the end-effector error norm may differ in the last bit (numpy's dot). The log rows'
 momentum columns (kernel ``sa_momentum_PL``) equal the numpy products to rounding.
@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
 CASES = ["paper-example1.toml", "paper-example2.toml", "paper-example3.toml",
          "closed-loop-example1.toml"]
-IMPLS = ["floats"] + (["c"] if central._refs_fn is not None else [])
+IMPLS = ["floats"] + (["native"] if central._refs_fn is not None else [])
 rng = np.random.default_rng(7)
 
 
@@ -159,7 +159,13 @@ def test_dynamic_run_equal_across_impls(case, monkeypatch):
     scen = load_scenario(SCEN / case)
     logs = {}
     for impl in ["arrays", *IMPLS]:
-        monkeypatch.setattr(central, "IMPL", impl)
+        init = central.CentralController.__init__
+
+        def with_impl(self, *a, _init=init, _impl=impl, **k):
+            _init(self, *a, **k)
+            self.impl = _impl   # every controller the run builds
+
+        monkeypatch.setattr(central.CentralController, "__init__", with_impl)
         rows = []
         orig = tasks.JointTask.assemble_row
 
@@ -169,7 +175,7 @@ def test_dynamic_run_equal_across_impls(case, monkeypatch):
             return r
 
         monkeypatch.setattr(tasks.JointTask, "assemble_row", grab)
-        res = simulate_dynamic(scen, None, native=False)  # the Python cycle of each impl
+        res = simulate_dynamic(scen, None, use_native=False)  # the Python cycle of each impl
         # TP-RNS ends Example 2 with link 1 and link 3 in contact (issue 20): failed, and
         # run to its end like a missed task
         assert res.status in ("met", "missed") or (
@@ -205,7 +211,7 @@ def test_row_momentum_kernel_equals_numpy(monkeypatch):
             return r
 
         monkeypatch.setattr(tasks.JointTask, "assemble_row", grab)
-        assert simulate_dynamic(scen, None, native=False).status in ("met", "missed")
+        assert simulate_dynamic(scen, None, use_native=False).status in ("met", "missed")
         out[kern] = np.array(rows)
     a, b = out[True], out[False]
     keep = [i for i in range(a.shape[1]) if not i0 <= i < i0 + 6]

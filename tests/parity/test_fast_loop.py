@@ -3,9 +3,9 @@ tick and reason. Three paths of ``simulate_dynamic``:
 
 * ``native`` (the default): the C++ twins of the three tasks and the C++ loop over the ticks
   (``Loop.run``, runners/tasks_native.py), a planner without a C++ twin called back;
-* ``fused``: ``native=False``, the ticks between two control cycles in one C++ call
+* ``fused``: ``use_native=False``, the ticks between two control cycles in one C++ call
   (``Engine.run_ticks``), each cycle's tick through the Python tasks;
-* ``tick``: ``native=False, fused=False``, every tick through the Python tasks (the reference).
+* ``tick``: ``use_native=False, fused=False``, every tick through the Python tasks (the reference).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ NATIVE_REQUIRED = (dynamics_native.AVAILABLE and tasks_native.AVAILABLE,
                    "spacearm.native._pinfast (Engine, Central, Joint, Loop)")
 
 
-PATHS = {"native": {}, "fused": {"native": False},
-         "tick": {"native": False, "fused": False}}
+PATHS = {"native": {}, "fused": {"use_native": False},
+         "tick": {"use_native": False, "fused": False}}
 
 
 def _both(scen, tmp_path: Path, **kw):
@@ -186,7 +186,7 @@ def test_collision_push_native_equals_reference(tmp_path, algorithm):
     ov = {"planner.algorithm": algorithm, "planner.collision_margin_mm": 300.0}
     out = _both(load_scenario(p, overrides={**ov, "planner.collision_avoidance": 2.0}), tmp_path)
     _assert_same(out)
-    off = simulate_dynamic(load_scenario(p, overrides=ov), tmp_path / "off.csv", native=False)
+    off = simulate_dynamic(load_scenario(p, overrides=ov), tmp_path / "off.csv", use_native=False)
     assert not np.array_equal(read_run_log(tmp_path / "off.csv").data, out[False][1].data)
     assert off.rows == out[False][0].rows
 
@@ -278,7 +278,7 @@ def test_bails_and_new_tunables_match_reference(tmp_path, plant):
 
     def run(native: bool, loop: bool):
         bus = Bus(BusLayout.for_joints(robot.n, ring_rows=4096))
-        ts = TaskSet(robot, scen, bus, native=native)
+        ts = TaskSet(robot, scen, bus, use_native=native)
         ts.joint.servo.torque_limit[:] = np.inf  # in place: the twin reads the same array
         ts.start(robot.state())
         assert ts.native_loop == native
@@ -322,7 +322,7 @@ def test_zero_quaternion_same_outcome_as_reference():
     outcomes = []
     for native in (True, False):
         bus = Bus(BusLayout.for_joints(robot.n))
-        ts = TaskSet(robot, scen, bus, native=native)
+        ts = TaskSet(robot, scen, bus, use_native=native)
         ts.start(robot.state())
         for k in range(1, 10):
             ts.tick(k)

@@ -54,9 +54,10 @@ def _robots():
 @pytest.mark.parametrize("robot", list(_robots()), ids=lambda r: f"{r.name}-n{r.n}")
 def test_native_equals_kernel_path_bit_for_bit(robot):
     nat = Workspace(robot)
-    ker = Workspace(robot, use_native=False)
-    old = Workspace(robot, use_native=False)
-    assert (nat.impl, ker.impl) == ("native", "kernels")
+    ker = Workspace(robot, use_native="kernels")
+    old = Workspace(robot, use_native="kernels")
+    assert (nat.impl, ker.impl) == ("pinfast", "kernels")
+    assert nat.uses_native and ker.uses_native
     for s in _states(robot, 300, robot.n):
         assert nat.compute(s) is nat
         ker.compute(s)
@@ -71,7 +72,7 @@ def test_native_equals_kernel_path_bit_for_bit(robot):
 @pytest.mark.parametrize("robot", list(_robots()), ids=lambda r: f"{r.name}-n{r.n}")
 def test_native_equals_numpy_reference(robot):
     nat = Workspace(robot)
-    ref = Workspace(robot, use_kernels=False)
+    ref = Workspace(robot, use_native=False)
     assert ref.impl == "numpy"
     for s in _states(robot, 100, 7):
         nat.compute(s)
@@ -87,7 +88,7 @@ def test_panda_on_its_satellite():
     from spacearm.config.scenario import load_scenario
 
     robot = load_scenario(ROOT / "scenarios" / "panda-on-satellite.toml").build_robot()
-    nat, ker = Workspace(robot), Workspace(robot, use_native=False)
+    nat, ker = Workspace(robot), Workspace(robot, use_native="kernels")
     for s in _states(robot, 100, 3):
         nat.compute(s)
         ker.compute(s)
@@ -99,8 +100,8 @@ def test_bad_inputs_refused():
     robot = SpaceRobot.builtin("zhou2017")
     ws = Workspace(robot)
     with pytest.raises(ValueError, match="elements"):
-        ws.native.compute(np.zeros(5))
+        ws.pinfast.compute(np.zeros(5))
     with pytest.raises(TypeError):
-        ws.native.compute(np.zeros(13 + 2 * robot.n, dtype=np.float32))
-    with pytest.raises(RuntimeError, match="not available|numpy"):
-        Workspace(robot, use_kernels=False, use_native=True)
+        ws.pinfast.compute(np.zeros(13 + 2 * robot.n, dtype=np.float32))
+    with pytest.raises(ValueError, match="use_native='fast'"):
+        Workspace(robot, use_native="fast")

@@ -117,7 +117,7 @@ def check_robot(robot, seed: int, count: int, params=None, reactionless=False, m
     rng = np.random.default_rng(seed)
     ws = robot.workspace()
     planner = TPRNS(robot.n, params, reactionless=reactionless)
-    assert planner.uses_kernel
+    assert planner.uses_native
     seen = set()
     for _ in range(count):
         ws.compute(random_pose_state(robot, rng))
@@ -274,23 +274,23 @@ def test_non_finite_raises(zhou):
 
 
 def test_selection(zhou):
-    assert make_planner("tprns", zhou.n).uses_kernel
-    assert not TPRNS(zhou.n, use_kernels=False).uses_kernel
-    assert not TPRNS(zhou.n, PlannerParams(inverse="dls")).uses_kernel
-    assert not TPRNS(2).uses_kernel
+    assert make_planner("tprns", zhou.n).uses_native
+    assert not TPRNS(zhou.n, use_native=False).uses_native
+    assert not TPRNS(zhou.n, PlannerParams(inverse="dls")).uses_native
+    assert not TPRNS(2).uses_native
     with pytest.raises(RuntimeError):
-        TPRNS(zhou.n, PlannerParams(inverse="pinv"), use_kernels=True)
+        TPRNS(zhou.n, PlannerParams(inverse="pinv"), use_native=True)
 
 
 # -------------------------------------------------------------------- kernels disabled
 
 
 def test_forced_numpy_path_identical(zhou):
-    """use_kernels=False is exactly Planner.step (TPRNS.solve + diagnose)."""
+    """use_native=False is exactly Planner.step (TPRNS.solve + diagnose)."""
     rng = np.random.default_rng(13)
     ws = zhou.workspace()
-    a = TPRNS(zhou.n, use_kernels=False)
-    b = TPRNS(zhou.n, use_kernels=False)
+    a = TPRNS(zhou.n, use_native=False)
+    b = TPRNS(zhou.n, use_native=False)
     for _ in range(20):
         ws.compute(random_pose_state(zhou, rng))
         w_b, x_dot = commands(rng)
@@ -311,8 +311,8 @@ def test_all_numpy_matches_fast(zhou, monkeypatch):
                                                                             strict=True)]
     monkeypatch.setattr(native_svd, "AVAILABLE", False)
     monkeypatch.setattr(tprns_mod.tprns_native, "AVAILABLE", False)
-    slow_ws, slow = Workspace(zhou, use_kernels=False), TPRNS(zhou.n)
-    assert not slow.uses_kernel and not slow.inv_I.uses_kernel
+    slow_ws, slow = Workspace(zhou, use_native=False), TPRNS(zhou.n)
+    assert not slow.uses_native and not slow.inv_I.uses_native
     for s, c, got in zip(states, cmds, fast_out, strict=True):
         ref = snapshot(slow.step(slow_ws.compute(s), *c))
         assert_close(got, ref, slow_ws, *c)
@@ -328,7 +328,7 @@ from spacearm.native import svd as native_svd
 data = json.loads(sys.stdin.read())
 robot = SpaceRobot.builtin("zhou2017")
 ws, p = robot.workspace(), TPRNS(robot.n)
-out = {"uses_kernel": p.uses_kernel, "fast": native_svd.AVAILABLE, "ws_kernels": ws.use_kernels,
+out = {"uses_native": p.uses_native, "svd": native_svd.AVAILABLE, "ws_native": ws.uses_native,
        "rows": []}
 for x, w_b, x_dot in data:
     s = robot.state()
@@ -351,8 +351,8 @@ def test_kernels_disabled_by_environment(zhou):
     proc = subprocess.run([sys.executable, "-c", _CHILD], input=payload, env=env,
                           capture_output=True, text=True, check=True, timeout=300)
     child = json.loads(proc.stdout)
-    assert child["uses_kernel"] is False and child["fast"] is False
-    assert child["ws_kernels"] is False
+    assert child["uses_native"] is False and child["svd"] is False
+    assert child["ws_native"] is False
     ws, planner = zhou.workspace(), TPRNS(zhou.n)
     for s, c, row in zip(states, cmds, child["rows"], strict=True):
         got = snapshot(planner.step(ws.compute(s), *c))
@@ -379,11 +379,11 @@ def test_fused_plan_equals_ctypes_step_bit_for_bit(seed, n, reactionless):
     robot = SpaceRobot(random_robot_urdf(seed, n), ee_link="ee_link") if seed else \
         SpaceRobot.builtin("zhou2017")
     rng = np.random.default_rng(seed)
-    ws_nat, ws_ker = Workspace(robot), Workspace(robot, use_native=False)
-    assert ws_nat.native is not None and ws_ker.native is None
+    ws_nat, ws_ker = Workspace(robot), Workspace(robot, use_native="kernels")
+    assert ws_nat.pinfast is not None and ws_ker.pinfast is None
     p_nat = TPRNS(robot.n, reactionless=reactionless)
     p_ker = TPRNS(robot.n, reactionless=reactionless)
-    assert p_nat._fast.fused(ws_nat) is not None and p_ker._fast.fused(ws_ker) is None
+    assert p_nat._native.fused(ws_nat) is not None and p_ker._native.fused(ws_ker) is None
     for i in range(60):
         s = random_pose_state(robot, rng)
         w_b, x_dot = commands(rng)

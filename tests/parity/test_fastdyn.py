@@ -62,7 +62,7 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 def test_engine_sizes() -> None:
     robot = ROBOTS["zhou2017"]
     dyn = FastFreeFloatingDynamics(robot)
-    assert dyn.fast
+    assert dyn.uses_native
     assert (dyn._eng.nq, dyn._eng.nv, dyn._eng.n) == (robot.model.nq, robot.model.nv, robot.n)
 
 
@@ -240,12 +240,12 @@ def test_argument_conversion_and_checks() -> None:
 
 
 def test_python_fallback_matches() -> None:
-    """use_fast=False runs the inherited Python path."""
+    """use_native=False runs the inherited Python path."""
     robot = ROBOTS["random0"]
     s = _start(robot, 71)
-    slow = FastFreeFloatingDynamics(robot, use_fast=False)
+    slow = FastFreeFloatingDynamics(robot, use_native=False)
     fast = FastFreeFloatingDynamics(robot)
-    assert not slow.fast and fast.fast
+    assert not slow.uses_native and fast.uses_native
     sv1, sv2 = JointServo.for_robot(robot), JointServo.for_robot(robot)
     slow.set_state(s)
     fast.set_state(s)

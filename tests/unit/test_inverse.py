@@ -22,9 +22,9 @@ needs_kernel = pytest.mark.usefixtures("kernel")
 SIZES = [(m, n) for m in (1, 2, 3, 6) for n in range(max(m, 3), 13)] + [(8, 8), (8, 32), (3, 32)]
 
 
-@pytest.fixture(params=["fast", "numpy"])
+@pytest.fixture(params=["native", "numpy"])
 def backend(request, monkeypatch):
-    if request.param == "fast" and not native_svd.AVAILABLE:
+    if request.param == "native" and not native_svd.AVAILABLE:
         require(False, "spacearm.native._kernels (sa_svd)")
     if request.param == "numpy":
         monkeypatch.setattr(native_svd, "AVAILABLE", False)
@@ -384,7 +384,7 @@ def test_fast_equals_numpy_svf_rank_deficient(monkeypatch):
 def test_robust_inverse_object(backend, method, shape):
     spec = inv.InverseSpec(method, sigma0=1e-3, damping=0.05, lambda_max=0.1, epsilon=0.5)
     ri = inv.RobustInverse(spec, *shape, filtered=method == "svf")
-    assert ri.uses_kernel == (backend == "fast" and native_svd.fits(*sorted(shape)))
+    assert ri.uses_native == (backend == "native" and native_svd.fits(*sorted(shape)))
     rng = np.random.default_rng(14)
     for k in range(3):
         A = rng.standard_normal(shape)

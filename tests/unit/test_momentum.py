@@ -65,7 +65,7 @@ def explicit_quantities(robot: SpaceRobot, s: State):
 def test_quantities_match_explicit_sums_and_numpy_reference(name, robot):
     rng = np.random.default_rng(42)
     fast = robot.workspace()
-    ref = Workspace(robot, use_kernels=False)
+    ref = Workspace(robot, use_native=False)
     for _ in range(5):
         s = set_state(robot, random_state(rng, robot.n))
         fast.compute(s)
@@ -226,3 +226,36 @@ def test_other_dof_counts(n):
     assert ws.J_G.shape == (3, n)
     I_S, I_M, J_M, J_S, r_g, p_e = explicit_quantities(robot, s)
     np.testing.assert_allclose(ws.I_M, I_M, atol=1e-10 * np.abs(I_S).max())
+
+
+def test_use_native_is_the_one_switch_and_use_kernels_is_deprecated():
+    """``use_native``: False the numpy reference, "kernels" the C kernels alone, None/True the
+    fastest built; ``uses_native`` says which; ``use_kernels=`` still works, with a warning."""
+    from spacearm.model import momentum
+    from spacearm.native import kernels
+
+    robot = SpaceRobot.builtin("zhou2017")
+    ref = Workspace(robot, use_native=False)
+    assert (ref.impl, ref.uses_native, ref.pinfast) == ("numpy", False, None)
+    with pytest.warns(DeprecationWarning, match="use_native"):
+        old = Workspace(robot, use_kernels=False)
+    assert old.impl == "numpy"
+    with pytest.raises(ValueError, match="use_native='fast'"):
+        Workspace(robot, use_native="fast")
+    best = Workspace(robot)
+    if kernels.lib is None:
+        assert best.impl == "numpy" and not best.uses_native
+        with pytest.raises(RuntimeError, match="not available"):
+            Workspace(robot, use_native=True)
+        return
+    assert best.uses_native
+    assert best.impl == ("pinfast" if momentum._Momentum is not None else "kernels")
+    alone = Workspace(robot, use_native="kernels")
+    assert (alone.impl, alone.uses_native, alone.pinfast) == ("kernels", True, None)
+    with pytest.warns(DeprecationWarning):
+        assert Workspace(robot, use_kernels=True).impl == best.impl
+    s = state_from(robot, random_state(np.random.default_rng(3), robot.n))
+    for ws in (ref, alone, best):
+        ws.compute(s)
+    np.testing.assert_allclose(alone.J_G, ref.J_G, atol=1e-12)
+    np.testing.assert_array_equal(best.J_G, alone.J_G)

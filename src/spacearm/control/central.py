@@ -47,17 +47,13 @@ def _head(name: str) -> slice:
 HEAD = _HEAD.head.stop
 _FAST_ATT = (SlerpAttitudePath, HoldAttitude)
 _ZERO3 = np.zeros(3)  # never written
-_refs_fn = getattr(kernels.lib, "sa_central_refs", None) if kernels.lib is not None else None
-_post_fn = getattr(kernels.lib, "sa_central_post", None) if kernels.lib is not None else None
+_refs_fn = kernels.symbol("sa_central_refs")
+_post_fn = kernels.symbol("sa_central_post")
 if _refs_fn is None or _post_fn is None:
     _refs_fn = _post_fn = None
 else:
     _refs_fn.restype = ctypes.c_int
     _post_fn.restype = ctypes.c_double
-
-
-#: the default :attr:`CentralController.impl` for new controllers (None: the fastest built)
-IMPL: str | None = None
 
 
 def _c_ready(a) -> bool:
@@ -153,10 +149,11 @@ class CentralController:
         self.base_ref_q = self.head[_head("base_ref_q")]
         self.base_ref_q[0] = 1.0
         self.head[_head("rate_scale")] = 1.0
-        #: how steps 1-4 around the planner are evaluated: "c" (the kernels
-        #: ``sa_central_refs`` / ``sa_central_post``, when built), "floats" (Python floats) or
-        #: "arrays" (numpy, the reference); the same arithmetic (tests/parity/test_fast_central.py)
-        self.impl = IMPL or ("c" if _refs_fn is not None else "floats")
+        #: how steps 1-4 around the planner are evaluated: "native" (the kernels
+        #: ``sa_central_refs`` / ``sa_central_post``, the default when built), "floats"
+        #: (Python floats, the default without them) or "arrays" (numpy, the reference); the
+        #: same arithmetic (tests/parity/test_fast_central.py)
+        self.impl = "native" if _refs_fn is not None else "floats"
         self._c_objs: tuple = ()  # what the arguments were bound to
         self._c_refs: tuple = ()
         self._c_post: tuple = ()
@@ -340,7 +337,7 @@ class CentralController:
         self._c_refs = self._c_post = ()
         hold = type(att) is HoldAttitude
         prof = ee.profile if type(ee) is LinearPath else None
-        if (prof is None or type(prof) is not Trapezoid or not ws.use_kernels
+        if (prof is None or type(prof) is not Trapezoid or not ws.uses_native
                 or not (hold or (type(att) is SlerpAttitudePath and att.profile is prof))
                 or not all(_c_ready(a) for a in (res.dq, ws.I_S_inv, ws.I_M, ws.J_Tw,
                                                  ws.A_vw, ws.p_ee_world, ws._x))):
@@ -405,7 +402,7 @@ class CentralController:
         set_time = getattr(self.planner, "set_time", None)
         if set_time is not None:
             set_time(t)
-        if impl == "c" and self._bind_c():
+        if impl == "native" and self._bind_c():
             # steps 1-2 (as _references_f), the planner, steps 3-4 (as below) in two calls
             g, par = self.gains, self._c_par
             par[4] = g.k_ee

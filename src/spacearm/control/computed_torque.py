@@ -55,14 +55,15 @@ class ComputedTorque:
     ``e'' + kd e' + kp e = 0`` per joint, ``e = q_ref - q`` (rad). Holds its own Pinocchio
     ``Data`` and buffers (no other state): one instance per thread.
 
-    ``use_fast=True`` (and the extension ``spacearm.native._pinfast`` built): :meth:`torque` runs
+    ``use_native`` ``None`` (when the extension ``spacearm.native._pinfast`` is built; ``True``:
+    a missing build raises; ``False``, the default: Python): :meth:`torque` runs
     the same fast route in one C++ call (Pinocchio's C++ CRBA / RNEA; equal to the Python route to
-    rounding); :attr:`fast` says which. The other methods are Python.
+    rounding); :attr:`uses_native` says which. The other methods are Python.
     """
 
     def __init__(
         self, robot: SpaceRobot, kp: float | np.ndarray = 100.0, kd: float | np.ndarray = 20.0,
-        use_fast: bool = False,
+        use_native: bool | None = False,
     ) -> None:
         self.robot = robot
         self.model = robot.model
@@ -76,14 +77,17 @@ class ComputedTorque:
         self._v = np.zeros(6 + n)
         self._to_pin = to_pin_index(n)
         self._eng = None
-        if use_fast:
+        if use_native is not False:
             from spacearm.plant import dynamics_native
 
+            if use_native and not dynamics_native.AVAILABLE:
+                raise RuntimeError("the C++ computed torque (spacearm.native._pinfast) is not "
+                                   "available")
             if dynamics_native.AVAILABLE:
                 eng = dynamics_native._pinfast.Engine(robot.urdf_text)
                 if eng.nq == self.model.nq and eng.nv == self.model.nv:
                     self._eng = eng
-        self.fast = self._eng is not None
+        self.uses_native = self._eng is not None
         self._out = np.zeros(n)
 
     # -- conversions ---------------------------------------------------------------------------

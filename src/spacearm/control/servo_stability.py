@@ -30,7 +30,7 @@ def effective_inertia(robot) -> np.ndarray:
     """``diag(H*)`` at the robot's ``q0`` (kg m^2), one per joint."""
     from spacearm.control.computed_torque import ComputedTorque
 
-    ct = ComputedTorque(robot, kp=np.zeros(robot.n), kd=np.zeros(robot.n), use_fast=False)
+    ct = ComputedTorque(robot, kp=np.zeros(robot.n), kd=np.zeros(robot.n), use_native=False)
     H, _ = ct.inertia_bias(robot.state())
     return np.diag(H).copy()
 

@@ -356,7 +356,8 @@ class RobustInverse:
         return self._ahat
 
     @property
-    def uses_kernel(self) -> bool:
+    def uses_native(self) -> bool:
+        """The C kernel computes this inverse (built, and the size fits)."""
         return self._ws is not None
 
     def info(self) -> InverseInfo:

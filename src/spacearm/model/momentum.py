@@ -24,7 +24,8 @@ Python bindings and ``sa_momentum`` through ctypes.
 from __future__ import annotations
 
 import ctypes
-from typing import TYPE_CHECKING
+import warnings
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import pinocchio as pin
@@ -53,13 +54,27 @@ class Workspace:
     ``J_Tw`` (3xn, kg m/rad: ``sum m_i J_Ti``), ``A_vw`` (3x3, kg m: linear momentum per unit
     base angular velocity with the base origin at rest).
 
-    :attr:`impl` says how :meth:`compute` runs: ``"native"`` (one C++ call), ``"kernels"``
-    (Pinocchio's Python bindings and a C kernel) or ``"numpy"`` (:func:`compute_numpy`, the
-    reference; ``use_kernels=False``); ``use_native=False`` keeps the C++ extension out.
+    ``use_native`` (the switch every native path takes, docs/architecture.md): ``None`` the
+    fastest built, ``True`` the same but missing kernels raise, ``False`` the numpy reference
+    (:func:`compute_numpy`), ``"kernels"`` the C kernels without the C++ extension.
+    :attr:`impl` says how :meth:`compute` runs: ``"pinfast"`` (one C++ call), ``"kernels"``
+    (Pinocchio's Python bindings and a C kernel) or ``"numpy"``; :attr:`uses_native` whether
+    it is compiled code. ``use_kernels`` is the deprecated spelling (``False``: numpy).
     """
 
-    def __init__(self, robot: SpaceRobot, use_kernels: bool | None = None,
-                 use_native: bool | None = None) -> None:
+    def __init__(self, robot: SpaceRobot, use_native: bool | Literal["kernels"] | None = None,
+                 *, use_kernels: bool | None = None) -> None:
+        if use_kernels is not None:
+            warnings.warn("Workspace(use_kernels=...) is deprecated: use use_native= (False: "
+                          "the numpy reference, \"kernels\": the C kernels only)",
+                          DeprecationWarning, stacklevel=2)
+            if use_kernels is False:
+                use_native = False
+            elif use_native is None:
+                use_native = True
+        if use_native not in (None, True, False, "kernels"):
+            raise ValueError(f"use_native={use_native!r}: expected None, True, False or "
+                             "'kernels'")
         self.robot = robot
         n = robot.n
         self.n = n
@@ -84,9 +99,9 @@ class Workspace:
         self._L = np.zeros(3)
         self._mask = np.array(robot.ee_mask)
         self._off = np.array(robot.ee_point_in_joint)
-        self.use_kernels = (kernels.lib is not None) if use_kernels is None else use_kernels
-        if self.use_kernels and kernels.lib is None:
-            raise RuntimeError("compiled kernels are not available")
+        self._kernels = kernels.lib is not None if use_native is None else use_native is not False
+        if self._kernels and kernels.lib is None:
+            raise RuntimeError("the compiled kernels (spacearm.native._kernels) are not available")
         # Pinocchio's buffers have stable addresses: take their pointers once.
         d = self.data
         pin.computeJointJacobians(self.model, d, self.q_pin)
@@ -116,29 +131,31 @@ class Workspace:
         # base_velocity_zero: the same kernel with P = L = 0 from buffers nothing writes
         self._Z3 = np.zeros(3)
         self._bv0_args = (*self._bv_args[:6], P(self._Z3), P(self._Z3), *self._bv_args[8:])
-        if use_native and (_Momentum is None or use_kernels is False):
-            raise RuntimeError("the C++ momentum pass (spacearm.native._pinfast) is not "
-                               "available" if _Momentum is None else "use_kernels=False is numpy")
-        if use_native is None:
-            use_native = _Momentum is not None and use_kernels is not False
-        #: the C++ twin of compute (None: the kernel or numpy path)
-        self.native = None
-        if use_native:
+        cxx = _Momentum is not None and use_native in (None, True)
+        #: the C++ twin of compute, ``spacearm.native._pinfast.Momentum`` (None: the kernel or
+        #: numpy path)
+        self.pinfast = None
+        if cxx:
             out = {name: getattr(self, name) for name in _OUTPUTS}
             out["x"] = self._x
-            self.native = _Momentum(robot.urdf_text, _inertias(robot.model),
+            self.pinfast = _Momentum(robot.urdf_text, _inertias(robot.model),
                                     robot.ee_parent_joint, self._off,
                                     np.ascontiguousarray(self._mask, dtype=float),
                                     robot.total_mass, out)
-        self.impl = "native" if use_native else ("kernels" if self.use_kernels else "numpy")
+        self.impl = "pinfast" if cxx else ("kernels" if self._kernels else "numpy")
+
+    @property
+    def uses_native(self) -> bool:
+        """:meth:`compute` and the base twist run compiled code (``impl`` not ``"numpy"``)."""
+        return self._kernels or self.pinfast is not None
 
     # -- the quantities ----------------------------------------------------------------------
     def compute(self, state: State) -> Workspace:
         """Fill the momentum quantities at ``state`` (only its pose part is used)."""
-        nat = self.native
+        nat = self.pinfast
         if nat is not None:
             nat.compute(state.x)
-        elif self.use_kernels:
+        elif self._kernels:
             np.copyto(self._x, state.x)
             lib = kernels.lib
             lib.sa_fill_qpin(*self._fill_args)
@@ -162,7 +179,7 @@ class Workspace:
         momentum about the system CoM (kg m^2/s); both default to zero (eq. 6 with L0 = 0).
         Uses the quantities of the last :meth:`compute`. Returns new arrays.
         """
-        if self.use_kernels:
+        if self._kernels:
             np.copyto(self._dq, dq)
             if P_world is None:
                 self._P.fill(0.0)
@@ -184,7 +201,7 @@ class Workspace:
         """:meth:`base_velocity` for zero momentum (``P = L = 0``, eq. 6 with L0 = 0), the hot
         path of the controller: the same numbers, but with the kernels the returned arrays are
         this workspace's buffers (overwritten by the next call: copy them to keep them)."""
-        if self.use_kernels:
+        if self._kernels:
             np.copyto(self._dq, dq)
             kernels.lib.sa_base_velocity(*self._bv0_args)
             return self._v, self._w

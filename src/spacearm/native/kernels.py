@@ -17,6 +17,13 @@ if lib is not None:
     lib.sa_inv3.restype = ctypes.c_double
 
 
+def symbol(name: str):
+    """The C kernel ``name`` (a ctypes function), or None when the kernels are not in use
+    (not built, or ``SPACEARM_NATIVE=off``) or lack it: the one test of "is this native
+    function in use" every caller makes."""
+    return getattr(lib, name, None) if lib is not None else None
+
+
 def ptr(a) -> ctypes.c_void_p:
     """A ctypes pointer to a numpy array's data (the array must outlive its use)."""
     return ctypes.c_void_p(a.ctypes.data)

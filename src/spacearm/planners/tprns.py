@@ -10,7 +10,7 @@ task leaks into the primary (notes E16-E17).
 :meth:`TPRNS.solve` is the equation in numpy (the reference path). With ``inverse="svf"`` and
 the compiled kernels available, :meth:`TPRNS.step` instead computes the same step, residuals
 and diagnostics in one C call (``sa_tprns_svf``, see :mod:`.tprns_native`); the two paths agree
-to rounding (tests/parity/test_fast_tprns.py). ``use_kernels=False`` forces the numpy path.
+to rounding (tests/parity/test_fast_tprns.py). ``use_native=False`` forces the numpy path.
 """
 
 from __future__ import annotations
@@ -24,21 +24,22 @@ class TPRNS(Planner):
     name = "tprns"
 
     def __init__(self, n: int, params: PlannerParams | None = None, *,
-                 use_kernels: bool | None = None, **kw) -> None:
+                 use_native: bool | None = None, **kw) -> None:
         super().__init__(n, params, **kw)
         self.inv_I = RobustInverse(self.params.spec_I(), 3, n)
         self.inv_J = RobustInverse(self.params.spec_J(), 3, n)
         fits = self.params.inverse == "svf" and tprns_native.fits(n)
-        if use_kernels is None:
-            use_kernels = tprns_native.AVAILABLE and fits
-        elif use_kernels and not (tprns_native.AVAILABLE and fits):
+        if use_native is None:
+            use_native = tprns_native.AVAILABLE and fits
+        elif use_native and not (tprns_native.AVAILABLE and fits):
             raise RuntimeError("the TP-RNS kernel needs the compiled kernels, inverse='svf' "
                                f"and 3 <= n <= {tprns_native.MAX_N}")
-        self._fast = tprns_native.FastTPRNS(self) if use_kernels else None
+        self._native = tprns_native.FastTPRNS(self) if use_native else None
 
     @property
-    def uses_kernel(self) -> bool:
-        return self._fast is not None
+    def uses_native(self) -> bool:
+        """The step runs the compiled kernel (``use_native``)."""
+        return self._native is not None
 
     def solve(self, ws, w_b, x_dot, L0, x0_dot):
         X_I, e1 = self.inv_I(ws.I_M)
@@ -52,7 +53,7 @@ class TPRNS(Planner):
     def plan(self, ws, state, w_b, x_dot, L0=None, x0_dot=None) -> PlanResult:
         """As :meth:`Planner.plan`; with a native workspace, the momentum quantities and the
         step in one C++ call (same numbers)."""
-        fast = self._fast
+        fast = self._native
         if fast is not None and L0 is None and x0_dot is None:  # FastTPRNS.plan, inlined
             fused = fast._fused if ws is fast._fused_ws else fast.fused(ws)
             if fused is not None:
@@ -64,7 +65,7 @@ class TPRNS(Planner):
 
     def step(self, ws, w_b, x_dot, L0=None, x0_dot=None) -> PlanResult:
         """As :meth:`Planner.step`; in one C call when the kernel path is on (same numbers)."""
-        fast = self._fast
+        fast = self._native
         if fast is not None:
             res = fast.step(ws, w_b, x_dot, L0, x0_dot)
             if res is not None:

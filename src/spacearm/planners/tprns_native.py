@@ -10,7 +10,7 @@ preallocated input vectors (``w_b``, ``x_dot``, ``L0``, ``x0_dot`` are copied in
 ``np.copyto``) and to the planner's :class:`PlanResult` arrays, so a step costs a few copies
 and one foreign call. Not thread-safe (like the planner itself).
 
-With the C++ extension and a workspace whose momentum pass is native (``ws.native``), the same
+With the C++ extension and a workspace whose momentum pass is native (``ws.pinfast``), the same
 kernel runs from C++ instead (``spacearm.native._pinfast.Tprns``, bound once per workspace):
 :meth:`FastTPRNS.step` without the copies, and :meth:`FastTPRNS.plan` - the momentum quantities
 and the step in one call, the planning cycle with no Python in it. Same inputs, same kernel:
@@ -27,7 +27,7 @@ from spacearm.native import kernels, loader
 
 __all__ = ["AVAILABLE", "MAX_N", "MIN_N", "FastTPRNS", "fits"]
 
-_fn = getattr(kernels.lib, "sa_tprns_svf", None) if kernels.lib is not None else None
+_fn = kernels.symbol("sa_tprns_svf")
 if _fn is not None:
     _fn.restype = ctypes.c_int
 #: True when the compiled kernel is loaded (not with ``SPACEARM_NATIVE=off``).
@@ -109,7 +109,7 @@ class FastTPRNS:
         if ws is self._fused_ws:
             return self._fused
         fused = None
-        native = getattr(ws, "native", None)
+        native = getattr(ws, "pinfast", None)
         if _Tprns is not None and native is not None:
             res = self.planner.result
             spec_I, spec_J = self.planner.inv_I.spec, self.planner.inv_J.spec

@@ -79,8 +79,8 @@ class FreeFloatingDynamics:
     Not thread-safe (one Pinocchio ``Data``); use one instance per thread.
     """
 
-    #: the C++ twin (:mod:`.dynamics_native`) sets this True
-    fast = False
+    #: the step runs native code: the C++ twin (:mod:`.dynamics_native`) sets this True
+    uses_native = False
 
     def __init__(self, robot: SpaceRobot, dt: float = 1e-3, *, python_path: bool = True
                  ) -> None:

@@ -50,19 +50,24 @@ def _f64(x: object, size: int) -> np.ndarray:
 class FastFreeFloatingDynamics(FreeFloatingDynamics):
     """:class:`~spacearm.plant.dynamics.FreeFloatingDynamics` with the step in C++.
 
-    ``use_fast=False`` (or :data:`AVAILABLE` False) forces the Python path. :attr:`fast` says
-    which path the instance takes. Not thread-safe: one instance per thread.
+    ``use_native``: ``None`` the C++ step when built, ``True`` the same but a missing build
+    raises, ``False`` the Python path. :attr:`uses_native` says which path the instance
+    takes. Not thread-safe: one instance per thread.
     """
 
-    def __init__(self, robot: SpaceRobot, dt: float = 1e-3, use_fast: bool = True) -> None:
-        super().__init__(robot, dt, python_path=not (use_fast and _pinfast is not None))
+    def __init__(self, robot: SpaceRobot, dt: float = 1e-3, use_native: bool | None = None
+                 ) -> None:
+        if use_native and _pinfast is None:
+            raise RuntimeError("the C++ dynamics step (spacearm.native._pinfast) is not available")
+        native = use_native is not False and _pinfast is not None
+        super().__init__(robot, dt, python_path=not native)
         self._eng = None
-        if use_fast and _pinfast is not None:
+        if native:
             eng = _pinfast.Engine(robot.urdf_text)
             if eng.nq != self.model.nq or eng.nv != self.nv:
                 raise RuntimeError("spacearm.native._pinfast built a model of another size")
             self._eng = eng
-        self.fast = self._eng is not None
+        self.uses_native = self._eng is not None
         self._q = np.ascontiguousarray(self._q, dtype=np.float64)
 
     # -- state: keep _q a private C-contiguous float64 array ------------------------------------

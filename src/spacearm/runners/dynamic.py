@@ -64,15 +64,15 @@ class TaskSet:
     """
 
     def __init__(self, robot: SpaceRobot, scenario: Scenario, bus: Bus,
-                 log_every_step: bool = False, native: bool | None = None) -> None:
+                 log_every_step: bool = False, use_native: bool | None = None) -> None:
         self.bus = bus
         self.timing = Timing(scenario)
         plant = plant_of(robot, scenario)
         self.dynamics = DynamicsTask(robot, scenario, plant)
         self.central = CentralTask(robot, scenario)
         self.joint = JointTask(robot, scenario, log_every_step, plant=plant)
-        if native is not None:  # False: every task on its Python reference
-            self.central.use_native = self.joint.use_native = bool(native)
+        if use_native is not None:  # False: every task on its Python reference
+            self.central.use_native = self.joint.use_native = bool(use_native)
         # one process: the rows of planning ticks reuse the plan's workspace (same state, same
         # model: not when the plant differs from the model or is measured with noise)
         self.joint.shared = self.central if scenario.plant.nominal else None
@@ -84,7 +84,7 @@ class TaskSet:
     def can_fuse(self) -> bool:
         """:meth:`run_to_cycle` applies: C++ dynamics, log rows only on cycle ticks, nothing
         drawn between them (no joint or torque noise)."""
-        return (self.dynamics.dyn.fast and not self.joint.log_every_step
+        return (self.dynamics.dyn.uses_native and not self.joint.log_every_step
                 and not self.dynamics.sensors.servo_noise)
 
     @property
@@ -251,7 +251,7 @@ def check_log_every_step(timing: Timing, log_every_step: bool, where: str) -> No
 def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
                      log_every_step: bool = False, robot: SpaceRobot | None = None,
                      algorithm: str | None = None, fused: bool = True,
-                     memory: bool = False, native: bool | None = None) -> RunResult:
+                     memory: bool = False, use_native: bool | None = None) -> RunResult:
     """Run the closed loop (planner + computed torque + servo + forward dynamics) offline;
     the log goes to ``out_csv`` (None: no log, or with ``memory`` kept in memory:
     :attr:`RunResult.log <spacearm.runners.plan.RunResult.log>`).
@@ -259,9 +259,9 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     ``fused`` (default): the ticks in C++ - all of them between two drains of the log with the
     C++ twins of the three tasks (:meth:`TaskSet.run_native`), else those between two control
     cycles with the C++ dynamics and rows on control cycles only
-    (:meth:`TaskSet.run_to_cycle`). ``native=False`` keeps every task on its Python reference
+    (:meth:`TaskSet.run_to_cycle`). ``use_native=False`` keeps every task on its Python reference
     (None: the twins where built). The log is the per-tick Python path's (``fused=False,
-    native=False``) bit for bit."""
+    use_native=False``) bit for bit."""
     from dataclasses import replace
 
     if algorithm is not None:
@@ -273,7 +273,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
     n = robot.n
     # drained by halves: the summary every 256 rows
     bus = Bus(BusLayout.for_joints(n, ring_rows=512))
-    tasks = TaskSet(robot, scenario, bus, log_every_step, native=native)
+    tasks = TaskSet(robot, scenario, bus, log_every_step, use_native=use_native)
     writer = None
     record = optimal_record(tasks.central.ctrl)
     if out_csv is not None or memory:

@@ -36,7 +36,7 @@ from spacearm.runners import tasks_native
 from spacearm.telemetry import schema
 from spacearm.telemetry.bus import PARAM_NAMES, PROC_NAMES, Bus
 
-_sa_momentum_PL = getattr(kernels.lib, "sa_momentum_PL", None) if kernels.lib is not None else None
+_sa_momentum_PL = kernels.symbol("sa_momentum_PL")
 
 _ROW1 = schema.layout(1)
 #: the central block of a log row (the same slots for any n: it follows the state and ee)
@@ -244,7 +244,7 @@ class DynamicsTask:
         return self._publish(bus)
 
     def _publish(self, bus: Bus) -> int:
-        if self.dyn.fast:  # C++: the conversion and checks that Engine.run_ticks applies
+        if self.dyn.uses_native:  # C++: the conversion and checks that Engine.run_ticks applies
             fault = self.dyn.publish(bus.x, self.max_rate2, self.max_rate)
             bus.dyn_t[0] = self.tick * self.timing.servo_dt
             bus.dyn_tick[0] = self.tick
@@ -281,7 +281,7 @@ class CentralTask:
         self.att_filter = attitude_filter(scenario)
         self.joint_filter = joint_filter(scenario)
         sim = scenario.simulation
-        self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd), use_fast=True)
+        self.ct = ComputedTorque(robot, kp=np.array(sim.kp), kd=np.array(sim.kd), use_native=None)
         self.state = State(n)
         self.q_ref = np.zeros(n)
         self.dq_ref = np.zeros(n)

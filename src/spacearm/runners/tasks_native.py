@@ -111,7 +111,7 @@ class NativeCentral:
             "o_att": _rel("att_err_deg"), "o_ee": _rel("ee_err_mm"),
         }
         self._keep = (arrays, ctrl.planner)
-        self.core = _Central(ws.native, task.ct._eng, fused_planner, callback, arrays, cfg)
+        self.core = _Central(ws.pinfast, task.ct._eng, fused_planner, callback, arrays, cfg)
         self.step = self.core.step
         self.push()
 
@@ -141,15 +141,15 @@ def bind_central(task: CentralTask, bus: Bus) -> NativeCentral | None:
     ctrl = task.ctrl
     ws = ctrl.ws
     planner = ctrl.planner
-    if (_Central is None or task.ct._eng is None or getattr(ws, "native", None) is None
-            or ctrl.impl != "c" or getattr(planner, "set_time", None) is not None
+    if (_Central is None or task.ct._eng is None or getattr(ws, "pinfast", None) is None
+            or ctrl.impl != "native" or getattr(planner, "set_time", None) is not None
             or task.replanner is not None or ctrl.moving or task.att_filter.active
             or task.joint_filter.active
             or not task.scenario.plant.noiseless
             or not ctrl._bind_c() or planner.result.dq is not ctrl._c_objs[4]):
         return None
     fused = None
-    fast = getattr(planner, "_fast", None)
+    fast = getattr(planner, "_native", None)
     if fast is not None and not ctrl.k_avoid and not ctrl.k_repel:
         fused = fast.fused(ws)
     callback = None
@@ -201,7 +201,7 @@ class NativeJoint:
             "o_state": 1,
         }
         self._keep = arrays
-        mom = None if task.defer_log else task.ws.native
+        mom = None if task.defer_log else task.ws.pinfast
         self.core = _Joint(mom, None if shared is None else shared.core, arrays, cfg)
         self.step = self.core.step
 
@@ -219,7 +219,7 @@ def bind_joint(task: JointTask, bus: Bus) -> NativeJoint | None:
 
     if _Joint is None or servo_tick is None or not task.plant.spec.noiseless:
         return None  # (noisy sensors: the servo reads the measured state, the twin bus.x)
-    if not task.defer_log and getattr(task.ws, "native", None) is None:
+    if not task.defer_log and getattr(task.ws, "pinfast", None) is None:
         return None
     shared = task.shared._native if task.shared is not None else None
     L = task.layout
@@ -262,7 +262,7 @@ def bind_loop(tasks: TaskSet) -> NativeLoop | None:
     """The C++ offline loop for ``tasks`` (started), or None unless the dynamics, the central
     and the joint task all run natively (then the Python loop runs)."""
     d = tasks.dynamics
-    if (_Loop is None or not d.dyn.fast or d.sensors.active or tasks.central._native is None
+    if (_Loop is None or not d.dyn.uses_native or d.sensors.active or tasks.central._native is None
             or tasks.joint._native is None):
         return None
     if d.dyn._q.dtype != np.float64 or not d.dyn._q.flags.c_contiguous:
