@@ -160,3 +160,36 @@ def test_plot_labels_and_units_come_from_the_schema(browser, tmp_path, monkeypat
         context.close()
     finally:
         srv.join()
+
+
+def test_a_played_run_runs_on_the_live_page_to_its_verdict(browser, tmp_path):
+    """``python -m spacearm.monitor --play``'s source on the live page: every row arrives, the
+    state ends at the log's verdict, the parameter panel is empty, no console error."""
+    from helpers.views import make_runs
+
+    from spacearm.monitor.replay import PlaybackSource, load_run
+    from spacearm.monitor.view_api import ViewApi
+
+    (log,) = make_runs(tmp_path, ("tprns",), duration=2.0)
+    run = load_run(log)
+    verdict = json.loads(log.with_suffix(".json").read_text())["status"]
+    srv = MonitorServer(PlaybackSource(run, speed=4.0), view=ViewApi([run.scene]))
+    srv.start_in_thread()
+    try:
+        context = browser.new_context(viewport={"width": 1400, "height": 1000})
+        pg = context.new_page()
+        pg.set_default_timeout(20_000)
+        problems: list[str] = []
+        # (software WebGL's "GPU stall" notes of the 3D view are not the page's problems)
+        pg.on("console", lambda m: problems.append(f"console.{m.type}: {m.text}")
+              if m.type == "error" or (m.type == "warning" and "GPU stall" not in m.text)
+              else None)
+        pg.on("pageerror", lambda e: problems.append(f"pageerror: {e}"))
+        pg.goto(srv.url)
+        expect(pg.locator("#st-state")).to_have_text(verdict)
+        expect(pg.locator("#rows-count")).to_have_attribute("data-count", str(len(run.rows)))
+        assert pg.locator("#params tbody tr").count() == 0
+        context.close()
+        assert problems == []
+    finally:
+        srv.join()
