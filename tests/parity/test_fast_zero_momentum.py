@@ -55,7 +55,7 @@ def _paths(robot: SpaceRobot, seed: int):
         R0 = so3_exp(rng.normal(size=3)) if moving else None
         zm = ZeroMomentumPath(robot, basis, robot.q0, float(rng.uniform(3.0, 20.0)), intervals,
                               start_motion=D, R0=R0)
-        assert zm.native is not None
+        assert zm.uses_native
         yield zm, rng.normal(scale=0.4, size=(basis.m, robot.n))
 
 
@@ -107,7 +107,7 @@ def _problem(robot: SpaceRobot, **opts) -> OptimalProblem:
 @pytest.mark.parametrize("robot", [*_robots(), _panda()], ids=lambda r: f"{r.name}-n{r.n}")
 def test_native_task_matrices_equal_reference(robot):
     pr = _problem(robot)
-    assert pr._gnative is not None
+    assert pr._gpinfast is not None
     rng = np.random.default_rng(robot.n)
     qs = robot.q0 + rng.normal(scale=0.5, size=(6, robot.n))
     for eps in (None, 1e-6):
@@ -130,8 +130,8 @@ def _solve(robot, native: bool, monkeypatch):
             mp.setattr(zm_mod, "_ZeroMomentum", None)
             mp.setattr(zm_mod, "_TWINS", type(zm_mod._TWINS)())
         pr = _problem(robot)
-        assert (pr._gnative is not None) == native
-        assert (pr.zm.native is not None) == native
+        assert (pr._gpinfast is not None) == native
+        assert pr.zm.uses_native == native
         return pr, solve_optimal(pr)
 
 

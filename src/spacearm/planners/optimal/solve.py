@@ -341,7 +341,7 @@ class OptimalProblem:
         self._gws = robot.workspace()
         self._gstate = robot.state()
         #: the C++ twin of :meth:`task_matrices` (None: the Python reference)
-        self._gnative = native_twin(robot, self._gws)
+        self._gpinfast = native_twin(robot, self._gws)
         self.sigma0 = (self.sigma_min(self.q0)[0] if conditioning_reference is None
                        else float(conditioning_reference))
         self.sigma_thr = options.conditioning_margin * self.sigma0
@@ -549,7 +549,7 @@ class OptimalProblem:
         plus = minus = None
         if eps is not None:
             plus, minus = np.empty((P, n, 6, n)), np.empty((P, n, 6, n))
-        nat = None if use_native is False else self._gnative
+        nat = None if use_native is False else self._gpinfast
         if nat is not None:
             nat.task_matrices(P, qs, self.L, 0.0 if eps is None else eps, G, plus, minus)
             return G, plus, minus

@@ -64,10 +64,10 @@ def native_twin(robot: SpaceRobot, workspace=None):
         twin = _TWINS.get(robot)
         if twin is None:
             ws = robot.workspace()
-            twin = None if ws.native is None else _ZeroMomentum(ws.native)
+            twin = None if ws.pinfast is None else _ZeroMomentum(ws.pinfast)
             _TWINS[robot] = twin
         return twin
-    return None if workspace.native is None else _ZeroMomentum(workspace.native)
+    return None if workspace.pinfast is None else _ZeroMomentum(workspace.pinfast)
 
 _G = math.sqrt(3.0) / 6.0  # Gauss-Legendre points at 1/2 -+ sqrt(3)/6 of each interval
 #: the two-stage Gauss-Legendre tableau (Butcher's a_ij; weights 1/2, 1/2)
@@ -180,11 +180,13 @@ class ZeroMomentumPath:
         self._a = np.zeros(self.model.nv)
         self.integrations = 0
         self.fid = robot.ee_frame_id
-        self.native = None if use_native is False else native_twin(robot)
-        if use_native and self.native is None:
+        #: the C++ twin (None: the Python reference)
+        self.pinfast = None if use_native is False else native_twin(robot)
+        self.uses_native = self.pinfast is not None
+        if use_native and self.pinfast is None:
             raise RuntimeError("the C++ zero-momentum path (spacearm.native._pinfast) is not "
                                "available")
-        if self.native is not None:  # its inputs, C-contiguous float64
+        if self.pinfast is not None:  # its inputs, C-contiguous float64
             self.B0g = np.ascontiguousarray(self.B0g, dtype=float)
             self.B1g = np.ascontiguousarray(self.B1g, dtype=float)
             self.R0 = np.ascontiguousarray(self.R0, dtype=float)
@@ -262,7 +264,7 @@ class ZeroMomentumPath:
         with ``rates`` (and ``derivs``) also the base angular velocity at the Gauss points and
         its Jacobian (:class:`PathEval`). The zero-momentum path runs in C++ when the twin is
         in use (:meth:`evaluate_reference`: the Python reference)."""
-        return self._evaluate(C, derivs, rates, self.native)
+        return self._evaluate(C, derivs, rates, self.pinfast)
 
     def evaluate_reference(self, C: np.ndarray, derivs: bool = True,
                            rates: bool = False) -> PathEval:
@@ -349,7 +351,7 @@ class ZeroMomentumPath:
         W = np.empty((2 * N, 3))
         dphi = np.empty((N + 1, 3, mC * n)) if derivs else None
         dW = np.empty((2 * N, 3, mC * n)) if derivs and rates else None
-        self.native.integrate(N, mC, self.T / N, np.ascontiguousarray(qg),
+        self.pinfast.integrate(N, mC, self.T / N, np.ascontiguousarray(qg),
                               np.ascontiguousarray(dqg), self.B0g, self.B1g, self.R0, R, W,
                               dphi, dW)
         d_T, J_d_T = self.ee_offset(self.final_q(C))
