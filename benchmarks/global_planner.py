@@ -31,6 +31,10 @@ finite-difference approach it replaces, in the same run.
   (``ratio`` below 1: ours is faster); without casadi ``global_planner casadi: not installed
   (pip install casadi)``.
 
+``--random K`` solves the random 7-DOF task of tests/integration/test_optimal.py on K random
+robots (tests/helpers/robotgen.py, seeds 1..K; default 30, 3 with ``--quick``): its line
+``global_planner random7 tasks=K met=M median_s=X p90_s=Y max_s=Z``.
+
 ``--cases`` adds issue 20's cases, each solved as a scenario run solves it (collision model,
 conditioning, torques; ``spacearm.runners.plan.build_controller``) and timed against the plain
 Example 1 solve in the same run (the baseline: what the constraints cost): ``obstacle``
@@ -228,6 +232,29 @@ def solve_case(name: str) -> tuple[float, bool, str]:
     return elapsed, bool(sol.success), info
 
 
+def random_tasks(count: int) -> dict:
+    """Solve the random 7-DOF task (issue 21; ``helpers/robotgen.random_scenario``, the task of
+    tests/integration/test_optimal.py) on the random robots of seeds 1..``count``: solve times
+    (s), how many met."""
+    import tempfile
+
+    from robotgen import random_scenario
+
+    times, met, worst = [], 0, (0.0, 0)
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(1, count + 1):
+            scen = load_scenario(random_scenario(Path(tmp), seed))
+            robot = scen.build_robot()
+            pr = OptimalProblem(*problem_args(scen, robot), OptimalOptions())
+            sol = solve_optimal(pr)
+            times.append(sol.solve_time_s)
+            met += bool(sol.success)
+            worst = max(worst, (sol.solve_time_s, seed))
+    times.sort()
+    return {"median": statistics.median(times), "p90": times[max(0, math.ceil(0.9 * count) - 1)],
+            "max": times[-1], "worst_seed": worst[1], "met": met, "count": count}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
@@ -241,6 +268,9 @@ def main() -> None:
     ap.add_argument("--casadi", nargs="*", default=None, choices=("sx", "mx", "codegen"),
                     help="the casadi + IPOPT variants to time (default: sx and codegen; "
                          "--quick: mx; none: skip them)")
+    ap.add_argument("--random", type=int, default=None, metavar="K",
+                    help="solve the random 7-DOF task on K random robots (default 30; "
+                         "--quick: 3; 0: skip)")
     ap.add_argument("--quick", action="store_true",
                     help="1 solve, the baseline capped at 2 s, casadi's mx variant: check "
                          "that it runs")
@@ -249,6 +279,8 @@ def main() -> None:
         args.repeats, args.baseline_cap = 1, 2.0
     if args.casadi is None:
         args.casadi = ["mx"] if args.quick else ["sx", "codegen"]
+    if args.random is None:
+        args.random = 3 if args.quick else 30
     if casadi_planner is not None and "codegen" in args.casadi \
             and not casadi_planner.codegen_available():
         print("global_planner casadi codegen: no C compiler (gcc/cc) found, skipped")
@@ -306,6 +338,13 @@ def main() -> None:
         lines.append(f"global_planner example{ex} median_s={med:.3f} "
                      f"integrations={statistics.median(integ):.0f} baseline_s={b_s:.1f} "
                      f"baseline_integrations={b_n} ratio{rel}{b_s / med:.0f}")
+    if args.random > 0:
+        rt = random_tasks(args.random)
+        print(f"random 7-DOF tasks: {rt['met']}/{rt['count']} met; solve median "
+              f"{rt['median']:.3f} s, p90 {rt['p90']:.3f} s, max {rt['max']:.3f} s (seed "
+              f"{rt['worst_seed']})", flush=True)
+        lines.append(f"global_planner random7 tasks={rt['count']} met={rt['met']} "
+                     f"median_s={rt['median']:.3f} p90_s={rt['p90']:.3f} max_s={rt['max']:.3f}")
     for line in lines:
         print(line)
 

@@ -19,9 +19,12 @@ exactly the same kinematics and mass model as ``mesh=False`` for the same seed.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-__all__ = ["random_robot_urdf", "random_state", "random_rotation", "rpy_from_matrix"]
+__all__ = ["random_robot_urdf", "random_scenario", "random_state", "random_rotation",
+           "rpy_from_matrix"]
 
 
 def _f(x: float) -> str:
@@ -187,3 +190,29 @@ def random_state(rng: np.random.Generator, n: int) -> dict:
         "q": rng.uniform(-np.pi, np.pi, size=n),
         "dq": rng.normal(0.0, 0.5, size=n),
     }
+
+
+def random_scenario(directory: Path, seed: int) -> Path:
+    """A scenario file (and its URDF) in ``directory``: the global planner's random 7-DOF task
+    (tests/integration/test_optimal.py, benchmarks/global_planner.py ``--random``) on the
+    random robot of ``seed``."""
+    urdf = directory / f"random-{seed}.urdf"
+    urdf.write_text(random_robot_urdf(seed, n_joints=7), encoding="utf-8")
+    path = directory / f"random-{seed}.toml"
+    path.write_text(
+        f"""[robot]
+urdf = "{urdf.as_posix()}"
+ee_link = "ee_link"
+q0_deg = [10, 20, 30, 40, 50, 60, 70]
+
+[task]
+duration_s = 4.0
+ramp_s = 1.0
+ee_displacement_mm = [20.0, -10.0, 15.0]
+base_attitude_deg = [1.0, -1.0, 0.5]
+
+[planner]
+algorithm = "optimal"
+dt_s = 0.01
+""", encoding="utf-8")
+    return path

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 from helpers.mjharness import mujoco_model_from_urdf
-from helpers.robotgen import random_robot_urdf
+from helpers.robotgen import random_robot_urdf, random_scenario
 
 from spacearm.cli import main
 from spacearm.config.scenario import load_scenario
@@ -194,29 +194,6 @@ def test_dynamic_run_ends_within_bounds():
 
 
 # ------------------------------------------------------------------------------ random robots
-
-
-def random_scenario(directory: Path, seed: int) -> Path:
-    urdf = directory / f"random-{seed}.urdf"
-    urdf.write_text(random_robot_urdf(seed, n_joints=7), encoding="utf-8")
-    path = directory / f"random-{seed}.toml"
-    path.write_text(
-        f"""[robot]
-urdf = "{urdf.as_posix()}"
-ee_link = "ee_link"
-q0_deg = [10, 20, 30, 40, 50, 60, 70]
-
-[task]
-duration_s = 4.0
-ramp_s = 1.0
-ee_displacement_mm = [20.0, -10.0, 15.0]
-base_attitude_deg = [1.0, -1.0, 0.5]
-
-[planner]
-algorithm = "optimal"
-dt_s = 0.01
-""", encoding="utf-8")
-    return path
 
 
 @pytest.mark.parametrize("seed", (3, 4))
