@@ -307,3 +307,68 @@ def test_start_up_progress_and_fork_server(tmp_path):
         assert s["machine"]["preemption_trace"]  # why there is none
     time.sleep(0.5)  # the helper cleans up once the command has its result
     assert not _tracefs_left(t0)
+
+
+def _supervise_then(exc: BaseException, rows: int):
+    """A stand-in for the supervisor's loop that drains until ``rows`` rows are in, then
+    raises ``exc`` (a bug in the supervisor, or Ctrl-C once the signals are not the run's)."""
+    def supervise(bus, procs, drain, period_s, *args, **kwargs):
+        t_end = time.monotonic() + 120
+        while drain.rows < rows and time.monotonic() < t_end:
+            time.sleep(0.005)
+            drain()
+        raise exc
+    return supervise
+
+
+@pytest.mark.parametrize("exc, status, code", [
+    (ValueError("injected"), "failed", None), (KeyboardInterrupt(), "interrupted", 130)])
+def test_an_exception_in_the_supervisor_keeps_the_log_so_far(tmp_path, monkeypatch, exc,
+                                                             status, code):
+    """An exception out of the supervisor (a bug) or Ctrl-C arriving as KeyboardInterrupt
+    ends the run with the log so far, ``failed`` / ``interrupted`` (never the verdict of a
+    completed run, which the finished part of Example 1 would give), a failing exit status
+    (the exception goes on; Ctrl-C: 130), the shared memory released, the signals restored."""
+    from spacearm import cli
+    from spacearm.rt import executive
+
+    scen, out = short_scenario(tmp_path), tmp_path / "rt.csv"
+    monkeypatch.setattr(executive, "supervise", _supervise_then(exc, 50))
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    argv = ["rt", str(scen), "--lockstep", "--out", str(out), "--stats", str(tmp_path / "s")]
+    if code is None:
+        with pytest.raises(type(exc), match="injected"):
+            cli.main(argv)
+    else:
+        assert cli.main(argv) == code
+    lg = read_run_log(out)
+    assert lg.meta["status"] == status, lg.meta["reason"]
+    if status == "failed":
+        assert "ValueError: injected" in lg.meta["reason"]
+    assert 50 <= len(lg.t) < 201  # the rows drained, not the whole 2 s at 100 Hz
+    assert not shm_entries(os.getpid())
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
+def test_an_exception_in_the_verdict_keeps_the_log_and_cleans_up(tmp_path, monkeypatch):
+    """The verdict's step raising (a bug) after the run: the run log is still published with
+    every row, as ``failed`` with the error, and the cleanup (the children, the shared
+    memory, the signal handlers) still happens."""
+    from spacearm import cli
+    from spacearm.rt import executive
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("injected")
+
+    scen, out = short_scenario(tmp_path), tmp_path / "rt.csv"
+    monkeypatch.setattr(executive, "verdict", broken)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    with pytest.raises(ZeroDivisionError):
+        cli.main(["rt", str(scen), "--lockstep", "--out", str(out)])
+    lg = read_run_log(out)
+    assert lg.meta["status"] == "failed"
+    assert "ZeroDivisionError: injected" in lg.meta["reason"]
+    assert len(lg.t) == 201  # 2 s at 100 Hz, both ends
+    assert not shm_entries(os.getpid())
+    assert {s: signal.getsignal(s) for s in before} == before
+    assert not list(tmp_path.glob("*.part"))

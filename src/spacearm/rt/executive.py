@@ -121,12 +121,9 @@ def run_rt(
     scen, timing, robot = plan.scen, plan.timing, plan.robot
     place = sched.placement()
     seg = Segments(plan.layout, back_pressure=cfg.lockstep)  # lock-step: no row ever lost
-    sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "cen_done", "done", "ready")}
-    results = ctx.Queue()
-    child_cfg = child_config(cfg, plan, seg, monitor, place)
-    seg.bus.set_params(default_params(scen))
     bus = seg.bus
-    writer = None
+    writer = mon = clock_watch = qos_fd = stopper = None
+    drain: Drain | None = None
     status, reason = "completed", ""
     procs: dict[str, Any] = {}
     stop_signal: list[int] = []
@@ -136,102 +133,89 @@ def run_rt(
         stop_signal.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    # no deep idle states while the run lasts (waking from them costs hundreds of us here)
-    qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
-    drain = Drain(bus, None, progress, RowCompleter(robot, scen) if cfg.defer_log else None,
-                  robot=robot, scen=scen)
-    clock_watch = None if cfg.lockstep else ClockWatch(1.0 / cfg.rate_hz,
-                                                       int(cfg.stall_misses),
-                                                       cfg.on_stall == "stop", seg.stats)
-    mon = None
-    opt_record = None
-    if scen.planner.algorithm == "optimal":  # solved here for the record (and in the central
-        from spacearm.runners.plan import (  # task, deterministically, again)
-            SolveSettings,
-            build_controller,
-            optimal_record,
-            solve_settings,
-        )
-
-        with solve_settings(SolveSettings(warm_start=plan.warm)):
-            opt_record = optimal_record(build_controller(scen, robot))
-    machine0 = machine.snapshot()
-    foreign: dict[int, dict] = {}
-    affinity = _keep_off(place)  # the supervisor off the real-time CPU while the run lasts
-    tracer = preemption.Tracer()  # who preempted the run's processes (root: tracefs)
-    preempted_by = None
-    if not cfg.lockstep:
-        tracer.start()
     try:
-        where = (f"CPU {place['cpu']}" if place["cpu"] is not None else "the only CPU")
-        say(f"starting the task processes ({', '.join(process_tasks(k) for k in TASK_PROCESSES)})"
-            + (", the clock" if not cfg.lockstep else "") + (" and the monitor" if monitor
-                                                           else "") + f" on {where}")
-        if monitor is not None:  # a port or a recording it cannot open stops us before the run
-            mon = start_monitor_process(ctx, child_cfg, scen, monitor)
-        start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
-        if mon is not None:
-            msg = mon.wait_ready(60.0, lambda: bool(stop_signal))
-            if msg is not None:
-                raise InputError(msg)
-        if plan.out_csv is not None:
-            meta = {"simulation": "rt-lockstep" if cfg.lockstep else "rt",
-                    "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
-                    "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
-            if opt_record is not None:
-                meta["optimal"] = opt_record
-            meta["plant"] = plant_of(robot, scen).record()
-            writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
-                                                 meta=meta)
-        if cfg.lockstep:
-            sems["dyn"].release()
-        else:
-            p = ctx.Process(target=clock_main, args=(child_cfg, sems, results),
-                            name="spacearm-clock", daemon=True)
-            p.start()
-            procs["clock"] = p
-        names = {p.pid: ("servo" if k == "servo" else k) for k, p in procs.items()}
-        if mon is not None:
-            names[mon.proc.pid] = "monitor"
-        tracer.watch(names)
-        say(f"running after {time.monotonic() - t_start:.2f} s of start-up: "
-            f"{plan.duration:g} s simulated"
-            + (" in lock-step" if cfg.lockstep else f", clock at {cfg.rate_hz:g} Hz"))
-        pidfile = os.environ.get("SPACEARM_RT_PIDS")
-        if pidfile:  # an operations/testing hook: where the processes are, once running
-            pids = {k: p.pid for k, p in procs.items()}
-            for proc, kinds in TASK_PROCESSES.items():  # each task's process
-                for kind in kinds:
-                    pids[kind] = procs[proc].pid
+        sems = {k: ctx.Semaphore(0) for k in ("dyn", "cen", "cen_done", "done", "ready")}
+        results = ctx.Queue()
+        child_cfg = child_config(cfg, plan, seg, monitor, place)
+        bus.set_params(default_params(scen))
+        # no deep idle states while the run lasts (waking from them costs hundreds of us)
+        qos_fd = sched.hold_cpu_latency(0) if cfg.realtime and not cfg.lockstep else None
+        drain = Drain(bus, None, progress,
+                      RowCompleter(robot, scen) if cfg.defer_log else None,
+                      robot=robot, scen=scen)
+        clock_watch = None if cfg.lockstep else ClockWatch(1.0 / cfg.rate_hz,
+                                                           int(cfg.stall_misses),
+                                                           cfg.on_stall == "stop", seg.stats)
+        opt_record = None
+        if scen.planner.algorithm == "optimal":  # solved here for the record (and in the
+            from spacearm.runners.plan import (  # central task, deterministically, again)
+                SolveSettings,
+                build_controller,
+                optimal_record,
+                solve_settings,
+            )
+
+            with solve_settings(SolveSettings(warm_start=plan.warm)):
+                opt_record = optimal_record(build_controller(scen, robot))
+        machine0 = machine.snapshot()
+        foreign: dict[int, dict] = {}
+        affinity = _keep_off(place)  # the supervisor off the real-time CPU while it runs
+        tracer = preemption.Tracer()  # who preempted the run's processes (root: tracefs)
+        stopper = _Stopper(tracer, seg, procs, sems, cfg.rate_hz, affinity)
+        if not cfg.lockstep:
+            tracer.start()
+        try:
+            where = (f"CPU {place['cpu']}" if place["cpu"] is not None else "the only CPU")
+            say(f"starting the task processes "
+                f"({', '.join(process_tasks(k) for k in TASK_PROCESSES)})"
+                + (", the clock" if not cfg.lockstep else "")
+                + (" and the monitor" if monitor else "") + f" on {where}")
+            if monitor is not None:  # a port or a recording it cannot open stops us first
+                mon = start_monitor_process(ctx, child_cfg, scen, monitor)
+            start_tasks(ctx, child_cfg, sems, results, procs, stop_signal)
             if mon is not None:
-                pids["monitor"] = mon.proc.pid
-            Path(pidfile).write_text(json.dumps({
-                **pids, "supervisor": os.getpid(), "forkserver": launcher.server_pid(),
-                "segments": [seg.bus_name, seg.stats_name],
-                "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
-        status, reason = supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal, mon,
-                                   int(cfg.stall_misses), foreign, robot=robot,
-                                   scen=scen, clock_watch=clock_watch)
-    except Interrupted as exc:
-        status, reason = "interrupted", str(exc)
-    except RuntimeError as exc:
-        status, reason = "failed", str(exc)
-    except InputError as exc:
-        status, reason = "failed", str(exc)
-        input_error = exc
-    except OutputError as exc:  # the run log could not be written: stop now
-        status, reason = "failed", str(exc)
-    finally:
-        t_stop = time.monotonic()
-        t_end_ns = float(time.monotonic_ns())
-        windows = {}
-        for k, p in procs.items():
-            t0_ns = float(seg.stats[PROC_NAMES.index(PROCESS_TASKS[k][0])][LOOP_T0])
-            if t0_ns > 0:
-                windows[p.pid] = (t0_ns, t_end_ns)
-        preempted_by = tracer.stop(windows)
-        stop_all(bus, sems, procs, cfg.rate_hz)
-        _restore_affinity(affinity)
+                msg = mon.wait_ready(60.0, lambda: bool(stop_signal))
+                if msg is not None:
+                    raise InputError(msg)
+            if plan.out_csv is not None:
+                meta = {"simulation": "rt-lockstep" if cfg.lockstep else "rt",
+                        "rate_hz": cfg.rate_hz, "dt_s": scen.planner.dt_s,
+                        "servo_dt_s": timing.servo_dt, "dynamics_dt_s": timing.dyn_dt}
+                if opt_record is not None:
+                    meta["optimal"] = opt_record
+                meta["plant"] = plant_of(robot, scen).record()
+                writer = drain.writer = open_run_log(plan.out_csv, robot, scen, dynamic=True,
+                                                     meta=meta)
+            if cfg.lockstep:
+                sems["dyn"].release()
+            else:
+                p = ctx.Process(target=clock_main, args=(child_cfg, sems, results),
+                                name="spacearm-clock", daemon=True)
+                p.start()
+                procs["clock"] = p
+            names = {p.pid: ("servo" if k == "servo" else k) for k, p in procs.items()}
+            if mon is not None:
+                names[mon.proc.pid] = "monitor"
+            tracer.watch(names)
+            say(f"running after {time.monotonic() - t_start:.2f} s of start-up: "
+                f"{plan.duration:g} s simulated"
+                + (" in lock-step" if cfg.lockstep else f", clock at {cfg.rate_hz:g} Hz"))
+            _write_pidfile(procs, mon, seg, sems)
+            status, reason = supervise(bus, procs, drain, 1.0 / cfg.rate_hz, stop_signal, mon,
+                                       int(cfg.stall_misses), foreign, robot=robot,
+                                       scen=scen, clock_watch=clock_watch)
+        except Interrupted as exc:
+            status, reason = "interrupted", str(exc)
+        except RuntimeError as exc:
+            status, reason = "failed", str(exc)
+        except InputError as exc:
+            status, reason = "failed", str(exc)
+            input_error = exc
+        except OutputError as exc:  # the run log could not be written: stop now
+            status, reason = "failed", str(exc)
+        # the run is over: the children stopped (their statistics, the last rows), then the
+        # verdict from the rows drained, then the outputs
+        preempted_by = stopper.stop()
         with contextlib.suppress(OutputError, RowsLost):
             drain(report=False)
         if drain.lost and input_error is None:  # never a success with rows missing
@@ -240,46 +224,30 @@ def run_rt(
         stats = collect_stats(results, procs)
         summary, outcome = verdict(plan, bus, drain, stats, clock_watch, status, reason,
                                    opt_record, cfg)
-        status, reason = outcome.status, outcome.reason
         mreport = machine_section(machine0, child_cfg, foreign)
         attribute_preemption(stats, procs, preempted_by, tracer, mreport)
-        result = statistics(cfg, plan, bus, child_cfg, stats, drain.rows, status, reason,
-                            qos_fd is not None, mreport)
+        result = statistics(cfg, plan, bus, child_cfg, stats, drain.rows, outcome.status,
+                            outcome.reason, qos_fd is not None, mreport)
         result["summary"] = summary
-        out_errors: list[str] = []
-        if writer is not None:
-            if input_error is not None:  # nothing ran: no rows, so nothing is published
-                with contextlib.suppress(OutputError):
-                    writer.close(status="failed", reason=reason)
-            else:
-                try:
-                    writer.close(status=status, reason=reason, summary={**summary,
-                                                                    "rt": sidecar_rt(result)})
-                except OutputError as exc:
-                    out_errors.append(str(exc))
+        _write_outputs(result, writer, mon, monitor, stats_path, stop_signal,
+                       nothing_ran=input_error is not None)
+    except BaseException as exc:  # a bug, or Ctrl-C after the run: failed, the log so far
+        _keep_log_so_far(writer, exc)
+        raise
+    finally:  # cleanup only: the children, the monitor, the shared memory, the clock
+        t_stop = time.monotonic()
+        if stopper is not None:
+            stopper.stop()
+            t_stop = stopper.t_stop
         if mon is not None:
-            mon.send_outcome({"status": status, "reason": reason,
-                              **{k: summary[k] for k in ("target_attitude_error_deg",
-                                                         "target_ee_error_mm", "acceptance")
-                                 if k in summary}})
-            _finish_monitor(mon, monitor, result, stop_signal)
-            err = mon.poll_error()
-            if err is not None and err not in (reason, *out_errors):
-                out_errors.append(err)
-        if out_errors and input_error is None:  # an output not written: the run failed
-            result["status"] = status = "interrupted" if status == "interrupted" else "failed"
-            result["reason"] = reason = "; ".join(
-                ([reason] if reason and reason not in out_errors else []) + out_errors)
-        if stats_path is not None and input_error is None:
-            try:
-                write_text(stats_path, json.dumps(result, indent=1), "the statistics")
-            except OutputError as exc:
-                result["status"] = "failed"
-                result["reason"] = (f"{result['reason']}; " if result["reason"] else "") + str(exc)
+            mon.stop()
         del bus
-        drain.bus = None  # type: ignore[assignment]
+        if drain is not None:
+            drain.bus = None  # type: ignore[assignment]
         seg.bus = None  # type: ignore[assignment]
         seg.stats = None  # type: ignore[assignment]
+        if clock_watch is not None:
+            clock_watch.beat = None  # type: ignore[assignment]
         lifeline.restore_resource_tracker()  # unlinking unregisters: with a tracker that knows
         seg.close()
         for s, h in old.items():
@@ -290,6 +258,108 @@ def run_rt(
     if input_error is not None:
         raise input_error
     return result
+
+
+class _Stopper:
+    """Stops a run's children once (the normal path before its verdict, the cleanup after
+    anything): the scheduler's trace (the preemptions inside each process's loop), the
+    processes (within two periods), the supervisor's CPU affinity."""
+
+    def __init__(self, tracer, seg: Segments, procs: dict, sems: dict, rate_hz: float,
+                 affinity) -> None:
+        self.tracer, self.seg, self.procs, self.sems = tracer, seg, procs, sems
+        self.rate_hz, self.affinity = rate_hz, affinity
+        self.t_stop: float = time.monotonic()
+        self.done = False
+
+    def stop(self):
+        """Stop (once); returns the trace's preemptions by process (None: not traced)."""
+        if self.done:
+            return None
+        self.done = True
+        self.t_stop = time.monotonic()
+        t_end_ns = float(time.monotonic_ns())
+        windows = {}
+        for k, p in self.procs.items():
+            t0_ns = float(self.seg.stats[PROC_NAMES.index(PROCESS_TASKS[k][0])][LOOP_T0])
+            if t0_ns > 0:
+                windows[p.pid] = (t0_ns, t_end_ns)
+        preempted_by = self.tracer.stop(windows)
+        stop_all(self.seg.bus, self.sems, self.procs, self.rate_hz)
+        _restore_affinity(self.affinity)
+        return preempted_by
+
+
+def _write_pidfile(procs: dict, mon, seg: Segments, sems: dict) -> None:
+    """``SPACEARM_RT_PIDS``, an operations/testing hook: where the processes are, once
+    running."""
+    pidfile = os.environ.get("SPACEARM_RT_PIDS")
+    if not pidfile:
+        return
+    pids = {k: p.pid for k, p in procs.items()}
+    for proc, kinds in TASK_PROCESSES.items():  # each task's process
+        for kind in kinds:
+            pids[kind] = procs[proc].pid
+    if mon is not None:
+        pids["monitor"] = mon.proc.pid
+    Path(pidfile).write_text(json.dumps({
+        **pids, "supervisor": os.getpid(), "forkserver": launcher.server_pid(),
+        "segments": [seg.bus_name, seg.stats_name],
+        "semaphores": [getattr(s._semlock, "name", None) for s in sems.values()]}))
+
+
+def _write_outputs(result: dict[str, Any], writer, mon, monitor: dict | None,
+                   stats_path: Path | None, stop_signal: list[int], *,
+                   nothing_ran: bool) -> None:
+    """The run's outputs after its verdict (in ``result``): the run log closed with it, the
+    monitor told it (and finished), the statistics file. An output that could not be written
+    makes the run failed, with the file and why (``result`` updated). ``nothing_ran``: the
+    start-up was refused (an input error): no rows, so nothing is published."""
+    status, reason, summary = result["status"], result["reason"], result["summary"]
+    out_errors: list[str] = []
+    if writer is not None:
+        if nothing_ran:
+            with contextlib.suppress(OutputError):
+                writer.close(status="failed", reason=reason)
+        else:
+            try:
+                writer.close(status=status, reason=reason,
+                             summary={**summary, "rt": sidecar_rt(result)})
+            except OutputError as exc:
+                out_errors.append(str(exc))
+    if mon is not None:
+        mon.send_outcome({"status": status, "reason": reason,
+                          **{k: summary[k] for k in ("target_attitude_error_deg",
+                                                     "target_ee_error_mm", "acceptance")
+                             if k in summary}})
+        _finish_monitor(mon, monitor, result, stop_signal)
+        err = mon.poll_error()
+        if err is not None and err not in (reason, *out_errors):
+            out_errors.append(err)
+    if out_errors and not nothing_ran:  # an output not written: the run failed
+        result["status"] = "interrupted" if status == "interrupted" else "failed"
+        result["reason"] = "; ".join(
+            ([reason] if reason and reason not in out_errors else []) + out_errors)
+    if stats_path is not None and not nothing_ran:
+        try:
+            write_text(stats_path, json.dumps(result, indent=1), "the statistics")
+        except OutputError as exc:
+            result["status"] = "failed"
+            result["reason"] = (f"{result['reason']}; " if result["reason"] else "") + str(exc)
+
+
+def _keep_log_so_far(writer, exc: BaseException) -> None:
+    """An exception out of the run or its verdict (a bug; Ctrl-C once the signals are ours
+    no more): the run log, if still open, closes with the rows so far as ``interrupted``
+    (Ctrl-C, SIGTERM) or ``failed`` with the error - never the verdict of a finished run."""
+    if writer is None or writer.closed:
+        return
+    if isinstance(exc, KeyboardInterrupt):
+        status, why = "interrupted", str(exc) or "interrupted by the user"
+    else:
+        status, why = "failed", f"stopped by an error: {type(exc).__name__}: {exc}"
+    with contextlib.suppress(Exception):
+        writer.close(status=status, reason=why)
 
 
 def _keep_off(place: dict):
