@@ -125,7 +125,7 @@ def main() -> int:
                 w2, r2 = c2.batch(payloads)
                 best["2"] = min(best["2"], w2)
                 for ra, rb in zip(serial, r2, strict=True):  # same runs, same numbers
-                    assert ra["final_ee_err_mm"] == rb["final_ee_err_mm"]
+                    assert ra["target_ee_error_mm"] == rb["target_ee_error_mm"]
         finally:
             c1.close()
             c2.close()

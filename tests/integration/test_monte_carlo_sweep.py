@@ -78,8 +78,8 @@ def test_a_monte_carlo_sweep_keeps_its_draws_and_each_row_re_runs_alone(tmp_path
         main(["simulate", "--dynamic", str(scen), "--out", str(csv)])
         meta = json.loads(csv.with_suffix(".json").read_text())
         s = meta["summary"]
-        assert s["target_attitude_error_deg"] == row["final_att_err_deg"]
-        assert s["target_ee_error_mm"] == row["final_ee_err_mm"]
+        assert s["target_attitude_error_deg"] == row["target_attitude_error_deg"]
+        assert s["target_ee_error_mm"] == row["target_ee_error_mm"]
         assert s["status"] == row["status"]
         assert meta["plant"]["base_inertia_scale"] == row["plant.base_inertia_scale"]
         assert meta["plant"]["seed"] == row["plant.seed"]
@@ -104,4 +104,5 @@ def test_the_issue_s_monte_carlo_meets_in_at_least_19_of_20(tmp_path):
         ok = [x for x in sel if x["success"]]
         assert len(ok) >= 19, [(x["mc_run"], x["status"], x["reason"]) for x in sel
                                if not x["success"]]
-        assert all(x["final_att_err_deg"] <= 0.05 and x["final_ee_err_mm"] <= 1.0 for x in ok)
+        assert all(x["target_attitude_error_deg"] <= 0.05 and x["target_ee_error_mm"] <= 1.0
+                   for x in ok)

@@ -166,6 +166,27 @@ def test_corrupt_parquet_on_resume_and_report_is_one_line(swept, tmp_path):
     assert "not a sweep description" in one_line(r)
 
 
+def test_rows_with_the_old_metric_names_are_refused_on_resume_and_report(swept, tmp_path):
+    """Issue 23: the metric columns carry the run summary's names; a directory of rows
+    written with the old names (``final_att_err_deg``, ...) is one line (exit 2) for
+    ``--resume`` and ``sweep-report``, never old and new rows mixed in one table."""
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "out"
+    shutil.copytree(swept / "out", out)
+    shutil.copy(swept / "short.toml", tmp_path)
+    shutil.copy(swept / "tiny.toml", tmp_path)
+    f = sorted((out / "results").glob("*.parquet"))[0]
+    t = pq.read_table(f)
+    old = {"target_attitude_error_deg": "final_att_err_deg",
+           "target_ee_error_mm": "final_ee_err_mm"}
+    pq.write_table(t.rename_columns([old.get(c, c) for c in t.column_names]), f)
+    for args in (["sweep", tmp_path / "tiny.toml", "--out", out, "--resume", "--workers", "1"],
+                 ["sweep-report", out]):
+        line = one_line(run(*args))
+        assert str(f) in line and "target_attitude_error_deg, target_ee_error_mm" in line
+
+
 # ------------------------------------------------------------------------------ item 2, 5, 9
 def part_files(d: Path) -> list[Path]:
     return sorted(d.glob("*.part"))
@@ -338,7 +359,7 @@ def private_tmp(tmp_path, monkeypatch):
 
 
 def test_the_robot_cache_is_private_and_verified(tmp_path, private_tmp):
-    """A tampered cached URDF gave a row with final_ee_err_mm 3.5e-11 instead of 19.30 (exit
+    """A tampered cached URDF gave a row with target_ee_error_mm 3.5e-11 instead of 19.30 (exit
     0); planted links made the sweep overwrite a root-owned file."""
     from spacearm.experiments.sweep.worker import robot_cache, run_inline
 
@@ -351,7 +372,7 @@ def test_the_robot_cache_is_private_and_verified(tmp_path, private_tmp):
     # tampered: the masses changed under the same name -> verified, rewritten, same row
     cached.write_text(cached.read_text().replace('<mass value="', '<mass value="9', 1))
     again = run_inline(payload)
-    assert again["final_ee_err_mm"] == clean["final_ee_err_mm"]
+    assert again["target_ee_error_mm"] == clean["target_ee_error_mm"]
     # a link planted at the cached name and at old-style temporary names: never followed
     victim = tmp_path / "victim"
     victim.write_text("precious\n")
@@ -360,7 +381,7 @@ def test_the_robot_cache_is_private_and_verified(tmp_path, private_tmp):
     for pid in range(os.getpid() - 50, os.getpid() + 50):
         (cached.parent / f"{cached.name}.{pid}.tmp").symlink_to(victim)
     again = run_inline(payload)
-    assert again["final_ee_err_mm"] == clean["final_ee_err_mm"]
+    assert again["target_ee_error_mm"] == clean["target_ee_error_mm"]
     assert victim.read_text() == "precious\n" and not cached.is_symlink()
     # a cache that others may write into is refused (its files cannot be trusted)
     root.chmod(0o777)
@@ -398,7 +419,7 @@ def test_a_tampered_cache_cannot_change_a_sweeps_rows(tmp_path):
         r = run("sweep", f, "--out", out, "--workers", "1", "--no-report", env=env)
         assert r.returncode == 0, r.stderr
         t = pq.read_table(out / "results").sort_by("key").to_pylist()
-        return [(x["key"], x["final_ee_err_mm"], x["final_att_err_deg"]) for x in t]
+        return [(x["key"], x["target_ee_error_mm"], x["target_attitude_error_deg"]) for x in t]
 
     first = rows(tmp_path / "a")
     for urdf in (tmp_path / "tmp").glob("spacearm-sweep-*/robots/*.urdf"):

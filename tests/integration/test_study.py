@@ -83,7 +83,7 @@ gain = [1]
         assert isinstance(claims[key], bool)
     assert claims["ex2_all"] == (claims["ex2_rns_fails"] and claims["ex2_ej_fails"]
                                  and claims["ex2_tprns_stable"] and claims["ex2_tprns_attitude"])
-    assert claims["ex2_rns_fails"] == (not study.performs(cell["runs"]["rns"]))
+    assert claims["ex2_rns_fails"] == (not study.performs(cell["runs"]["rns"], end="target"))
     assert doc["variants"][0]["robot"] == "m3x-b300" and cell["duration_s"] == 4.0
     assert (out / "claims.md").read_text().startswith("# spacearm parameter study")
     assert "claims.md" in (out / "summary.md").read_text()
@@ -92,7 +92,12 @@ gain = [1]
 def test_criteria_are_applied_as_stated():
     ok = {"status": "met", "final_attitude_error_deg": 0.05, "final_ee_error_mm": 4.9,
           "max_attitude_error_deg": 0.05, "max_ee_error_mm": 4.9, "rate_limit_engaged_rows": 0}
-    assert study.performs(ok) and study.tracks(ok)
-    assert not study.performs({**ok, "rate_limit_engaged_rows": 1})
-    assert not study.performs({**ok, "final_ee_error_mm": 5.1})
+    assert study.performs(ok, end="final") and study.tracks(ok)
+    assert not study.performs({**ok, "rate_limit_engaged_rows": 1}, end="final")
+    assert not study.performs({**ok, "final_ee_error_mm": 5.1}, end="final")
+    # judged on the errors named: a sweep row's from the targets
+    tg = {**ok, "target_attitude_error_deg": 0.2, "target_ee_error_mm": 1.0}
+    assert study.performs(ok, end="final") and not study.performs(tg, end="target")
+    with pytest.raises(ValueError, match="end 'last'"):
+        study.evaluate_claims([{**ok, "example": 1, "algorithm": "rns"}], end="last")
     assert study._ordered([1.0, 2.0, 3.0], 1e-3) and not study._ordered([1.0, 1.0 + 1e-9], 1e-6)

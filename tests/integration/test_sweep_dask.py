@@ -154,11 +154,11 @@ def test_scheduler_rows_equal_localcluster_and_single_runs(cluster, tmp_path):
         main([*cmd, str(scen), "--out", str(csv)])
         s = json.loads(csv.with_suffix(".json").read_text())["summary"]
         # a row's final errors are the run's from its targets (what its verdict judges)
-        assert s["target_attitude_error_deg"] == r["final_att_err_deg"]
-        assert s["target_ee_error_mm"] == r["final_ee_err_mm"]
+        assert s["target_attitude_error_deg"] == r["target_attitude_error_deg"]
+        assert s["target_ee_error_mm"] == r["target_ee_error_mm"]
         assert s["status"] == r["status"]
-        assert s["max_attitude_error_deg"] == r["max_att_err_deg"]
-        assert s["max_ee_error_mm"] == r["max_ee_err_mm"]
+        assert s["max_attitude_error_deg"] == r["max_attitude_error_deg"]
+        assert s["max_ee_error_mm"] == r["max_ee_error_mm"]
         assert s["peak_joint_rate_rad_s"] == r["peak_joint_rate_rad_s"]
         assert s["singularity"] == r["singularity"]
 

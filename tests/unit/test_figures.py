@@ -150,8 +150,8 @@ def _map_inputs(planner: str, xs, ys, facets):
         rows.append({"key": str(k), "planner": planner, "robot": "zhou2017",
                      "attitude_angle_deg": x, "ee_distance_mm": y, "attitude_axis": f,
                      "mass_factor": m, "success": x == 0, "status": "completed",
-                     "final_att_err_deg": 1e-6 + x, "final_ee_err_mm": 1e-3 + y})
-    norms = {"final_att_err_deg": (1e-6, 10.0), "final_ee_err_mm": (1e-3, 400.0)}
+                     "target_attitude_error_deg": 1e-6 + x, "target_ee_error_mm": 1e-3 + y})
+    norms = {"target_attitude_error_deg": (1e-6, 10.0), "target_ee_error_mm": (1e-3, 400.0)}
     return meta, rows, norms
 
 

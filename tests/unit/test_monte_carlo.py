@@ -138,7 +138,7 @@ def _rows(plan, finals):
     for r, (a, e, status) in zip(plan.runs, finals, strict=True):
         rows.append({**r.inputs, "key": r.key, "status": status, "reason": "",
                      "success": status == "met" and a <= 0.05 and e <= 1.0,
-                     "final_att_err_deg": a, "final_ee_err_mm": e})
+                     "target_attitude_error_deg": a, "target_ee_error_mm": e})
     return rows
 
 

@@ -1,7 +1,8 @@
 """A sweep's post-processing steps (``[sweep] claims``, experiments/sweep/post.py) and its
 metric columns (experiments/sweep/metrics.py): the generic report runs a step by its name
 without importing the paper study, refuses a name it does not know, and the row's columns,
-the store's types and the study's reading of a row all derive from one table."""
+the store's types and the study's reading of a row all derive from one table, in the run
+summary's names."""
 
 import json
 import subprocess
@@ -48,7 +49,7 @@ def _sweep_dir(tmp_path, claims: str) -> Path:
     store = ResultStore(out, schema(plan.columns))
     for r in plan.runs:
         store.write(row_of(plan, r, {"status": "met", "reason": "", "wall_time_s": 0.1,
-                                     **{m.column: {"float": 1.0, "int": 0, "str": "none"}[m.kind]
+                                     **{m.name: {"float": 1.0, "int": 0, "str": "none"}[m.kind]
                                         for m in METRICS}}))
     meta = json.loads((out / "sweep.json").read_text())
     (out / "sweep.json").write_text(json.dumps({**meta, "claims": claims}))
@@ -84,24 +85,37 @@ def test_the_generic_sweep_does_not_import_the_paper_study():
 def test_metric_columns_come_from_one_table():
     from spacearm.experiments.sweep.store import TAIL
 
-    cols = [m.column for m in METRICS]
+    cols = [m.name for m in METRICS]
     assert list(RESULT_FIELDS) == ["status", "reason", *cols, "wall_time_s"]
     assert [c for c, _ in TAIL][-len(cols) - 1:-1] == cols
-    # a kinematic run's summary: the final errors are those from the targets when given
+    # a kinematic run's summary: each column holds the summary's key of its name, no other
     summary = {"final_attitude_error_deg": 1.0, "target_attitude_error_deg": 2.0,
-               "final_ee_error_mm": 3.0, "max_attitude_error_deg": 4.0, "max_ee_error_mm": 5.0,
+               "final_ee_error_mm": 3.5, "target_ee_error_mm": 3.0,
+               "max_attitude_error_deg": 4.0, "max_ee_error_mm": 5.0,
                "peak_joint_rate_rad_s": 6.0, "singularity": "none",
                "rate_limit_engaged_rows": 7, "rate_limit_engaged_cycles": 7,
                "min_sv_J_M_P": 8.0}
     row = summary_fields(summary)
-    assert row == {"final_att_err_deg": 2.0, "final_ee_err_mm": 3.0, "max_att_err_deg": 4.0,
-                   "max_ee_err_mm": 5.0, "peak_joint_rate_rad_s": 6.0,
-                   "peak_joint_torque_Nm": None, "singularity": "none",
-                   "rate_limit_cycles": 7, "min_sv_J_M_P": 8.0}
-    # the study reads the row back in the summary's names
+    assert row == {"target_attitude_error_deg": 2.0, "target_ee_error_mm": 3.0,
+                   "max_attitude_error_deg": 4.0, "max_ee_error_mm": 5.0,
+                   "peak_joint_rate_rad_s": 6.0, "peak_joint_torque_Nm": None,
+                   "singularity": "none", "rate_limit_engaged_rows": 7, "min_sv_J_M_P": 8.0}
+    # the study reads the row as it is (the claims judge the errors from the targets)
     back = study.claim_row({**row, "planner": "rns", "status": "met", "reason": ""})
     assert back == {"algorithm": "rns", "status": "met", "reason": "",
-                    "final_attitude_error_deg": 2.0, "max_attitude_error_deg": 4.0,
-                    "final_ee_error_mm": 3.0, "max_ee_error_mm": 5.0,
-                    "peak_joint_rate_rad_s": 6.0, "singularity": "none",
-                    "rate_limit_engaged_rows": 7, "min_sv_J_M_P": 8.0}
+                    **{k: v for k, v in row.items() if k != "peak_joint_torque_Nm"}}
+
+
+def test_metric_columns_are_keys_of_a_real_run_summary():
+    """Every metric column is a key the run summary of a real run has, under that name (a
+    kinematic run: all but the servo's torque; a dynamic run: all)."""
+    from spacearm.config.scenario import load_scenario
+    from spacearm.runners.dynamic import simulate_dynamic
+    from spacearm.runners.plan import plan_scenario
+
+    short = load_scenario(EX1, {"task.duration_s": 0.2, "task.ramp_s": 0.05})
+    kin = plan_scenario(short, None).summary
+    assert {m.name for m in METRICS} - set(kin) == {"peak_joint_torque_Nm"}
+    dyn = simulate_dynamic(short, None).summary
+    assert {m.name for m in METRICS} <= set(dyn)
+    assert summary_fields(dyn) == {m.name: dyn[m.name] for m in METRICS}

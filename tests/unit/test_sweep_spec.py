@@ -255,10 +255,10 @@ distance_mm = [0, 50]
         ok = r.inputs["attitude_angle_deg"] == 0
         store.write(row_of(plan, r, {
             "status": "met" if ok else "missed", "reason": "",
-            "final_att_err_deg": 0.0 if ok else 1.0,
-            "final_ee_err_mm": 1.0, "max_att_err_deg": 1.0, "max_ee_err_mm": 1.0,
+            "target_attitude_error_deg": 0.0 if ok else 1.0,
+            "target_ee_error_mm": 1.0, "max_attitude_error_deg": 1.0, "max_ee_error_mm": 1.0,
             "peak_joint_rate_rad_s": 0.1, "peak_joint_torque_Nm": None, "singularity": "none",
-            "rate_limit_cycles": 0, "min_sv_J_M_P": 0.1, "wall_time_s": 0.1}))
+            "rate_limit_engaged_rows": 0, "min_sv_J_M_P": 0.1, "wall_time_s": 0.1}))
     paths = write_report(out)
     assert (out / "maps" / "ctp.png") in paths and (out / "maps" / "ctp.png").stat().st_size
     text = (out / "summary.md").read_text()

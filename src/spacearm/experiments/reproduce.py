@@ -141,7 +141,8 @@ def format_markdown(rows: list[dict[str, Any]]) -> str:
                 f"| {_g(r['peak_joint_rate_rad_s'])} | {r['rate_limit_engaged_cycles']} "
                 f"| {r['singularity']} |")
         loops = [lp for lp in LOOPS if any(r["loop"] == lp for r in mine)]
-        claims = {lp: evaluate_claims([r for r in mine if r["loop"] == lp]) for lp in loops}
+        claims = {lp: evaluate_claims([r for r in mine if r["loop"] == lp],
+                                          end="final") for lp in loops}
         names = list(dict.fromkeys(k for c in claims.values() for k in c))
         if names:
             out.append("\n| claim | " + " | ".join(loops) + " |")
@@ -199,7 +200,7 @@ def format_dynamic_markdown(rows: list[dict[str, Any]]) -> str:
                    f"| {r['servo_saturated_rows']} | {r['rate_limit_engaged_cycles']} |")
     out.append("\n| claim | dynamic |\n|---|---|")
     for ex in sorted({r["example"] for r in rows}):
-        for k, v in evaluate_claims([r for r in rows if r["example"] == ex]).items():
+        for k, v in evaluate_claims([r for r in rows if r["example"] == ex], end="final").items():
             out.append(f"| `{k}` | {_claim_mark(v)} |")
     for r in rows:
         if r["status"] != "met":

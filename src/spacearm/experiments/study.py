@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from spacearm.experiments.paths import default_scenario_dir
-from spacearm.experiments.sweep.metrics import summary_row
+from spacearm.experiments.sweep.metrics import METRICS
 from spacearm.experiments.sweep.post import PostResult
 from spacearm.planners.registry import COMPARED, PAPER
 
@@ -69,10 +69,19 @@ CRITERIA: dict[str, Any] = {
 }
 
 
-def performs(r: dict[str, Any]) -> bool:
+#: The end errors a claim judges, as the prefix of the run summary's keys
+#: (docs/log-format.md, "The summary"): ``"target"``, the last state's errors from the targets
+#: (what the verdict judges; a sweep row's columns, :mod:`spacearm.experiments.sweep.metrics`),
+#: or ``"final"``, the last row's tracking errors from the references (``reproduce``'s rows;
+#: its open-loop kinematic references end at the targets).
+ENDS = ("target", "final")
+
+
+def performs(r: dict[str, Any], *, end: str) -> bool:
+    """``r`` ran to its end within the criteria, judged on its ``end`` errors (:data:`ENDS`)."""
     return (r["status"] in RAN
-            and r["final_attitude_error_deg"] <= CRITERIA["att_tol_deg"]
-            and r["final_ee_error_mm"] <= CRITERIA["ee_tol_mm"]
+            and r[f"{end}_attitude_error_deg"] <= CRITERIA["att_tol_deg"]
+            and r[f"{end}_ee_error_mm"] <= CRITERIA["ee_tol_mm"]
             and r["rate_limit_engaged_rows"] == 0)
 
 
@@ -88,13 +97,14 @@ def stable(r: dict[str, Any]) -> bool:
 
 def _ordered(vals: list[float], gap: float) -> bool:
     """vals[0] < vals[1] < ... with every step larger than ``gap`` (non-finite: False)."""
-    if not all(math.isfinite(v) for v in vals):
+    if not all(v is not None and math.isfinite(v) for v in vals):
         return False
     return all(b - a > gap for a, b in itertools.pairwise(vals))
 
 
-def evaluate_claims(rows: list[dict[str, Any]]) -> dict[str, bool]:
-    """The claims of one example and reading, from its rows (one per algorithm).
+def evaluate_claims(rows: list[dict[str, Any]], *, end: str) -> dict[str, bool]:
+    """The claims of one example and reading, from its rows (one per algorithm), the final
+    errors being the rows' ``end`` errors (:data:`ENDS`).
 
     Keys are prefixed ``exN_``; only the claims of the example present are returned.
     Claims needing an algorithm that was not run are omitted.
@@ -103,6 +113,8 @@ def evaluate_claims(rows: list[dict[str, Any]]) -> dict[str, bool]:
     exs = {r["example"] for r in rows}
     if len(exs) != 1:
         raise ValueError("evaluate_claims: rows of exactly one example and reading expected")
+    if end not in ENDS:
+        raise ValueError(f"evaluate_claims: end {end!r}: expected one of {ENDS}")
     ex = exs.pop()
     ga, ge = CRITERIA["order_gap_att_deg"], CRITERIA["order_gap_ee_mm"]
     out: dict[str, bool] = {}
@@ -115,40 +127,40 @@ def evaluate_claims(rows: list[dict[str, Any]]) -> dict[str, bool]:
         return by[a][f"{k}_ee_error_mm"]
 
     if ex == 1 and have:
-        out["ex1_all_perform"] = all(performs(by[a]) for a in PAPER_ALGS)
+        out["ex1_all_perform"] = all(performs(by[a], end=end) for a in PAPER_ALGS)
         out["ex1_curves_coincide"] = all(tracks(by[a]) for a in PAPER_ALGS)
         out["ex1_att_order_tprns_rns_ej"] = _ordered([att("tprns"), att("rns"), att("ej")], ga)
         out["ex1_ee_order_tprns_ej_rns"] = _ordered([ee("tprns"), ee("ej"), ee("rns")], ge)
         out["ex1_att_order_final"] = _ordered(
-            [att("tprns", "final"), att("rns", "final"), att("ej", "final")], ga)
+            [att("tprns", end), att("rns", end), att("ej", end)], ga)
         out["ex1_ee_order_final"] = _ordered(
-            [ee("tprns", "final"), ee("ej", "final"), ee("rns", "final")], ge)
+            [ee("tprns", end), ee("ej", end), ee("rns", end)], ge)
         out["ex1_all"] = (out["ex1_all_perform"] and out["ex1_att_order_tprns_rns_ej"]
                           and out["ex1_ee_order_tprns_ej_rns"])
     if ex == 2 and have:
         t = by["tprns"]
-        out["ex2_rns_fails"] = not performs(by["rns"])
-        out["ex2_ej_fails"] = not performs(by["ej"])
+        out["ex2_rns_fails"] = not performs(by["rns"], end=end)
+        out["ex2_ej_fails"] = not performs(by["ej"], end=end)
         out["ex2_tprns_stable"] = stable(t)
         out["ex2_tprns_attitude"] = t["status"] in RAN and (
-            t["final_attitude_error_deg"] <= CRITERIA["att_tol_deg"])
-        out["ex2_tprns_sacrifices_ee"] = t["final_ee_error_mm"] > CRITERIA["ee_tol_mm"]
+            t[f"{end}_attitude_error_deg"] <= CRITERIA["att_tol_deg"])
+        out["ex2_tprns_sacrifices_ee"] = t[f"{end}_ee_error_mm"] > CRITERIA["ee_tol_mm"]
         out["ex2_all"] = (out["ex2_rns_fails"] and out["ex2_ej_fails"]
                           and out["ex2_tprns_stable"] and out["ex2_tprns_attitude"])
     if ex == 3 and have:
-        out["ex3_all_reactionless"] = all(performs(by[a]) for a in PAPER_ALGS)
+        out["ex3_all_reactionless"] = all(performs(by[a], end=end) for a in PAPER_ALGS)
         out["ex3_tprns_smallest_att"] = (
             _ordered([att("tprns"), att("rns")], ga) and _ordered([att("tprns"), att("ej")], ga))
         out["ex3_all"] = out["ex3_all_reactionless"] and out["ex3_tprns_smallest_att"]
     if ex == 1 and "ctp" in by:
-        out["ex1_ctp_performs"] = performs(by["ctp"])
+        out["ex1_ctp_performs"] = performs(by["ctp"], end=end)
     if ex == 2 and "ctp" in by:
         out["ex2_ctp_attitude"] = by["ctp"]["status"] in RAN and (
-            by["ctp"]["final_attitude_error_deg"] <= CRITERIA["att_tol_deg"])
+            by["ctp"][f"{end}_attitude_error_deg"] <= CRITERIA["att_tol_deg"])
     if ex == 3 and "ctp" in by:
-        out["ex3_ctp_performs"] = performs(by["ctp"])
+        out["ex3_ctp_performs"] = performs(by["ctp"], end=end)
     if ex == 1:
-        out["ex1_feasible"] = any(performs(r) for r in rows)
+        out["ex1_feasible"] = any(performs(r, end=end) for r in rows)
     return out
 
 
@@ -262,16 +274,16 @@ def format_markdown(variants: list[dict[str, Any]], props: dict[str, dict[str, A
 
 #: the study's scenarios: ``paper-exampleN[-READING]`` (reading "main" when absent)
 _SCENARIO = re.compile(r"^paper-example(\d)(?:-(.+))?$")
-#: the run summary's keys a claim row keeps (docs/log-format.md, "The summary")
-ROW_KEYS = ("final_attitude_error_deg", "max_attitude_error_deg", "final_ee_error_mm",
-            "max_ee_error_mm", "peak_joint_rate_rad_s", "singularity",
-            "rate_limit_engaged_rows", "min_sv_J_M_P")
+#: the run summary's keys a claim row keeps (docs/log-format.md, "The summary"): sweep
+#: columns of the same names (:data:`~spacearm.experiments.sweep.metrics.METRICS`)
+ROW_KEYS = tuple(m.name for m in METRICS if m.name != "peak_joint_torque_Nm")
 
 
 def claim_row(r: dict[str, Any]) -> dict[str, Any]:
-    """A sweep row in the run summary's names (what :func:`evaluate_claims` reads)."""
+    """A sweep row's outcome and metrics, what :func:`evaluate_claims` reads (``end``
+    ``"target"``)."""
     return {"algorithm": r["planner"], "status": r["status"], "reason": r["reason"],
-            **summary_row(r, ROW_KEYS)}
+            **{k: r[k] for k in ROW_KEYS}}
 
 
 def _robot_of(r: dict[str, Any], out: Path):
@@ -311,7 +323,8 @@ def evaluate(rows: list[dict[str, Any]], out: Path) -> dict[str, Any]:
         cell = {"robot": robot_id(lf, bm), "link_factor": lf, "base_mass_kg": bm,
                 "duration_s": T, "gain": k, "example": ex, "reading": reading,
                 "keys": {r["planner"]: r["key"] for r in rs}, "runs": runs}
-        cell["claims"] = evaluate_claims([{"example": ex, **row} for row in runs.values()])
+        cell["claims"] = evaluate_claims([{"example": ex, **row} for row in runs.values()],
+                                         end="target")
         cells.append(cell)
     order = {(c["link_factor"], c["base_mass_kg"], c["duration_s"], c["gain"]): i
              for i, c in enumerate(sorted(cells, key=lambda c: (

@@ -104,7 +104,8 @@ def row_of(plan: SweepPlan, run: Run, result: dict[str, Any]) -> dict[str, Any]:
     row.update(mode=run.mode, planner=run.planner, robot=run.robot,
                scenario_toml=run.scenario_toml)
     row.update(result)
-    row["success"] = plan.tolerances.success(result["status"], result.get("rate_limit_cycles"))
+    row["success"] = plan.tolerances.success(result["status"],
+                                             result.get("rate_limit_engaged_rows"))
     return row
 
 

@@ -219,8 +219,8 @@ def _panels(fig, axes, meta, rows, xs, ys, norms, tol: Tolerances, facet: str | 
     xa, ya = meta["map"]
     labels = {c["name"]: c["label"] for c in meta["columns"]}
     cells = _cells(rows, xa, ya)
-    panels = (("final_att_err_deg", "final attitude error (deg)", tol.attitude_tol_deg),
-              ("final_ee_err_mm", "final end-effector error (mm)", tol.ee_tol_mm))
+    panels = (("target_attitude_error_deg", "final attitude error (deg)", tol.attitude_tol_deg),
+              ("target_ee_error_mm", "final end-effector error (mm)", tol.ee_tol_mm))
     for ax, (col, title, tv) in zip(axes, panels, strict=True):
         grid = np.full((len(ys), len(xs)), np.nan)
         for (x, y), runs in cells.items():
@@ -262,7 +262,7 @@ def _panels(fig, axes, meta, rows, xs, ys, norms, tol: Tolerances, facet: str | 
 
 def _norms(rows) -> dict[str, tuple[float, float]]:
     out = {}
-    for col in ("final_att_err_deg", "final_ee_err_mm"):
+    for col in ("target_attitude_error_deg", "target_ee_error_mm"):
         vals = [r[col] for r in rows if r.get(col) is not None and math.isfinite(r[col])
                 and r[col] > 0]
         if not vals:
@@ -307,8 +307,8 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], maps: dict[str, P
         lines.append(f"| {p} | {len(rs)} | {sum(bool(r['success']) for r in rs)} | "
                      + "".join(f"{sum(r['status'] == k for r in rs)} | "
                                for k in ("met", "missed", "failed"))
-                     + f"{_median(rs, 'final_att_err_deg'):.3g} | "
-                     f"{_median(rs, 'final_ee_err_mm'):.3g} |")
+                     + f"{_median(rs, 'target_attitude_error_deg'):.3g} | "
+                     f"{_median(rs, 'target_ee_error_mm'):.3g} |")
     if meta.get("map"):
         xa, ya = meta["map"]
         lines += ["", f"Per planner: rows {labels.get(ya, ya)}, columns {labels.get(xa, xa)}; "
@@ -331,8 +331,8 @@ def markdown(meta: dict[str, Any], rows: list[dict[str, Any]], maps: dict[str, P
                         cols.append("-")
                         continue
                     ok = sum(bool(r["success"]) for r in c)
-                    cols.append(f"{ok}/{len(c)} ({_worst(c, 'final_att_err_deg'):.2g}, "
-                                f"{_worst(c, 'final_ee_err_mm'):.3g})")
+                    cols.append(f"{ok}/{len(c)} ({_worst(c, 'target_attitude_error_deg'):.2g}, "
+                                f"{_worst(c, 'target_ee_error_mm'):.3g})")
                 lines.append(f"| {_fmt(y)} | " + " | ".join(cols) + " |")
             lines.append("")
     failed = [r for r in rows if r["status"] not in ("met", "missed")]
@@ -384,7 +384,7 @@ def _mc_groups(meta: dict[str, Any], rows: list[dict[str, Any]]
 def _badness(r: dict[str, Any], tol: Tolerances) -> float:
     """How far a run is from success: the larger of its final errors over their tolerances
     (inf for a run with no final state)."""
-    a, e = r.get("final_att_err_deg"), r.get("final_ee_err_mm")
+    a, e = r.get("target_attitude_error_deg"), r.get("target_ee_error_mm")
     if a is None or e is None or not (math.isfinite(a) and math.isfinite(e)):
         return math.inf
     return max(a / max(tol.attitude_tol_deg, 1e-300), e / max(tol.ee_tol_mm, 1e-300))
@@ -432,9 +432,9 @@ def mc_markdown(meta: dict[str, Any], rows: list[dict[str, Any]], figure: Path |
     for label, rs in groups:
         k = sum(bool(r["success"]) for r in rs)
         lo, hi = wilson_interval(k, len(rs))
-        att = [r["final_att_err_deg"] if r.get("final_att_err_deg") is not None else math.inf
-               for r in rs]
-        ee = [r["final_ee_err_mm"] if r.get("final_ee_err_mm") is not None else math.inf
+        att = [r["target_attitude_error_deg"] if r.get("target_attitude_error_deg") is not None
+               else math.inf for r in rs]
+        ee = [r["target_ee_error_mm"] if r.get("target_ee_error_mm") is not None else math.inf
               for r in rs]
         lines.append(f"| {label} | {len(rs)} | {k} | {100 * k / max(len(rs), 1):.0f} % "
                      f"({100 * lo:.0f}-{100 * hi:.0f} %) | {_pct(att, .5):.3g} / "
@@ -449,7 +449,7 @@ def mc_markdown(meta: dict[str, Any], rows: list[dict[str, Any]], figure: Path |
                   "|---|---|" + "---|" * len(drawn) + "---|---|---|---|"]
         for r in ranked:
             vals = " | ".join(_fmt(r.get(c)) for c in drawn)
-            a, e = r.get("final_att_err_deg"), r.get("final_ee_err_mm")
+            a, e = r.get("target_attitude_error_deg"), r.get("target_ee_error_mm")
             lines.append(f"| `{r['key']}` | {r.get('mc_run')} | {vals} | {r['status']} | "
                          f"{'-' if a is None else f'{a:.3g}'} | "
                          f"{'-' if e is None else f'{e:.3g}'} | "
@@ -475,8 +475,9 @@ def mc_figure(meta: dict[str, Any], rows: list[dict[str, Any]], dest: Path) -> P
     tol = Tolerances(**meta["tolerances"])
     groups = _mc_groups(meta, rows)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
-    panels = (("final_att_err_deg", "final base attitude error (deg)", tol.attitude_tol_deg),
-              ("final_ee_err_mm", "final end-effector error (mm)", tol.ee_tol_mm))
+    panels = (("target_attitude_error_deg", "final base attitude error (deg)",
+               tol.attitude_tol_deg),
+              ("target_ee_error_mm", "final end-effector error (mm)", tol.ee_tol_mm))
     for ax, (col, title, tv) in zip(axes, panels, strict=True):
         lo = math.inf
         for label, rs in groups:

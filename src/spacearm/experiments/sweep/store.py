@@ -31,7 +31,7 @@ TAIL: tuple[tuple[str, pa.DataType], ...] = (
     ("mode", pa.string()), ("planner", pa.string()), ("robot", pa.string()),
     ("scenario_toml", pa.string()), ("status", pa.string()), ("reason", pa.string()),
     ("success", pa.bool_()),
-    *((m.column, _TYPES[m.kind]) for m in METRICS), ("wall_time_s", pa.float64()),
+    *((m.name, _TYPES[m.kind]) for m in METRICS), ("wall_time_s", pa.float64()),
 )
 
 
@@ -49,7 +49,20 @@ def read_rows(f: Path, columns: list[str] | None = None) -> pa.Table:
         why = " ".join(str(exc).split())[:200]
         raise InputError(f"{f}: not a readable file of sweep rows ({why}); move it out of "
                          f"{f.parent} (its runs are then run again by --resume)") from None
+    if columns is None:
+        check_metric_columns(f, table.column_names)
     return table
+
+
+def check_metric_columns(f: Path, names: list[str]) -> None:
+    """A results file has this version's metric columns (:data:`METRICS`): rows written by a
+    spacearm before the columns took the run summary's names (``final_att_err_deg``, ...;
+    CHANGELOG.md, issue 23) are InputError naming the file, never mixed with new rows."""
+    missing = [m.name for m in METRICS if m.name not in names]
+    if missing:
+        raise InputError(f"{f}: sweep rows without the metric columns {', '.join(missing)} "
+                         f"(written by an older spacearm, whose columns had other names); "
+                         f"run the sweep again into a new --out")
 
 
 def _concat(tables: list[pa.Table], where: Path) -> pa.Table:
@@ -106,7 +119,9 @@ class ResultStore:
         """Keys of the runs already in the dataset."""
         keys: set[str] = set()
         for f in self.files():
-            keys.update(read_rows(f, ["key"]).column("key").to_pylist())
+            rows = read_rows(f, ["key"])
+            check_metric_columns(f, pq.read_schema(f).names)
+            keys.update(rows.column("key").to_pylist())
         return keys
 
     def write(self, row: dict[str, Any]) -> None:

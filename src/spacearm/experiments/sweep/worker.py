@@ -43,7 +43,7 @@ from spacearm.experiments.sweep.metrics import METRICS
 
 #: Result columns a worker fills (besides the inputs the client knows).
 RESULT_FIELDS: tuple[str, ...] = (
-    "status", "reason", *(m.column for m in METRICS), "wall_time_s",
+    "status", "reason", *(m.name for m in METRICS), "wall_time_s",
 )
 
 _DIR = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
@@ -167,7 +167,7 @@ def _materialise(robots: dict[str, str]) -> Path:
 
 def summary_fields(summary: dict[str, Any]) -> dict[str, Any]:
     """The row's metric columns from a run summary (kinematic or dynamic; :data:`METRICS`)."""
-    return {m.column: m.of(summary) for m in METRICS}
+    return {m.name: m.of(summary) for m in METRICS}
 
 
 def run_scenario_text(mode: str, toml: str, base_dir: Path, source: str = "run"):
