@@ -14,6 +14,7 @@ import numpy as np
 
 from spacearm._version import __version__
 from spacearm.errors import InputError, NativeUnavailable, RunFailure
+from spacearm.inputs import ON_STALL
 
 
 def _numbers(values: Sequence[str] | None, option: str) -> list[float] | None:
@@ -524,7 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--stall-misses", type=int, metavar="K",
                     help="the watchdog: K deadlines missed in a row is a stall "
                          "(default: simulation.stall_misses, 10)")
-    rt.add_argument("--on-stall", choices=("stop", "continue"),
+    rt.add_argument("--on-stall", choices=ON_STALL,
                     help="stop: a stall fails the run; continue: count and report it "
                          "(default: simulation.on_stall, stop)")
     rt.set_defaults(func=_cmd_rt)

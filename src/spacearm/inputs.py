@@ -1,4 +1,4 @@
-"""Every number a run takes, declared once: its key, unit, default, physical range and doc.
+"""Every input a run takes, declared once: its key, unit, default, physical range and doc.
 
 :data:`INPUTS` holds one :class:`Input` per scenario number (``"table.key"``, in the file's
 unit) and per live-only parameter (``"live.*"``: the servo gain scales, which no file sets);
@@ -8,6 +8,9 @@ the sweeps check (:mod:`spacearm.config.ranges`, and its table in ``docs/scenari
 bus's parameter block and the ranges the monitor enforces (:mod:`spacearm.telemetry.bus`),
 and the defaults of the planners, the controller and the scenario's specs wherever they are
 plain numbers; ``tests/unit/test_inputs.py`` checks docs/scenario.md's tables against them.
+:data:`TEXTS` declares the inputs that are not numbers (choices, booleans, names, paths): their
+defaults and the names a choice allows (or where those live), from which the scenario's
+parser and its specs' defaults derive.
 
 A range is inclusive; ``positive`` makes its lower bound 0 exclusive (a weight, a time
 constant, a filter bound that must not be 0). ``default`` is ``None`` where the default is
@@ -20,10 +23,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["INPUTS", "Input", "LIVE_TABLE", "PLAN_ATTITUDE_FRACTION",
+__all__ = ["INPUTS", "ON_JOINT_LIMIT", "ON_STALL", "TEXTS", "Input", "LIVE_TABLE",
+           "PLAN_ATTITUDE_FRACTION",
            "PLAN_ATTITUDE_TOLERANCE_RAD", "PLAN_EE_FRACTION", "PLAN_EE_TOLERANCE_M",
            "TASK_ATTITUDE_TOLERANCE_RAD", "TASK_EE_TOLERANCE_M", "TUNABLES", "Tunable", "default",
-           "lookup", "plan_attitude_tolerance_deg", "plan_ee_tolerance_mm"]
+           "Text", "lookup", "plan_attitude_tolerance_deg", "plan_ee_tolerance_mm", "text",
+           "text_default"]
 
 #: the table of the live-only parameters (no scenario key; the monitor's)
 LIVE_TABLE = "live"
@@ -166,6 +171,93 @@ INPUTS: tuple[Input, ...] = (
 
 _BY_KEY = {i.key: i for i in INPUTS}
 assert len(_BY_KEY) == len(INPUTS), "an input declared twice"
+
+
+@dataclass(frozen=True)
+class Text:
+    """One input that is not a number: ``kind`` ``"choice"`` (one of ``choices``),
+    ``"boolean"``, ``"string"`` (a path, a link's or an obstacle's name) or ``"pairs"`` (an
+    array of pairs of names). The names a choice allows are :attr:`choices` where this module
+    owns them, else :attr:`choices_from` names their one source (``"module:NAME"``, a tuple
+    in a layer below the scenario's, e.g. the planner registry), which
+    :func:`spacearm.config.ranges.choices` reads. ``default`` is ``None`` where the key is
+    required (``required``), optional or derived (``derived`` says how)."""
+
+    key: str
+    kind: str
+    doc: str
+    default: str | bool | None = None
+    choices: tuple[str, ...] = ()
+    choices_from: str = ""
+    noun: str = "value"  # a choice's name in its error (``unknown NOUN 'x'``)
+    required: bool = False
+    derived: str = ""
+
+
+def _c(key: str, doc: str, default: str | None = None, *, choices: tuple[str, ...] = (),
+       source: str = "", noun: str = "value", required: bool = False) -> Text:
+    return Text(key, "choice", doc, default, choices, source, noun, required)
+
+
+#: ``robot.on_joint_limit``: stop the run (exit 1) or hold the joint at its limit and go on
+ON_JOINT_LIMIT = ("stop", "hold")
+#: ``simulation.on_stall``: a stall fails the run, or is counted and the run goes on
+ON_STALL = ("stop", "continue")
+
+#: Every input of a scenario that is not a number, in file order of its table.
+TEXTS: tuple[Text, ...] = (
+    Text("robot.builtin", "choice", "a shipped robot", choices_from="spacearm.model.robot:"
+         "BUILTIN_ROBOTS", noun="built-in robot", derived="one of builtin and urdf is required"),
+    Text("robot.urdf", "string", "path of a URDF file (relative: to the scenario's directory)",
+         derived="one of builtin and urdf is required"),
+    Text("robot.base_link", "string", "the free-floating base", derived="the URDF's root link"),
+    Text("robot.ee_link", "string", "link carrying the end-effector point",
+         derived="the end of the arm"),
+    _c("robot.on_joint_limit", "what a run does at a URDF position limit", "stop",
+       choices=ON_JOINT_LIMIT, noun="joint-limit policy"),
+    Text("robot.ignore_collisions", "pairs", "pairs of names whose clearance is not checked",
+         derived="none"),
+    Text("task.reactionless", "boolean", "the base task is w_b = 0 (attitude held)", False),
+    _c("planner.algorithm", "the planner", source="spacearm.planners.registry:ALGORITHMS",
+       noun="algorithm", required=True),
+    _c("planner.inverse", "robust inverse", "svf", source="spacearm.maths.inverse:METHODS",
+       noun="inverse"),
+    _c("planner.collision_avoidance_keeps", "what the push apart keeps unchanged", "both",
+       source="spacearm.control.central:COLLISION_KEEPS"),
+    _c("planner.ee_path", "optimal: what the tube is around", "segment",
+       source="spacearm.planners.optimal_modes:EE_PATHS", noun="end-effector path"),
+    _c("planner.objective", "optimal: the cost", "smooth",
+       source="spacearm.planners.optimal_modes:OBJECTIVES", noun="objective"),
+    Text("obstacles.name", "string", "names the obstacle", derived="obstacleK"),
+    _c("obstacles.shape", "the obstacle's shape", source="spacearm.model.collision:SHAPES",
+       noun="obstacle shape", required=True),
+    _c("obstacles.frame", "the frame the obstacle is fixed in", "world",
+       source="spacearm.model.collision:FRAMES", noun="obstacle frame"),
+    _c("simulation.integrator", "the dynamic simulation's integrator", "rk4", choices=("rk4",),
+       noun="integrator"),
+    _c("simulation.kinematic", "the kinematic simulation's mode", "continuous",
+       choices=("continuous", "sampled"), noun="kinematic mode"),
+    _c("simulation.on_stall", "rt: what a stall does", "stop", choices=ON_STALL,
+       noun="stall action"),
+)
+
+_TEXT_BY_KEY = {t.key: t for t in TEXTS}
+assert len(_TEXT_BY_KEY) == len(TEXTS), "a text input declared twice"
+assert not _TEXT_BY_KEY.keys() & _BY_KEY.keys(), "an input declared as a number and a text"
+assert all(bool(t.choices) != bool(t.choices_from) for t in TEXTS if t.kind == "choice")
+
+
+def text(key: str) -> Text:
+    """The declaration of the non-numeric input ``key``; KeyError if undeclared."""
+    return _TEXT_BY_KEY[key]
+
+
+def text_default(key: str):
+    """The plain default of the non-numeric input ``key`` (ValueError if it has none)."""
+    d = _TEXT_BY_KEY[key].default
+    if d is None:
+        raise ValueError(f"{key}: no plain default ({_TEXT_BY_KEY[key].derived or 'none'})")
+    return d
 
 
 @dataclass(frozen=True)

@@ -192,3 +192,113 @@ def test_the_parser_refuses_zero_where_declared_positive(tmp_path, key):
         S.load_scenario(p)
     msg = str(e.value)
     assert "\n" not in msg and f"{key}:" in msg, msg
+
+
+# ------------------------------------------------------------- the inputs that are not numbers
+TEXT_ROWS = scenario_doc.every_row()
+#: the docs' type cell of each kind of text input
+TYPE_WORD = {"choice": "string", "string": "string", "boolean": "boolean",
+             "pairs": "array of pairs of names"}
+
+
+@pytest.mark.parametrize("t", inputs.TEXTS, ids=[t.key for t in inputs.TEXTS])
+def test_documented_text_input_is_the_declaration(t):
+    """docs/scenario.md's row of a text input shows its declared type, its default (or that it
+    is required, or prose for a derived one) and every name a choice allows."""
+    from spacearm.config.ranges import choices
+
+    assert t.key in TEXT_ROWS, f"docs/scenario.md: {t.key} is not in its table"
+    ty, unit, shown, meaning = TEXT_ROWS[t.key]
+    assert ty == TYPE_WORD[t.kind] and unit == "-", (t.key, ty, unit)
+    if isinstance(t.default, bool):
+        assert shown == str(t.default).lower(), (t.key, shown, t.default)
+    elif t.default is not None:
+        assert shown == f'`"{t.default}"`', (t.key, shown, t.default)
+    elif t.required:
+        assert "required" in shown, (t.key, shown)
+    else:
+        assert t.derived and not re.fullmatch(r'`"\w+"`', shown), (t.key, shown, t.derived)
+    if t.kind == "choice":
+        names = choices(t.key)
+        assert t.default is None or t.default in names, (t.key, t.default, names)
+        missing = [n for n in names if not re.search(rf'`"?{n}"?`', meaning)]
+        assert not missing, f"docs/scenario.md: {t.key} does not name {missing}"
+
+
+def test_every_key_the_parser_takes_is_declared():
+    """Each key of the scenario's tables is declared once, as a number or a text (the
+    obstacles' dimensions and placement and ``plant.links``, a table of per-link numbers
+    declared as ``plant.links.*``, aside)."""
+    keys = {"robot": S._ROBOT_KEYS, "task": S._TASK_KEYS, "planner": S._PLANNER_KEYS,
+            "simulation": S._SIM_KEYS, "servo": S._SERVO_KEYS, "plant": S._PLANT_KEYS,
+            "obstacles": S._OBSTACLE_KEYS}
+    numbers = {i.key for i in INPUTS}
+    texts = {t.key for t in inputs.TEXTS}
+    aside = {"plant.links", "obstacles.size_m", "obstacles.radius_m", "obstacles.length_m",
+             "obstacles.position_m", "obstacles.rpy_deg"}
+    taken = {f"{table}.{k}" for table, ks in keys.items() for k in ks}
+    assert taken - numbers - texts == aside
+    assert texts <= taken  # nothing declared that no file can set
+
+
+def test_choices_come_from_their_one_source():
+    """A choice's names are its source's (the planner registry, the inverses, ...), that
+    source lies below the scenario's layer, and the parser refuses any other name."""
+    import importlib
+
+    from test_layers import layer_of
+
+    from spacearm.config.ranges import choices
+    from spacearm.planners.registry import ALGORITHMS
+
+    assert choices("planner.algorithm") == ALGORITHMS == S.ALGORITHMS
+    for t in inputs.TEXTS:
+        if t.choices_from:
+            module, _, name = t.choices_from.partition(":")
+            assert choices(t.key) == tuple(getattr(importlib.import_module(module), name))
+            assert layer_of(module) < layer_of("spacearm.config"), t.key
+    with pytest.raises(InputError, match=r"planner\.inverse: unknown inverse 'svd' \(expected "
+                                         r"one of: pinv, svf, dls, dls_variable\)"):
+        S.parse_scenario({"robot": {"builtin": "zhou2017"},
+                          "task": {"ee_displacement_mm": [10.0, 0, 0],
+                                   "base_attitude_deg": [1.0, 0, 0]},
+                          "planner": {"algorithm": "rns", "inverse": "svd"}}, "x.toml", ROOT)
+
+
+def test_the_code_text_defaults_are_the_declared_ones(tmp_path):
+    """A file without the key, and the specs and classes built in code, take the declared
+    default of each text input."""
+    from spacearm.control.central import CentralController
+    from spacearm.model.collision import Obstacle
+    from spacearm.planners.base import PlannerParams
+    from spacearm.runners.watch import LimitWatch
+
+    p = tmp_path / "minimal.toml"
+    p.write_text('[robot]\nbuiltin = "zhou2017"\n[task]\nee_displacement_mm = [10.0, 0, 0]\n'
+                 'base_attitude_deg = [1.0, 0, 0]\n[planner]\nalgorithm = "optimal"\n'
+                 '[simulation]\n')
+    scen = S.load_scenario(p)
+    checked = 0
+    for t in inputs.TEXTS:
+        table, _, name = t.key.partition(".")
+        spec = getattr(scen, table, None)
+        if t.default is None or spec is None or isinstance(spec, tuple):  # obstacles: below
+            continue
+        assert getattr(spec, name) == t.default, t.key
+        field = {f.name: f.default for f in dataclasses.fields(type(spec))}.get(name)
+        assert field in (t.default, dataclasses.MISSING), (t.key, field)
+        checked += 1
+    assert checked == 9, checked  # all but the obstacles' frame
+    assert PlannerParams().inverse == inputs.text_default("planner.inverse")
+    defaults = {
+        "planner.collision_avoidance_keeps": inspect_default(CentralController, "collision_keeps"),
+        "robot.on_joint_limit": inspect_default(LimitWatch, "on_joint_limit"),
+        "obstacles.frame": {f.name: f.default for f in dataclasses.fields(Obstacle)}["frame"]}
+    for key, d in defaults.items():
+        assert d == inputs.text_default(key), key
+
+
+def inspect_default(cls, arg: str):
+    import inspect
+
+    return inspect.signature(cls.__init__).parameters[arg].default

@@ -11,10 +11,13 @@ The bounds are generous on purpose: they stop absurd input, not unusual experime
 
 from __future__ import annotations
 
-from spacearm.errors import InputError
-from spacearm.inputs import INPUTS, LIVE_TABLE
+import importlib
+from functools import cache
 
-__all__ = ["RANGES", "check_value", "markdown_table"]
+from spacearm.errors import InputError
+from spacearm.inputs import INPUTS, LIVE_TABLE, text
+
+__all__ = ["RANGES", "check_value", "choices", "markdown_table"]
 
 #: ``"table.key": (min, max, unit, why)``, from the declaration of every input
 #: (:data:`spacearm.inputs.INPUTS`; the live-only parameters excluded); both bounds inclusive
@@ -48,3 +51,17 @@ def markdown_table() -> str:
     for key, (lo, hi, unit, why) in RANGES.items():
         lines.append(f"| `{key}` | {_g(lo)} | {_g(hi)} | {unit or '-'} | {why} |")
     return "\n".join(lines)
+
+
+@cache
+def choices(key: str) -> tuple[str, ...]:
+    """The names the choice input ``key`` allows (:data:`spacearm.inputs.TEXTS`): its own, or
+    those of its one source (``choices_from``: a tuple, or the keys of a dict, in a layer
+    below this one: the planner registry, the inverses, the obstacle shapes...)."""
+    t = text(key)
+    if t.kind != "choice":
+        raise ValueError(f"{key}: a {t.kind} input, not a choice")
+    if t.choices:
+        return t.choices
+    module, _, name = t.choices_from.partition(":")
+    return tuple(getattr(importlib.import_module(module), name))

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from spacearm import inputs as _inputs
-from spacearm.config.ranges import RANGES
+from spacearm.config.ranges import RANGES, choices
 from spacearm.config.toml_reader import (
     MAX_TOML_DEPTH,  # noqa: F401 (re-exported: the reader's limit, config/toml_reader.py)
     check_keys,
@@ -30,16 +30,12 @@ from spacearm.config.toml_reader import (
     read_toml,
     value_kind,
 )
-from spacearm.control.central import COLLISION_KEEPS
 from spacearm.errors import InputError
 from spacearm.inputs import default as _d
-from spacearm.maths.inverse import METHODS
-from spacearm.model.collision import FRAMES, SHAPES, Obstacle, default_margin
-from spacearm.model.robot import BUILTIN_ROBOTS, SpaceRobot, State
+from spacearm.inputs import text, text_default
+from spacearm.model.collision import Obstacle, default_margin
+from spacearm.model.robot import SpaceRobot, State
 from spacearm.planners.base import PlannerParams
-from spacearm.planners.optimal_modes import EE_PATHS as _OPT_EE_PATHS
-from spacearm.planners.optimal_modes import OBJECTIVES as _OPT_OBJECTIVES
-from spacearm.planners.registry import ALGORITHMS as REGISTRY_ALGORITHMS
 from spacearm.plant.perturbation import LinkPlant, PlantSpec
 
 __all__ = [
@@ -59,19 +55,19 @@ __all__ = [
 ]
 
 #: Planner algorithms: those of the registry (spacearm.planners.registry).
-ALGORITHMS: tuple[str, ...] = REGISTRY_ALGORITHMS
-#: Integrators accepted by ``[simulation] integrator``.
-INTEGRATORS: tuple[str, ...] = ("rk4",)
+ALGORITHMS: tuple[str, ...] = choices("planner.algorithm")
+#: Integrators accepted by ``[simulation] integrator`` (spacearm.inputs.TEXTS).
+INTEGRATORS: tuple[str, ...] = choices("simulation.integrator")
 #: Kinematic integration modes of ``[simulation] kinematic``.
-KINEMATIC_MODES: tuple[str, ...] = ("continuous", "sampled")
+KINEMATIC_MODES: tuple[str, ...] = choices("simulation.kinematic")
 #: Top-level tables, in file order; ``simulation``, ``servo`` and ``plant`` are optional.
 TABLES: tuple[str, ...] = ("robot", "task", "planner", "simulation", "servo", "plant")
 #: the array of tables ``[[obstacles]]`` (docs/scenario.md)
 ARRAYS: tuple[str, ...] = ("obstacles",)
 #: ``planner.ee_path`` and ``planner.objective`` (the global planner's; docs/optimal.md). With
 #: ``"time"`` the run's duration is the solved one (``spacearm.runners.plan.timed``).
-EE_PATHS: tuple[str, ...] = _OPT_EE_PATHS
-OBJECTIVES: tuple[str, ...] = _OPT_OBJECTIVES
+EE_PATHS: tuple[str, ...] = choices("planner.ee_path")
+OBJECTIVES: tuple[str, ...] = choices("planner.objective")
 
 _PP = {f.name: f.default for f in dataclasses.fields(PlannerParams)}
 #: ``simulation.max_joint_rate_rad_s``: the blow-up bound of every mode (rad/s) is by default
@@ -113,7 +109,7 @@ class RobotSpec:
     joint_rate_limit_rad_s: tuple[float, ...] | None
     n: int
     locked_joints: dict[str, float] = field(default_factory=dict)
-    on_joint_limit: str = "stop"
+    on_joint_limit: str = text_default("robot.on_joint_limit")
     #: pairs of names (links or obstacles) whose clearance is not checked
     ignore_collisions: tuple[tuple[str, str], ...] = ()
 
@@ -208,7 +204,7 @@ class PlannerSpec(_Tolerances):
     gain of the null-space push apart of the pairs near their clearance margin (0 = off)."""
 
     algorithm: str
-    inverse: str = _PP["inverse"]
+    inverse: str = text_default("planner.inverse")
     sigma0: float = _PP["sigma0"]
     sigma0_J: float = _PP["sigma0"]
     nu: float = _PP["nu"]
@@ -226,7 +222,7 @@ class PlannerSpec(_Tolerances):
     limit_avoidance: float = _d("planner.limit_avoidance")
     collision_avoidance: float = _d("planner.collision_avoidance")
     #: what the push apart keeps: ``"both"`` tasks, or the ``"attitude"`` task alone
-    collision_avoidance_keeps: str = "both"
+    collision_avoidance_keeps: str = text_default("planner.collision_avoidance_keeps")
     # the global planner (algorithm "optimal"; docs/optimal.md)
     attitude_tolerance_rad: float = _inputs.PLAN_ATTITUDE_TOLERANCE_RAD
     ee_tolerance_m: float = _inputs.PLAN_EE_TOLERANCE_M
@@ -260,9 +256,9 @@ class PlannerSpec(_Tolerances):
     collision_margin_m: float | None = None
     #: ``optimal``: what the end-effector tube is around (``"segment"``: the straight segment;
     #: ``"trajectory"``: the timed reference ``ee(0) + s(t) D``)
-    ee_path: str = "segment"
+    ee_path: str = text_default("planner.ee_path")
     #: ``optimal``: the cost (``"smooth"``, ``"joint_travel"``, ``"base_rate"``)
-    objective: str = "smooth"
+    objective: str = text_default("planner.objective")
 
     @property
     def joint_limit_margin_deg(self) -> float:
@@ -285,8 +281,8 @@ class SimulationSpec:
     ``base_torque_Nm``: constant external wrench on the base (world)."""
 
     dynamics_dt_s: float = _d("simulation.dynamics_dt_s")
-    integrator: str = "rk4"
-    kinematic: str = "continuous"
+    integrator: str = text_default("simulation.integrator")
+    kinematic: str = text_default("simulation.kinematic")
     max_joint_rate_rad_s: float = DEFAULT_MAX_JOINT_RATE
     kp: tuple[float, ...] = ()
     kd: tuple[float, ...] = ()
@@ -295,7 +291,7 @@ class SimulationSpec:
     #: ``spacearm rt``'s watchdog: ``stall_misses`` deadlines missed in a row is a stall;
     #: ``on_stall``: "stop" (the run fails) or "continue" (counted and reported)
     stall_misses: int = int(_d("simulation.stall_misses"))
-    on_stall: str = "stop"
+    on_stall: str = text_default("simulation.on_stall")
 
 
 @dataclass(frozen=True)
@@ -474,7 +470,7 @@ def parse_scenario(
 _ROBOT_KEYS = ("builtin", "urdf", "base_link", "ee_link", "ee_offset_m", "q0_deg",
                "joint_rate_limit_rad_s", "locked_joints", "on_joint_limit", "ignore_collisions")
 #: ``robot.on_joint_limit``: stop the run (exit 1) or hold the joint at its limit and go on
-ON_JOINT_LIMIT: tuple[str, ...] = ("stop", "hold")
+ON_JOINT_LIMIT: tuple[str, ...] = choices("robot.on_joint_limit")
 _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_attitude_deg",
               "reactionless", "attitude_tolerance_deg", "ee_tolerance_mm", "base_rate_deg_s",
               "base_velocity_m_s")
@@ -506,9 +502,9 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         t.fail("urdf", "give either robot.builtin or robot.urdf, not both")
     if builtin is None and urdf is None:
         t.fail("builtin", "missing (expected builtin = \"zhou2017\" or urdf = \"path\")")
-    if builtin is not None and builtin not in BUILTIN_ROBOTS:
+    if builtin is not None and builtin not in choices("robot.builtin"):
         t.fail("builtin", f"unknown built-in robot {builtin!r} "
-                          f"(expected one of: {', '.join(sorted(BUILTIN_ROBOTS))})")
+                          f"(expected one of: {', '.join(sorted(choices('robot.builtin')))})")
     urdf_path: Path | None = None
     if urdf is not None and urdf.strip().startswith(("package://", "$(find ")):
         from spacearm.model.urdf import resolve_package_uri
@@ -531,7 +527,7 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
     offset = t.vector("ee_offset_m", 3, "m")
     q0_deg = t.numbers("q0_deg", "deg")
     rate = t.get("joint_rate_limit_rad_s")
-    on_limit = t.choice("on_joint_limit", ON_JOINT_LIMIT, "joint-limit policy", default="stop")
+    on_limit = t.choice("on_joint_limit")
     locked_raw = t.get("locked_joints")
     locked_in: dict[str, float] = {}
     if locked_raw is not None:
@@ -660,13 +656,13 @@ def _parse_obstacles(source: str, data: Any) -> tuple[Obstacle, ...]:
         if not isinstance(item, dict):
             raise InputError(f"{source}: {where}: expected a table [[obstacles]], got "
                              f"{value_kind(item)}")
-        t = _Table(source, where, item, _OBSTACLE_KEYS)
+        t = _Table(source, where, item, _OBSTACLE_KEYS, declared="obstacles")
         name = t.string("name") or f"obstacle{i + 1}"
         if name in names:
             t.fail("name", f"the name {name!r} is given to two obstacles")
         names.add(name)
-        shape = t.choice("shape", SHAPES, "obstacle shape", required=True)
-        frame = t.choice("frame", FRAMES, "obstacle frame", default="world")
+        shape = t.choice("shape")
+        frame = t.choice("frame")
         pos = t.vector("position_m", 3, "m", required=True)
         rpy = t.vector("rpy_deg", 3, "deg") or (0.0, 0.0, 0.0)
         need = {"box": ("size_m",), "sphere": ("radius_m",),
@@ -698,7 +694,7 @@ def _parse_task(t: _Table) -> TaskSpec:
     hold = t.number("hold_s", _d("task.hold_s"), "s", minimum=0.0)
     disp = t.vector("ee_displacement_mm", 3, "mm", required=True)
     att = t.vector("base_attitude_deg", 3, "deg")
-    reactionless = t.boolean("reactionless", False)
+    reactionless = t.boolean("reactionless")
     if reactionless and att is not None:
         t.fail("reactionless", "reactionless = true holds the base attitude (w_b = 0); "
                                "remove task.base_attitude_deg")
@@ -726,8 +722,8 @@ def _parse_task(t: _Table) -> TaskSpec:
 
 
 def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
-    algorithm = t.choice("algorithm", ALGORITHMS, "algorithm", required=True)
-    inverse = t.choice("inverse", METHODS, "inverse", default=_PP["inverse"])
+    algorithm = t.choice("algorithm")
+    inverse = t.choice("inverse")
     sigma0 = t.number("sigma0", _PP["sigma0"], minimum=0.0, strict=True)
     sigma0_J = t.number("sigma0_J", sigma0, minimum=0.0, strict=True)
     vals: dict[str, float] = {}
@@ -742,7 +738,7 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     avoid = t.number("limit_avoidance", PlannerSpec.limit_avoidance, "1/s", minimum=0.0)
     repel = t.number("collision_avoidance", PlannerSpec.collision_avoidance, "1/s",
                      minimum=0.0)
-    keeps = t.choice("collision_avoidance_keeps", COLLISION_KEEPS, "value", default="both")
+    keeps = t.choice("collision_avoidance_keeps")
     dt = t.number("dt_s", PlannerSpec.dt_s, "s", minimum=0.0, strict=True)
     if dt > task.duration_s:
         t.fail("dt_s", f"expected dt_s <= task.duration_s = {task.duration_s:g} s, got {dt:g}")
@@ -796,8 +792,8 @@ def _parse_planner(t: _Table, task: TaskSpec) -> PlannerSpec:
     jfilt = None
     if t.get("joint_filter_s") is not None:
         jfilt = t.number("joint_filter_s", 0.0, "s", minimum=0.0)
-    ee_path = t.choice("ee_path", EE_PATHS, "end-effector path", default="segment")
-    objective = t.choice("objective", OBJECTIVES, "objective", default="smooth")
+    ee_path = t.choice("ee_path")
+    objective = t.choice("objective")
     if objective == "time" and not task.at_rest:
         t.fail("objective", '"time" plans from rest with zero momentum (its free duration '
                             "would move the momentum's drift); this task starts moving "
@@ -837,9 +833,8 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int, robot_spec: RobotSpec,
                                 f"{task.duration_s:g} s, got {dt:g}")
     return SimulationSpec(
         dynamics_dt_s=dt,
-        integrator=t.choice("integrator", INTEGRATORS, "integrator", default="rk4"),
-        kinematic=t.choice("kinematic", KINEMATIC_MODES, "kinematic mode",
-                           default="continuous"),
+        integrator=t.choice("integrator"),
+        kinematic=t.choice("kinematic"),
         max_joint_rate_rad_s=t.number(
             "max_joint_rate_rad_s",
             default_blow_up_bound(robot, robot_spec.joint_rate_limit_rad_s), "rad/s",
@@ -849,7 +844,7 @@ def _parse_simulation(t: _Table, task: TaskSpec, n: int, robot_spec: RobotSpec,
         base_force_N=_vec3(t.vector("base_force_N", 3, "N") or (0.0, 0.0, 0.0)),
         base_torque_Nm=_vec3(t.vector("base_torque_Nm", 3, "N m") or (0.0, 0.0, 0.0)),
         stall_misses=t.whole("stall_misses", SimulationSpec.stall_misses, "deadlines"),
-        on_stall=t.choice("on_stall", ("stop", "continue"), "stall action", default="stop"),
+        on_stall=t.choice("on_stall"),
     )
 
 
@@ -968,9 +963,12 @@ class _Table:
     """One table's keys, with typed getters that raise the one-line InputError."""
 
     def __init__(self, source: str, name: str, data: dict[str, Any] | None,
-                 keys: tuple[str, ...], *, required: bool = False) -> None:
+                 keys: tuple[str, ...], *, required: bool = False,
+                 declared: str | None = None) -> None:
         self.source = source
         self.name = name
+        #: the table's name in the declaration of the inputs (``obstacles`` for each item)
+        self.declared = declared or name
         if data is None and required:
             raise InputError(f"{source}: {name}: missing table [{name}]")
         self.data = data or {}
@@ -993,23 +991,27 @@ class _Table:
             self.fail(key, f"expected a string, got {value_kind(v)}")
         return v
 
-    def boolean(self, key: str, default: bool) -> bool:
-        v = self.data.get(key, default)
+    def boolean(self, key: str) -> bool:
+        """The boolean input ``key``, its default declared (:data:`spacearm.inputs.TEXTS`)."""
+        v = self.data.get(key, text_default(f"{self.declared}.{key}"))
         if not isinstance(v, bool):
             self.fail(key, f"expected true or false, got {value_kind(v)}")
         return v
 
-    def choice(self, key: str, options: tuple[str, ...], noun: str, *,
-               required: bool = False, default: str | None = None) -> str:
+    def choice(self, key: str) -> str:
+        """The choice input ``key``: its names, default (or that it is required) and noun as
+        declared (:data:`spacearm.inputs.TEXTS`, the names from their one source)."""
+        d = text(f"{self.declared}.{key}")
+        options = choices(d.key)
         opts = ", ".join(options)
-        if required:
+        if d.required:
             v = self._require(key, f"one of: {opts}")
         else:
-            v = self.data.get(key, default)
+            v = self.data.get(key, d.default)
         if not isinstance(v, str):
             self.fail(key, f"expected a string, one of: {opts}; got {value_kind(v)}")
         if v not in options:
-            self.fail(key, f"unknown {noun} {v!r} (expected one of: {opts})")
+            self.fail(key, f"unknown {d.noun} {v!r} (expected one of: {opts})")
         return v
 
     def _float(self, key: str, v: Any, unit: str, where: str = "") -> float:

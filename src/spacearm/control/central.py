@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spacearm.inputs import default
+from spacearm.inputs import default, text_default
 from spacearm.maths.attitude import attitude_error, attitude_error_f, quat_from_euler_zyx
 from spacearm.maths.trajectory import HoldAttitude, LinearPath, SlerpAttitudePath, Trapezoid
 from spacearm.model.robot import SpaceRobot, State
@@ -116,7 +116,7 @@ class CentralController:
         limit_avoidance: float = 0.0,
         collision_avoidance: float = 0.0,
         collision=None,
-        collision_keeps: str = "both",
+        collision_keeps: str = text_default("planner.collision_avoidance_keeps"),
     ) -> None:
         self.robot = robot
         self.algorithm = algorithm

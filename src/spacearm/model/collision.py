@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from spacearm.errors import InputError
+from spacearm.inputs import text_default
 
 __all__ = ["FRAMES", "SHAPES", "CollisionModel", "CollisionWorkspace", "Contact", "Obstacle",
            "Pair", "arm_reach", "default_margin", "segment_distances"]
@@ -81,7 +82,7 @@ class Obstacle:
     shape: str
     position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    frame: str = "world"
+    frame: str = text_default("obstacles.frame")
     size_m: tuple[float, float, float] | None = None
     radius_m: float | None = None
     length_m: float | None = None

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from spacearm.inputs import default
+from spacearm.inputs import default, text_default
 from spacearm.maths.inverse import InverseSpec
 from spacearm.telemetry.summary import SINGULARITY_NAMES
 
@@ -49,7 +49,7 @@ class PlannerParams:
     value of ``J_M`` (dimensionless; :mod:`spacearm.planners.ctp`).
     """
 
-    inverse: str = "svf"
+    inverse: str = text_default("planner.inverse")
     sigma0: float = default("planner.sigma0")
     sigma0_J: float | None = None  # None: same as sigma0
     nu: float = default("planner.nu")

@@ -16,6 +16,7 @@ from typing import Any
 
 from spacearm.config.scenario import Scenario, load_scenario
 from spacearm.errors import InputError
+from spacearm.inputs import ON_STALL
 from spacearm.runners.tasks import Timing
 from spacearm.telemetry.budget import check_log_size, check_memory
 from spacearm.telemetry.bus import BusLayout
@@ -124,8 +125,8 @@ def check_watchdog(cfg: RtConfig, scen: Scenario) -> RtConfig:
     check_value("--stall-misses", cfg.stall_misses, "simulation.stall_misses")
     if int(cfg.stall_misses) != cfg.stall_misses:
         raise InputError(f"--stall-misses: expected a whole number, got {cfg.stall_misses}")
-    if cfg.on_stall not in ("stop", "continue"):
-        raise InputError(f"--on-stall: expected stop or continue, got {cfg.on_stall!r}")
+    if cfg.on_stall not in ON_STALL:
+        raise InputError(f"--on-stall: expected {' or '.join(ON_STALL)}, got {cfg.on_stall!r}")
     return cfg
 
 

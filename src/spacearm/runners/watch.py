@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from spacearm.inputs import text_default
 from spacearm.model.collision import CollisionModel
 from spacearm.model.robot import SpaceRobot
 from spacearm.telemetry.schema import layout
@@ -118,7 +119,8 @@ class LimitWatch:
     """The logged joint rates against the robot's URDF velocity limits and the logged angles
     against its position limits (with the tolerances of the module doc)."""
 
-    def __init__(self, robot: SpaceRobot, *, dynamic: bool, on_joint_limit: str = "stop",
+    def __init__(self, robot: SpaceRobot, *, dynamic: bool,
+                 on_joint_limit: str = text_default("robot.on_joint_limit"),
                  clearance: ClearanceWatch | None = None) -> None:
         n = robot.n
         #: the clearances, fed the same rows (None: not checked)
