@@ -53,7 +53,6 @@
 
 #include "pinocchio/algorithm/aba.hpp"
 #include "pinocchio/algorithm/centroidal.hpp"
-#include "pinocchio/algorithm/centroidal-derivatives.hpp"
 #include "pinocchio/algorithm/crba.hpp"
 #include "pinocchio/algorithm/rnea.hpp"
 #include "pinocchio/algorithm/joint-configuration.hpp"
@@ -1862,17 +1861,23 @@ PyObject * Loop_run(LoopObject * self, PyObject * const * args, Py_ssize_t nargs
 // (the 4th-order Magnus method on the Gauss points; see that module's docstring), and the
 // global planner's task matrices G at the points of a path with their central differences
 // (OptimalProblem.scaled_G). The same formulas in the same order as the Python references
-// (evaluate_reference, scaled_G); Pinocchio's C++ computeCentroidalMap and
-// computeCentroidalDynamicsDerivatives where those call its Python bindings, Eigen's LU where
-// they call numpy.linalg.solve: equal to rounding (tests/parity/test_fast_zero_momentum.py).
+// (evaluate_reference, scaled_G): Pinocchio's C++ computeCentroidalMap where those call its
+// Python binding, Eigen's LU where they call numpy.linalg.solve, and the momentum's joint
+// derivative in two passes (centroidal_dq) where they call computeCentroidalDynamicsDerivatives
+// (which runs the whole RNEA derivatives: 4x the time): equal to rounding
+// (tests/parity/test_fast_zero_momentum.py).
 struct ZeroMomentum
 {
   Momentum * mom = nullptr; // the model, and the workspace that task_matrices fills
   pinocchio::Data data;
-  VectorXd qpin, v, a;
-  pinocchio::Data::Matrix6x dh_dq, dhdot_dq, dhdot_dv, dhdot_da;
+  VectorXd qpin, v;
   std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> Sq, Sdq;
   std::vector<Eigen::Matrix3d> Rg;
+  // centroidal_dq's: world spatial velocities, subtree momenta and inertias per joint
+  std::vector<pinocchio::Motion> V;
+  std::vector<pinocchio::Force> hs;
+  std::vector<pinocchio::Inertia> Ys;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> dL;
   std::vector<double> x; // a State vector: the base at the identity, the joints set per point
   Holder hold;
 };
@@ -1900,6 +1905,55 @@ inline Eigen::Matrix3d so3_exp(const Eigen::Vector3d & w)
   return Eigen::Matrix3d::Identity() + (std::sin(th) / th) * K + ((1.0 - std::cos(th)) / th2) * KK;
 }
 
+// d L_c / d q (3 x n: the angular rows of the centroidal momentum h_g = A_g(q) v, world axes
+// about the system CoM, per joint angle at fixed v) into z.dL, from the data of a
+// computeCentroidalMap at q (world placements oMi and world joint axes J) and v (6 + n; the
+// free flyer first, the base at the identity so that its local and world axes coincide).
+// What computeCentroidalDynamicsDerivatives' dh_dq[3:6, 6:] is (tests/parity compare them),
+// in one forward and one backward pass instead of the RNEA derivatives:
+//   with V_i the world spatial velocity of body i, Y_i its world spatial inertia and, for the
+//   subtree of joint j, h_j = sum Y_i V_i and Y_j = sum Y_i: d S_k / d q_j = S_j x S_k for
+//   every axis S_k below j, so d V_i / d q_j = S_j x (V_i - V_parent(j)) and
+//   d h_o / d q_j = S_j x* h_j - Y_j (S_j x V_parent(j)) (the momentum about the world
+//   origin); L_c = L_o - c x P gives d L_c / d q_j = dL_o - (dc_j x P) - (c x dP), with the
+//   CoM's motion dc_j = (m_j / M) (v_j + w_j x c_j) (m_j, c_j the subtree's mass and CoM).
+inline void centroidal_dq(ZeroMomentum & z, const VectorXd & v)
+{
+  const pinocchio::Model & model = z.mom->model;
+  const pinocchio::Data & d = z.data;
+  const int nj = model.njoints;
+  z.V[0].setZero();
+  for (int i = 1; i < nj; ++i)
+  {
+    const int iv = model.idx_vs[i];
+    pinocchio::Motion Vi = z.V[static_cast<size_t>(model.parents[i])];
+    for (int k = 0; k < model.nvs[i]; ++k)
+      Vi += pinocchio::Motion(d.J.col(iv + k) * v[iv + k]);
+    z.V[i] = Vi;
+    z.Ys[i] = d.oMi[i].act(model.inertias[i]);
+    z.hs[i] = z.Ys[i] * Vi;
+  }
+  for (int i = nj - 1; i >= 2; --i)
+  {
+    const size_t p = static_cast<size_t>(model.parents[i]);
+    z.hs[p] += z.hs[i];
+    z.Ys[p] += z.Ys[i];
+  }
+  const double M = z.Ys[1].mass();
+  const Eigen::Vector3d c = z.Ys[1].lever();
+  const Eigen::Vector3d P = z.hs[1].linear();
+  for (int i = 2; i < nj; ++i)
+  {
+    const int iv = model.idx_vs[i];
+    const pinocchio::Motion S(d.J.col(iv));
+    const pinocchio::Force dh =
+      S.cross(z.hs[i]) - z.Ys[i] * S.cross(z.V[static_cast<size_t>(model.parents[i])]);
+    const Eigen::Vector3d dc =
+      (z.Ys[i].mass() / M) * (S.linear() + S.angular().cross(z.Ys[i].lever()));
+    z.dL.col(iv - 6) = dh.angular() - dc.cross(P) - c.cross(dh.linear());
+  }
+}
+
 // ZeroMomentum(momentum): over the model of a Momentum (the same URDF and inertias)
 PyObject * ZeroMomentum_new(PyTypeObject * type, PyObject * args, PyObject *)
 {
@@ -1918,9 +1972,10 @@ PyObject * ZeroMomentum_new(PyTypeObject * type, PyObject * args, PyObject *)
     z->data = pinocchio::Data(model);
     z->qpin = pinocchio::neutral(model);
     z->v.setZero(model.nv);
-    z->a.setZero(model.nv);
-    for (auto * M : {&z->dh_dq, &z->dhdot_dq, &z->dhdot_dv, &z->dhdot_da})
-      M->setZero(6, model.nv);
+    z->V.assign(static_cast<size_t>(model.njoints), pinocchio::Motion::Zero());
+    z->hs.assign(static_cast<size_t>(model.njoints), pinocchio::Force::Zero());
+    z->Ys.assign(static_cast<size_t>(model.njoints), pinocchio::Inertia::Zero());
+    z->dL.setZero(3, model.nv - 6);
     z->x.assign(static_cast<size_t>(z->mom->xsize()), 0.0);
     z->x[3] = 1.0; // the base quaternion w
   }
@@ -2006,9 +2061,8 @@ PyObject * ZeroMomentum_integrate(ZeroMomentumObject * self, PyObject * const * 
       {
         z.v.segment<3>(3) = w;
         z.v.tail(n) = dq;
-        pinocchio::computeCentroidalDynamicsDerivatives(
-          model, d, z.qpin, z.v, z.a, z.dh_dq, z.dhdot_dq, z.dhdot_dv, z.dhdot_da);
-        z.Sq[g] = -lu.solve(z.dh_dq.block(3, 6, 3, n));
+        centroidal_dq(z, z.v);
+        z.Sq[g] = -lu.solve(z.dL);
       }
     }
   }
