@@ -827,7 +827,7 @@ class OptimalProblem:
         if self.clear is not None:
             out.update(self.clear.check(C, s, ev.R, T))
         if self.sigma_thr > 0:
-            sig = np.array([self.sigma_min(qk)[0] for qk in q])
+            sig = np.linalg.svd(self.task_matrices(q)[0], compute_uv=False)[:, -1]
             k = int(np.argmin(sig))
             out["sigma_min"], out["sigma_t"] = float(sig[k]), self.t0 + float(s[k] * T)
             out["sigma_thr"] = self.sigma_thr
