@@ -211,10 +211,10 @@ struct Engine
   const VectorXd & aba(const VectorXd & q, const VectorXd & v)
   {
 #ifdef SPACEARM_PINFAST_LOCAL_ABA
-    return pinocchio::aba(model, data, q, v, tf, pinocchio::Convention::LOCAL);
+    return pinocchio::aba(model, data, q, v, tf, pinocchio::Convention::WORLD);
 #else
     return pinocchio::aba(
-      model, data, CRef(q), CRef(v), CRef(tf), pinocchio::Convention::LOCAL);
+      model, data, CRef(q), CRef(v), CRef(tf), pinocchio::Convention::WORLD);
 #endif
   }
 

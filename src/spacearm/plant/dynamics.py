@@ -25,7 +25,8 @@ left-trivialised fields (``integrate(q, u) = q exp(u)``). With ``h = dt``, stage
 with ``a_i = aba(Y_i, V_i, ...)``; every stage configuration is on the manifold (unit
 quaternion, exact exponential map via ``pin.integrate``). In terms of the ``a_i`` the two final
 increments are ``h v/2 + h^2 (a1 + a2 - a3)/12`` then ``h v/2 + h^2 (a1 + a2 + 3 a3)/12``. On the
-joints (abelian) it is exactly classical RK4. Cost: 4 ABA + 5 exponentials per step.
+joints (abelian) it is exactly classical RK4. Cost: 4 ABA (Pinocchio's world convention) + 5
+exponentials per step.
 
 The integrator steps Pinocchio's ``(q, v)`` internally (:meth:`FreeFloatingDynamics.advance`);
 :meth:`~FreeFloatingDynamics.set_state` / :meth:`~FreeFloatingDynamics.get_state` convert from /
@@ -47,6 +48,11 @@ if TYPE_CHECKING:
     from spacearm.model.robot import SpaceRobot
 
 __all__ = ["FreeFloatingDynamics"]
+
+#: ABA's world convention (Pinocchio >= 3: the spatial quantities in world axes, fewer
+#: transforms than the local one: ~10 % faster, the same accelerations to rounding); the C++
+#: twin (pinfast Engine.aba) runs the same
+WORLD = pin.Convention.WORLD
 
 
 _BLAS: tuple = ()
@@ -199,26 +205,26 @@ class FreeFloatingDynamics:
             self._fb_set = True
             wrench = self._base_wrench
             wrench(q0, W)
-        a = aba(m, d, q0, v0, tf)
+        a = aba(m, d, q0, v0, tf, WORLD)
         hv = v0 * hh
         Y2 = integ(m, q0, hv)
         K[0] = scal(hh, a)
         V = axpy(v0, a)  # V2 = v + h/2 a1
         if wrench is not None:
             wrench(Y2, W)
-        a = aba(m, d, Y2, V, tf)
+        a = aba(m, d, Y2, V, tf, WORLD)
         Y3 = integ(m, q0, V * hh)
         K[1] = scal(hh, a)
         V = axpy(v0, a)  # V3 = v + h/2 a2
         if wrench is not None:
             wrench(Y3, W)
-        a = aba(m, d, Y3, V, tf)
+        a = aba(m, d, Y3, V, tf, WORLD)
         Y4 = integ(m, Y2, axpy(hv, V * h, a=-1.0))
         K[2] = scal(h, a)
         V = axpy(v0, a)  # V4 = v + h a3
         if wrench is not None:
             wrench(Y4, W)
-        K[3] = aba(m, d, Y4, V, tf)
+        K[3] = aba(m, d, Y4, V, tf, WORLD)
         np.dot(self._C, K, out=self._D)
         self._q = integ(m, integ(m, q0, axpy(hv, self._D1)), axpy(hv, self._D2))
         axpy(self._D0, v0)
@@ -248,7 +254,7 @@ class FreeFloatingDynamics:
             W = np.asarray(F_b_world, dtype=float)
             tf[0:3] = R.T @ W[0:3]
             tf[3:6] = R.T @ W[3:6]
-        a = pin.aba(self.model, self.data, q, v, tf)
+        a = pin.aba(self.model, self.data, q, v, tf, WORLD)
         # v_l = R^T pdot  =>  pddot = R (dv_l/dt + w_l x v_l);  w_l = R^T w  =>  dw/dt = R dw_l/dt
         acc = R @ (a[0:3] + np.cross(v[3:6], v[0:3]))
         alpha = R @ a[3:6]
