@@ -18,6 +18,7 @@ from spacearm.model.robot import SpaceRobot
 from spacearm.planners.optimal import OptimalOptions, OptimalProblem, solve_optimal
 from spacearm.planners.optimal import zero_momentum as zm_mod
 from spacearm.planners.optimal.basis import PathBasis
+from spacearm.planners.optimal.solve import FD_EPS, neg_logdet_gram
 from spacearm.planners.optimal.zero_momentum import ZeroMomentumPath, so3_exp
 
 NATIVE_REQUIRED = (zm_mod._ZeroMomentum is not None, "spacearm.native._pinfast (ZeroMomentum)")
@@ -147,3 +148,50 @@ def test_solve_with_the_twin_equals_the_reference_solve(monkeypatch):
     tol = OptimalOptions()
     assert nat.final_attitude_error_rad <= tol.attitude_tolerance_rad
     assert nat.final_ee_error_m <= tol.ee_tolerance_m
+
+
+def _six_or_more():
+    """Robots whose G (6 x n) can have full rank: with fewer than 6 joints G G^T is singular
+    and its log determinant rounding noise (its sign decides between a value and the cap)."""
+    yield SpaceRobot.builtin("zhou2017")
+    for seed, n in ((3, 6), (4, 7), (7, 8)):
+        yield SpaceRobot(random_robot_urdf(seed, n), source=f"random{seed}")
+    yield _panda()
+
+
+@pytest.mark.parametrize("robot", list(_six_or_more()), ids=lambda r: f"{r.name}-n{r.n}")
+def test_native_log_dets_equal_reference(robot):
+    """The singularity cost's terms -log det(G G^T) (task_logdets) against the reference
+    formula (neg_logdet_gram) on the reference task matrices, values and central
+    differences."""
+    pr = _problem(robot)
+    rng = np.random.default_rng(robot.n + 1)
+    qs = np.ascontiguousarray(robot.q0 + rng.normal(scale=0.5, size=(7, robot.n)))
+    P, n = qs.shape
+    ld, plus, minus = np.empty(P), np.empty((P, n)), np.empty((P, n))
+    pr._gpinfast.task_logdets(P, qs, pr.L, FD_EPS, ld, plus, minus)
+    G, Gp, Gm = pr.task_matrices(qs, FD_EPS, use_native=False)
+    ref = neg_logdet_gram(G)
+    assert np.all(ref < 1e3)  # regular points: a real comparison
+    np.testing.assert_allclose(ld, ref, rtol=0, atol=1e-11 * max(1.0, float(np.max(np.abs(ref)))))
+    d_nat = (plus - minus) / (2 * FD_EPS)
+    d_ref = (neg_logdet_gram(Gp) - neg_logdet_gram(Gm)) / (2 * FD_EPS)
+    # a difference of two values equal to ~1e-14 over 2e-6: equal to ~1e-8 of the slope
+    assert float(np.max(np.abs(d_nat - d_ref))) <= 1e-6 * max(1.0, float(np.max(np.abs(d_ref))))
+    # the reference caps an exactly singular G
+    Z = np.zeros((1, 6, n))
+    assert neg_logdet_gram(Z)[0] == 1e3
+
+
+def test_singularity_cost_with_the_twin_equals_the_reference(monkeypatch):
+    robot = SpaceRobot.builtin("zhou2017")
+    pr = _problem(robot)
+    rng = np.random.default_rng(8)
+    x = np.concatenate([rng.normal(scale=0.2, size=pr.nx), np.zeros(len(pr.pack(
+        np.zeros((pr.m, pr.n)))) - pr.nx)])
+    v_n, g_n = pr.singularity_cost(x, grad=True)
+    monkeypatch.setattr(pr, "_gpinfast", None)
+    pr._gkey = None
+    v_r, g_r = pr.singularity_cost(x, grad=True)
+    assert abs(v_n - v_r) <= 1e-11 * max(1.0, abs(v_r))
+    np.testing.assert_allclose(g_n, g_r, rtol=0, atol=1e-6 * max(1.0, float(np.max(np.abs(g_r)))))

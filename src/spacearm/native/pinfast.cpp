@@ -18,7 +18,7 @@
 //   .nq, .nv, .n
 //   servo_tick(tau_state, q, dq, q_cmd, q_ref, dq_ref, tau_ff, kp, kd, limit, alpha, t,
 //              t_cycle)                         JointTask's per-tick command and servo
-//   ZeroMomentum(momentum).integrate / .task_matrices
+//   ZeroMomentum(momentum).integrate / .task_matrices / .task_logdets
 //                                               the global planner's zero-momentum path and
 //                                               its task matrices (planners/optimal)
 //
@@ -2202,6 +2202,83 @@ PyObject * ZeroMomentum_task_matrices(ZeroMomentumObject * self, PyObject * cons
   Py_RETURN_NONE;
 }
 
+// -log det(G G^T) of a 6 x n row-major G (1e3 where the determinant is not positive): the
+// singularity cost's term (OptimalProblem.singularity_cost's ld, numpy's slogdet by LU)
+inline double neg_logdet_gram(const double * G, int n)
+{
+  const Eigen::Map<const Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> Gm(G, 6, n);
+  const Eigen::Matrix<double, 6, 6> A = Gm * Gm.transpose();
+  const Eigen::PartialPivLU<Eigen::Matrix<double, 6, 6>> lu(A);
+  const auto & U = lu.matrixLU();
+  double logabs = 0.0;
+  double sign = lu.permutationP().determinant();
+  for (int i = 0; i < 6; ++i)
+  {
+    const double u = U(i, i);
+    if (!(u != 0.0) || !std::isfinite(u))
+      return 1e3;
+    sign *= u > 0.0 ? 1.0 : -1.0;
+    logabs += std::log(std::fabs(u));
+  }
+  return sign > 0.0 ? -logabs : 1e3;
+}
+
+// task_logdets(P, qs, L, eps, ld, plus, minus): -log det(G G^T) of the scaled task matrix at
+// the P joint vectors qs (P x n, rad) into ld (P) and, with plus and minus (P x n, or None),
+// at q +- eps e_j: the singularity cost's values and central differences without the
+// matrices
+PyObject * ZeroMomentum_task_logdets(ZeroMomentumObject * self, PyObject * const * args,
+                                     Py_ssize_t nargs)
+{
+  if (nargs != 7)
+  {
+    PyErr_SetString(PyExc_TypeError, "task_logdets(P, qs, L, eps, ld, plus, minus)");
+    return nullptr;
+  }
+  ZeroMomentum & z = *self->core;
+  const int n = z.mom->n;
+  long P = 0;
+  double L = 0.0, eps = 0.0;
+  if (!get_nsteps(args[0], P) || !get_double(args[2], L, "L") || !get_double(args[3], eps, "eps"))
+    return nullptr;
+  const bool fd = args[5] != Py_None;
+  Buf bq, bl, bp, bm;
+  if (
+    !get_buf(args[1], bq, P * n, false, "qs") || !get_buf(args[4], bl, P, true, "ld")
+    || (fd && (!get_buf(args[5], bp, P * n, true, "plus")
+               || !get_buf(args[6], bm, P * n, true, "minus"))))
+    return nullptr;
+  std::vector<double> q(static_cast<size_t>(n)), G(static_cast<size_t>(6 * n));
+  try
+  {
+    for (Py_ssize_t p = 0; p < P; ++p)
+    {
+      const double * qp = bq.ptr() + p * n;
+      task_matrix_at(z, qp, L, G.data());
+      bl.ptr()[p] = neg_logdet_gram(G.data(), n);
+      if (!fd)
+        continue;
+      for (int j = 0; j < n; ++j)
+      {
+        std::copy(qp, qp + n, q.begin());
+        q[j] += eps;
+        task_matrix_at(z, q.data(), L, G.data());
+        bp.ptr()[p * n + j] = neg_logdet_gram(G.data(), n);
+        q[j] = qp[j];
+        q[j] -= eps;
+        task_matrix_at(z, q.data(), L, G.data());
+        bm.ptr()[p * n + j] = neg_logdet_gram(G.data(), n);
+      }
+    }
+  }
+  catch (const std::exception & ex)
+  {
+    PyErr_SetString(PyExc_RuntimeError, ex.what());
+    return nullptr;
+  }
+  Py_RETURN_NONE;
+}
+
 // ---- method tables of the fused types ------------------------------------------------------
 PyMethodDef Momentum_methods[] = {
   {"compute", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(Momentum_compute)),
@@ -2221,6 +2298,11 @@ PyMethodDef ZeroMomentum_methods[] = {
    METH_FASTCALL,
    "task_matrices(P, qs, L, eps, G, plus, minus): the scaled task matrices G at joint vectors "
    "and at q +- eps e_j (OptimalProblem.scaled_G)."},
+  {"task_logdets",
+   reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(ZeroMomentum_task_logdets)),
+   METH_FASTCALL,
+   "task_logdets(P, qs, L, eps, ld, plus, minus): -log det(G G^T) of the scaled task "
+   "matrices at joint vectors and at q +- eps e_j (OptimalProblem.singularity_cost)."},
   {nullptr, nullptr, 0, nullptr}};
 
 PyMethodDef Tprns_methods[] = {

@@ -172,4 +172,14 @@ REGISTRY: tuple[NativePair, ...] = (
         ("parity/test_fast_zero_momentum.py::test_native_task_matrices_equal_reference",
          "parity/test_fast_zero_momentum.py::test_solve_with_the_twin_equals_the_reference_solve"
          )),
+    NativePair(
+        "the singularity cost's terms -log det(G G^T) along a path and at q +- eps e_j",
+        "pinfast", ("ZeroMomentum.task_logdets",),
+        "spacearm.planners.optimal.solve:OptimalProblem.singularity_cost",
+        "spacearm.planners.optimal.solve:neg_logdet_gram",
+        ("parity/test_fast_zero_momentum.py::test_native_log_dets_equal_reference",
+         "parity/test_fast_zero_momentum.py::test_singularity_cost_with_the_twin_equals_the_"
+         "reference",
+         "parity/test_fast_zero_momentum.py::test_solve_with_the_twin_equals_the_reference_solve"
+         )),
 )

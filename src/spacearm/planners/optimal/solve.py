@@ -72,6 +72,15 @@ __all__ = ["EE_PATHS", "OBJECTIVES", "OptimalOptions", "OptimalProblem", "Optima
            "PathStart", "solve_optimal"]
 
 _UNLIMITED = 1e9
+#: the central differences' step in the joint angles (rad) of the task matrices' derivatives
+FD_EPS = 1e-6
+
+
+def neg_logdet_gram(G: np.ndarray) -> np.ndarray:
+    """``-log det(G G^T)`` of each stacked ``G`` (..., 6, n), 1e3 where the determinant is not
+    positive: the singularity cost's term (module doc)."""
+    sign, v = np.linalg.slogdet(G @ np.swapaxes(G, -1, -2))
+    return np.where(sign > 0, -v, 1e3)
 #: weight of the smoothness term that makes the ``time`` and ``base_rate`` objectives
 #: well posed (many paths have the same duration or base rate): rad^-2
 REGULARISATION = 1e-4
@@ -578,7 +587,7 @@ class OptimalProblem:
             C = x[: self.nx].reshape(self.m, self.n)
             qs = self.zm.joint_path(C, s)
             if grad:
-                eps = 1e-6
+                eps = FD_EPS
                 G, plus, minus = self.task_matrices(qs, eps)
                 ent = ent or {"q": qs, "G": G}
                 ent["plus"], ent["minus"], ent["eps"] = plus, minus, eps
@@ -591,24 +600,50 @@ class OptimalProblem:
         """Mean over 11 points of ``-log det(G G^T)`` (see the module doc); gradient by
         central differences in the joint angles."""
         s = self._sing_nodes()
-        ent = self._node_G(x, s, grad, "sing")
         B = self.basis.values(s)
-        g = np.zeros(self.nx)
-
-        def ld(G):  # -log det(G G^T) of each stacked G (1e3 where not positive)
-            sign, v = np.linalg.slogdet(G @ np.swapaxes(G, -1, -2))
-            return np.where(sign > 0, -v, 1e3)
-
+        vals, dq = self._singularity_terms(x, s, grad)
         # the scaling of G's attitude rows by L shifts log det by a constant: compared with
         # the unscaled matrix of the cost's definition the value moves by 6 log L, not the
         # gradient
         shift = 6.0 * math.log(self.L)
-        val = float(ld(ent["G"]).sum()) + len(s) * shift
-        if grad:  # d/dC of sum_k ld(G(q(s_k))): sum_k B[k] (x) dld/dq (central differences)
-            dq = (ld(ent["plus"]) - ld(ent["minus"])) / (2 * ent["eps"])  # points x n
+        val = float(vals.sum()) + len(s) * shift
+        g = np.zeros(self.nx)
+        if grad:  # d/dC of sum_k ld(G(q(s_k))): sum_k B[k] (x) dld/dq
             g = (B.T @ dq).ravel()
         k = len(s)
         return val / k, g / k
+
+    def _singularity_terms(self, x: np.ndarray, s: np.ndarray, grad: bool):
+        """``-log det(G G^T)`` at the path's points ``s`` (P) and, with ``grad``, its central
+        differences in the joint angles (P x n; else None): from the task matrices
+        (:func:`neg_logdet_gram`), or the C++ twin's ``task_logdets`` (the same formula
+        without the matrices; cached per path)."""
+        if self._gpinfast is None:
+            ent = self._node_G(x, s, grad, "sing")
+            vals = neg_logdet_gram(ent["G"])
+            if not grad:
+                return vals, None
+            return vals, (neg_logdet_gram(ent["plus"]) - neg_logdet_gram(ent["minus"])) / (
+                2 * ent["eps"])
+        key = x[: self.nx].tobytes()
+        if key != self._gkey:
+            self._gkey, self._gcache = key, {}
+        tag = "singld" + s.tobytes().hex()
+        ent = self._gcache.get(tag)
+        if ent is None or (grad and "dq" not in ent):
+            C = x[: self.nx].reshape(self.m, self.n)
+            qs = np.ascontiguousarray(self.zm.joint_path(C, s))
+            P, n = len(qs), self.n
+            ld = np.empty(P)
+            plus = minus = None
+            if grad:
+                plus, minus = np.empty((P, n)), np.empty((P, n))
+            self._gpinfast.task_logdets(P, qs, self.L, FD_EPS, ld, plus, minus)
+            ent = {"ld": ld}
+            if grad:
+                ent["dq"] = (plus - minus) / (2 * FD_EPS)
+            self._gcache[tag] = ent
+        return ent["ld"], ent["dq"] if grad else None
 
     def _conditioning(self, xf: np.ndarray):
         """``min((smin_w - thr') / sigma0, COND_CAP) >= 0`` per window of
