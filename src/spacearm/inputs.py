@@ -192,11 +192,16 @@ class Text:
     noun: str = "value"  # a choice's name in its error (``unknown NOUN 'x'``)
     required: bool = False
     derived: str = ""
+    #: where docs/scenario.md lists only some of the names: their source (``"module:NAME"``;
+    #: the planner registry's DOCUMENTED, so that a new per-step planner needs no doc edit)
+    documented_from: str = ""
 
 
 def _c(key: str, doc: str, default: str | None = None, *, choices: tuple[str, ...] = (),
-       source: str = "", noun: str = "value", required: bool = False) -> Text:
-    return Text(key, "choice", doc, default, choices, source, noun, required)
+       source: str = "", noun: str = "value", required: bool = False,
+       documented: str = "") -> Text:
+    return Text(key, "choice", doc, default, choices, source, noun, required,
+                documented_from=documented)
 
 
 #: ``robot.on_joint_limit``: stop the run (exit 1) or hold the joint at its limit and go on
@@ -219,7 +224,7 @@ TEXTS: tuple[Text, ...] = (
          derived="none"),
     Text("task.reactionless", "boolean", "the base task is w_b = 0 (attitude held)", False),
     _c("planner.algorithm", "the planner", source="spacearm.planners.registry:ALGORITHMS",
-       noun="algorithm", required=True),
+       noun="algorithm", required=True, documented="spacearm.planners.registry:DOCUMENTED"),
     _c("planner.inverse", "robust inverse", "svf", source="spacearm.maths.inverse:METHODS",
        noun="inverse"),
     _c("planner.collision_avoidance_keeps", "what the push apart keeps unchanged", "both",

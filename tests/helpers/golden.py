@@ -1,6 +1,7 @@
 """The golden run outputs: regenerate them, fingerprint them, compare them with a tolerance.
 
-The logs of ``make demo``, of ``simulate --dynamic`` (three examples x every algorithm) and of
+The logs of ``make demo``, of ``simulate --dynamic`` (three examples x every algorithm the
+manifest recorded: :func:`recorded_algorithms`) and of
 ``rt --lockstep`` (Example 1) are recorded in ``tests/integration/golden_manifest.json.gz``.
 A refactoring must not move them; a change that alters results on purpose regenerates the
 manifest (``.venv/bin/python tests/helpers/golden.py --update``) and says why in CHANGELOG.md.
@@ -111,9 +112,23 @@ def algorithms() -> list[str]:
     return out.stdout.split()
 
 
-def commands(out: Path) -> list[list[list[str]]]:
+def recorded_algorithms(manifest: dict[str, Any]) -> list[str]:
+    """The algorithms whose runs the manifest holds (in its commands' order). A planner
+    registered after the manifest was written is not among them: the check runs the recorded
+    ones (a new per-step planner's own test covers it until ``--update`` records it)."""
+    seen: list[str] = []
+    for c in manifest["commands"]:
+        if "--algorithm" in c:
+            alg = c[c.index("--algorithm") + 1]
+            if alg not in seen:
+                seen.append(alg)
+    return seen
+
+
+def commands(out: Path, algs: list[str] | None = None) -> list[list[list[str]]]:
     """The command lines (after ``python -m spacearm``) whose outputs are kept, in groups
-    that may run in parallel: the demo, the dynamic simulations, the lock-step rt run."""
+    that may run in parallel: the demo, the dynamic simulations (of ``algs``, default every
+    registered algorithm), the lock-step rt run."""
     # what `make demo` runs: the reproduction, then the Panda on its satellite (issue 10)
     demo = [["reproduce", "--out", str(out / "results")]] + [
         ["simulate", f"scenarios/{sc}.toml", "--dynamic",
@@ -121,7 +136,7 @@ def commands(out: Path) -> list[list[list[str]]]:
         for sc in ("panda-on-satellite", "panda-on-satellite-reactionless")]
     sims = [["simulate", f"scenarios/{ex}.toml", "--dynamic", "--algorithm", alg,
              "--out", str(out / "simulate" / f"{ex}-{alg}.csv")]
-            for ex in EXAMPLES for alg in algorithms()]
+            for ex in EXAMPLES for alg in (algorithms() if algs is None else algs)]
     rt = [["rt", "scenarios/paper-example1.toml", "--lockstep", "--duration",
            f"{RT_DURATION_S:g}", "--out", str(out / "rt" / "paper-example1-lockstep.csv")]]
     return [demo, sims + rt]
@@ -137,7 +152,8 @@ def run_command(args: list[str], env: dict[str, str] | None = None) -> None:
                            f"{r.stderr[-2000:]}")
 
 
-def generate(out: Path, env: dict[str, str] | None = None) -> None:
+def generate(out: Path, env: dict[str, str] | None = None,
+             algs: list[str] | None = None) -> None:
     """Run every command into ``out`` (two groups in parallel: CI has two cores)."""
 
     def run_group(group: list[list[str]]) -> None:
@@ -145,7 +161,7 @@ def generate(out: Path, env: dict[str, str] | None = None) -> None:
             run_command(args, env)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        for f in [pool.submit(run_group, g) for g in commands(out)]:
+        for f in [pool.submit(run_group, g) for g in commands(out, algs)]:
             f.result()
 
 
@@ -512,9 +528,18 @@ def sensitive_report(files: dict[str, Any]) -> list[str]:
 # the manifest
 
 
-def command_lines(out: Path) -> list[list[str]]:
+def command_lines(out: Path, algs: list[str] | None = None) -> list[list[str]]:
     return [["spacearm", *[a.replace(str(out), "<out>") for a in c]]
-            for g in commands(out) for c in g]
+            for g in commands(out, algs) for c in g]
+
+
+def unrecorded(manifest: dict[str, Any],
+               registered: list[str] | None = None) -> tuple[list[str], list[str]]:
+    """(registered algorithms, default :func:`algorithms`, the manifest does not hold;
+    recorded ones no longer registered: a failure, the manifest must be regenerated)."""
+    rec = recorded_algorithms(manifest)
+    reg = algorithms() if registered is None else list(registered)
+    return [a for a in reg if a not in rec], [a for a in rec if a not in reg]
 
 
 def build_manifest(out: Path, variant_dirs: list[Path]) -> dict[str, Any]:
@@ -558,7 +583,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     with tempfile.TemporaryDirectory(prefix="spacearm-golden-") as tmp:
         out = Path(args.out or tmp) / "ref"
-        generate(out)
+        algs = None if args.update else recorded_algorithms(load_manifest())
+        generate(out, algs=algs)
         if args.update:
             vdirs = []
             for i, env in enumerate(variant_envs()):
@@ -574,7 +600,13 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         m = load_manifest()
         bad = []
-        if m["commands"] != command_lines(out):
+        new, gone = unrecorded(m)
+        if new:
+            print(f"not in the manifest (their own tests cover them; --update records them): "
+                  f"{', '.join(new)}", file=sys.stderr)
+        if gone:
+            bad.append(f"the manifest holds unregistered algorithms {gone} (regenerate it)")
+        if m["commands"] != command_lines(out, algs):
             bad.append("the commands differ from the manifest's (regenerate it)")
         bad += compare(m["files"], out, exact=args.bytes)
     print("\n".join(bad) or f"all {len(m['files'])} outputs within the tolerance")

@@ -28,8 +28,10 @@ def test_logs_match_the_golden_manifest(tmp_path):
     if os.environ.get("SPACEARM_NATIVE", "auto") == "off":
         pytest.skip("the manifest holds the native path's logs (SPACEARM_NATIVE=off given)")
     m = golden.load_manifest()
-    assert m["commands"] == golden.command_lines(tmp_path), "regenerate the manifest"
-    golden.generate(tmp_path)
+    algs = golden.recorded_algorithms(m)
+    assert golden.unrecorded(m)[1] == [], "the manifest holds unregistered algorithms"
+    assert m["commands"] == golden.command_lines(tmp_path, algs), "regenerate the manifest"
+    golden.generate(tmp_path, algs=algs)
     bad = golden.compare(m["files"], tmp_path,
                          exact=os.environ.get("SPACEARM_GOLDEN") == "bytes")
     assert not bad, f"outputs moved (of {len(m['files'])}):\n" + "\n".join(bad[:200])

@@ -21,13 +21,14 @@ from helpers.robots import write_random_scenario
 from spacearm.config.scenario import load_scenario
 from spacearm.model.robot import SpaceRobot
 from spacearm.planners import PLANNERS, PlannerParams, make_planner
+from spacearm.planners.registry import PER_STEP
 from spacearm.runners.plan import plan_scenario
 from spacearm.telemetry.runlog import read_run_log
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
 EXAMPLES = ("paper-example1", "paper-example2", "paper-example3")
-ALGORITHMS = ("rns", "ej", "tprns", "tprns_swapped", "ctp")
+ALGORITHMS = PER_STEP  # every per-step law of the registry (the global one: test_optimal.py)
 RATE_LIMIT = 2.0  # rad/s, zhou2017's joint-rate limit
 PINV = PlannerParams(inverse="pinv")
 
@@ -565,6 +566,7 @@ def test_svf_keeps_rates_bounded_at_singularities(alg):
 
 def test_flag_names_and_regular_runs():
     assert set(PLANNERS) == set(ALGORITHMS) | {"optimal"}  # the global one: test_optimal.py
+    assert {"rns", "ej", "tprns", "tprns_swapped", "ctp"} <= set(ALGORITHMS)
     robot = ROBOTS[0][1]
     ws = robot.workspace()
     ws.compute(robot.state())

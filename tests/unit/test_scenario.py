@@ -18,6 +18,7 @@ from spacearm.config.scenario import (
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot
 from spacearm.planners.base import PlannerParams
+from spacearm.planners.registry import ALGORITHMS as REGISTERED
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
@@ -345,7 +346,7 @@ def test_unknown_algorithm_message(tmp_path):
     path = write(tmp_path, MINIMAL.replace('"tprns"', '"foo"'), "x.toml")
     msg = expect_error(path)
     assert msg == (f"{path}: planner.algorithm: unknown algorithm 'foo' "
-                   "(expected one of: rns, ej, tprns, tprns_swapped, ctp, optimal)")
+                   f"(expected one of: {', '.join(REGISTERED)})")
 
 
 def test_unknown_builtin(tmp_path):

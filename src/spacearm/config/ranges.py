@@ -17,7 +17,7 @@ from functools import cache
 from spacearm.errors import InputError
 from spacearm.inputs import INPUTS, LIVE_TABLE, text
 
-__all__ = ["RANGES", "check_value", "choices", "markdown_table"]
+__all__ = ["RANGES", "check_value", "choices", "documented_choices", "markdown_table"]
 
 #: ``"table.key": (min, max, unit, why)``, from the declaration of every input
 #: (:data:`spacearm.inputs.INPUTS`; the live-only parameters excluded); both bounds inclusive
@@ -64,4 +64,15 @@ def choices(key: str) -> tuple[str, ...]:
     if t.choices:
         return t.choices
     module, _, name = t.choices_from.partition(":")
+    return tuple(getattr(importlib.import_module(module), name))
+
+
+def documented_choices(key: str) -> tuple[str, ...]:
+    """The names of the choice ``key`` that docs/scenario.md must list: every choice, or those
+    of its ``documented_from`` source (the planner registry's paper, compared and
+    whole-horizon planners: ``spacearm --help`` lists every one)."""
+    t = text(key)
+    if not t.documented_from:
+        return choices(key)
+    module, _, name = t.documented_from.partition(":")
     return tuple(getattr(importlib.import_module(module), name))

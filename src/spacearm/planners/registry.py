@@ -35,6 +35,8 @@ class PlannerEntry:
     compared: bool
     #: one of the paper's own planners
     paper: bool
+    #: plans the whole task before the run (the global planner), not a per-step law
+    whole_horizon: bool = False
 
     @property
     def cls(self) -> type[Planner]:
@@ -78,7 +80,8 @@ REGISTRY: tuple[PlannerEntry, ...] = (
     # others in REPRODUCTION.md's "Beyond the paper" (spacearm.experiments.beyond)
     PlannerEntry("optimal", "spacearm.planners.optimal:OptimalPlanner",
                  "whole-horizon trajectory optimisation, followed with a drift feedback",
-                 "optimal (global)", "tab:brown", "-", compared=False, paper=False),
+                 "optimal (global)", "tab:brown", "-", compared=False, paper=False,
+                 whole_horizon=True),
 )
 
 ENTRIES: dict[str, PlannerEntry] = {e.name: e for e in REGISTRY}
@@ -89,6 +92,14 @@ ALGORITHMS: tuple[str, ...] = tuple(PLANNERS)
 COMPARED: tuple[str, ...] = tuple(e.name for e in REGISTRY if e.compared)
 #: The paper's own planners.
 PAPER: tuple[str, ...] = tuple(e.name for e in REGISTRY if e.paper)
+#: The per-step laws (every planner but the whole-horizon ones).
+PER_STEP: tuple[str, ...] = tuple(e.name for e in REGISTRY if not e.whole_horizon)
+#: What the docs must name (docs/scenario.md, tests/unit/test_inputs.py): the paper's planners,
+#: the compared ones and the whole-horizon ones. A new per-step planner outside them is the
+#: registry's (``spacearm --help`` lists every entry with its equation): adding one touches
+#: its module, its registry entry and its test (tests/unit/test_planner_registry.py).
+DOCUMENTED: tuple[str, ...] = tuple(e.name for e in REGISTRY
+                                    if e.paper or e.compared or e.whole_horizon)
 
 
 def make_planner(name: str, n: int, params: PlannerParams | None = None, *,
@@ -101,5 +112,5 @@ def make_planner(name: str, n: int, params: PlannerParams | None = None, *,
     return cls(n, params, reactionless=reactionless)
 
 
-__all__ = ["ALGORITHMS", "COMPARED", "ENTRIES", "PAPER", "PLANNERS", "REGISTRY", "PlannerEntry",
-           "make_planner"]
+__all__ = ["ALGORITHMS", "COMPARED", "DOCUMENTED", "ENTRIES", "PAPER", "PER_STEP", "PLANNERS",
+           "REGISTRY", "PlannerEntry", "make_planner"]
