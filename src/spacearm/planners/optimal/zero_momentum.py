@@ -286,7 +286,7 @@ class ZeroMomentumPath:
         if self.L is not None:
             return self._evaluate_momentum(C, qg, dqg, derivs, rates)
         if native is not None:
-            return self._evaluate_native(C, qg, dqg, derivs, rates)
+            return self._evaluate_native(native, C, qg, dqg, derivs, rates)
         N, n = self.N, self.n
         mC = C.shape[0]
         m, d, a = self.model, self.data, self._a
@@ -341,19 +341,19 @@ class ZeroMomentumPath:
               + np.einsum("gk,gaj->gakj", self.B1g, Sdq)).reshape(2 * N, 3, mC * n)
         return PathEval(R, dphi, d_T, J_d_T, W=W, dW=dW)
 
-    def _evaluate_native(self, C: np.ndarray, qg: np.ndarray, dqg: np.ndarray, derivs: bool,
-                         rates: bool) -> PathEval:
-        """The zero-momentum Magnus path of :meth:`evaluate` by the C++ twin (the same
-        formulas in the same order; equal to rounding, tests/parity)."""
+    def _evaluate_native(self, native, C: np.ndarray, qg: np.ndarray, dqg: np.ndarray,
+                         derivs: bool, rates: bool) -> PathEval:
+        """The zero-momentum Magnus path of :meth:`evaluate` by the C++ twin ``native`` (the
+        same quadrature; the momentum's joint derivative by two recursive passes instead of
+        Pinocchio's centroidal derivatives: equal to rounding, tests/parity)."""
         N, n = self.N, self.n
         mC = C.shape[0]
         R = np.empty((N + 1, 3, 3))
         W = np.empty((2 * N, 3))
         dphi = np.empty((N + 1, 3, mC * n)) if derivs else None
         dW = np.empty((2 * N, 3, mC * n)) if derivs and rates else None
-        self.pinfast.integrate(N, mC, self.T / N, np.ascontiguousarray(qg),
-                              np.ascontiguousarray(dqg), self.B0g, self.B1g, self.R0, R, W,
-                              dphi, dW)
+        native.integrate(N, mC, self.T / N, np.ascontiguousarray(qg), np.ascontiguousarray(dqg),
+                         self.B0g, self.B1g, self.R0, R, W, dphi, dW)
         d_T, J_d_T = self.ee_offset(self.final_q(C))
         if not derivs:
             return PathEval(R, np.zeros((0,)), d_T, J_d_T)
