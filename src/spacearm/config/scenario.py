@@ -116,6 +116,10 @@ class RobotSpec:
     on_joint_limit: str = "stop"
     #: pairs of names (links or obstacles) whose clearance is not checked
     ignore_collisions: tuple[tuple[str, str], ...] = ()
+    #: ``robot.ee_links``: every end-effector link (empty: the one ``ee_link``) and its point
+    #: (m, in that link's frame); ``ee_link``/``ee_offset_m`` are then the first's
+    ee_links: tuple[str, ...] = ()
+    ee_offsets_m: tuple[Vec3, ...] = ()
 
     def build(self) -> SpaceRobot:
         """A fresh :class:`SpaceRobot` with ``q0 = q0_rad`` (InputError if the length differs)."""
@@ -130,6 +134,9 @@ class RobotSpec:
             "q0": self.q0_rad,
             "locked_joints": dict(self.locked_joints) or None,
         }
+        if self.ee_links:
+            del kw["ee_link"], kw["ee_offset"]
+            kw.update(ee_links=self.ee_links, ee_offsets=self.ee_offsets_m)
         if self.builtin is not None:
             return SpaceRobot.builtin(self.builtin, **kw)
         return SpaceRobot.from_urdf(str(self.urdf), **kw)
@@ -177,6 +184,14 @@ class TaskSpec(_Tolerances):
     #: from then on (docs/paper-notes.md, "Nonzero momentum")
     base_rate_rad_s: Vec3 = (0.0, 0.0, 0.0)
     base_velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    #: with ``robot.ee_links``: one displacement (world, m) per end-effector, in their order
+    #: (``ee_displacement_m`` is the first's); empty for one end-effector
+    ee_displacements_m: tuple[Vec3, ...] = ()
+
+    @property
+    def displacements_m(self) -> tuple[Vec3, ...]:
+        """Every end-effector's displacement (world, m): one per end-effector."""
+        return self.ee_displacements_m or (self.ee_displacement_m,)
 
     @property
     def base_rate_deg_s(self) -> Vec3:
@@ -356,6 +371,11 @@ class Scenario:
         out: dict[str, Any] = {"name": self.name, "path": str(self.path.resolve())}
         for key in TABLES:
             out[key] = _jsonable(dataclasses.asdict(getattr(self, key)))
+        # one end-effector: the record as before issue 23 (no several-end-effector keys)
+        for key, field_ in (("robot", "ee_links"), ("robot", "ee_offsets_m"),
+                            ("task", "ee_displacements_m")):
+            if not out[key][field_]:
+                del out[key][field_]
         out["obstacles"] = [_jsonable(dataclasses.asdict(o)) for o in self.obstacles]
         out["overrides"] = _jsonable(dict(self.overrides))
         return out
@@ -440,6 +460,7 @@ def parse_scenario(
     planner = _parse_planner(t_plan, task)
     robot_spec, robot = _parse_robot(t_rob, base_dir)
     n = robot.n
+    _check_end_effectors(t_task, t_plan, robot_spec, task, planner)
     _warn_rank(source, robot, task)
     simulation = _parse_simulation(t_sim, task, n, robot_spec, robot)
     servo = _parse_servo(t_servo, n, robot, robot_spec.q0_rad)
@@ -472,7 +493,8 @@ def parse_scenario(
 # ------------------------------------------------------------------------------ the tables
 
 _ROBOT_KEYS = ("builtin", "urdf", "base_link", "ee_link", "ee_offset_m", "q0_deg",
-               "joint_rate_limit_rad_s", "locked_joints", "on_joint_limit", "ignore_collisions")
+               "joint_rate_limit_rad_s", "locked_joints", "on_joint_limit", "ignore_collisions",
+               "ee_links", "ee_offsets_m")
 #: ``robot.on_joint_limit``: stop the run (exit 1) or hold the joint at its limit and go on
 ON_JOINT_LIMIT: tuple[str, ...] = ("stop", "hold")
 _TASK_KEYS = ("duration_s", "ramp_s", "hold_s", "ee_displacement_mm", "base_attitude_deg",
@@ -529,6 +551,12 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
     base_link = t.string("base_link")
     ee_link = t.string("ee_link")
     offset = t.vector("ee_offset_m", 3, "m")
+    ee_links, offsets = _ee_links(t)
+    if ee_links is not None and ee_link is not None:
+        t.fail("ee_links", "give either robot.ee_link or robot.ee_links, not both")
+    if ee_links is not None and offset is not None:
+        t.fail("ee_offset_m", "with robot.ee_links give robot.ee_offsets_m (one point per "
+                              "end-effector link), not robot.ee_offset_m")
     q0_deg = t.numbers("q0_deg", "deg")
     rate = t.get("joint_rate_limit_rad_s")
     on_limit = t.choice("on_joint_limit", ON_JOINT_LIMIT, "joint-limit policy", default="stop")
@@ -548,6 +576,9 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         kw["ee_link"] = ee_link
     if offset is not None:
         kw["ee_offset"] = offset
+    if ee_links is not None:
+        kw["ee_links"] = ee_links
+        kw["ee_offsets"] = offsets
     locked: dict[str, float] = {}
     if locked_in:
         from spacearm.model.robot import joint_kinds, locks_in_si
@@ -570,6 +601,11 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         key = "builtin" if builtin is not None else "urdf"
         if ee_link is not None and f"'{ee_link}'" in msg:
             key = "ee_link"
+        elif ee_links is not None and (any(f"'{e}'" in msg for e in ee_links)
+                                       or "ee_links" in msg):
+            key = "ee_links"
+        elif ee_links is not None and "ee_offsets" in msg:
+            key = "ee_offsets_m"
         elif base_link is not None and f"'{base_link}'" in msg:
             key = "base_link"
         elif offset is not None and "ee_offset" in msg:
@@ -611,8 +647,89 @@ def _parse_robot(t: _Table, base_dir: Path) -> tuple[RobotSpec, SpaceRobot]:
         locked_joints=locked,
         on_joint_limit=on_limit,
         ignore_collisions=_ignore_pairs(t),
+        ee_links=tuple(robot.ee_links) if ee_links is not None else (),
+        ee_offsets_m=(tuple(_vec3(o) for o in robot.ee_offsets) if ee_links is not None
+                      else ()),
     )
     return spec, robot
+
+
+def _ee_links(t: _Table) -> tuple[list[str] | None, list[tuple[float, ...]] | None]:
+    """``robot.ee_links`` (a list of link names) and ``robot.ee_offsets_m`` (one 3-vector, m,
+    per link; default zeros)."""
+    links, offs = t.get("ee_links"), t.get("ee_offsets_m")
+    if links is None:
+        if offs is not None:
+            t.fail("ee_offsets_m", "needs robot.ee_links (one point per end-effector link)")
+        return None, None
+    if (not isinstance(links, list) or not links
+            or not all(isinstance(x, str) and x for x in links)):
+        t.fail("ee_links", f"expected an array of link names, e.g. [\"left_gripper\", "
+                           f"\"right_gripper\"], got {links!r}")
+    dup = sorted({x for x in links if links.count(x) > 1})
+    if dup:
+        t.fail("ee_links", f"names {', '.join(repr(x) for x in dup)} twice")
+    if offs is None:
+        return list(links), [(0.0, 0.0, 0.0)] * len(links)
+    return list(links), _vectors(t, "ee_offsets_m", offs, len(links), "m", "robot.ee_offset_m",
+                                 "end-effector link")
+
+
+def _vectors(t: _Table, key: str, v: Any, count: int, unit: str, range_key: str,
+             each: str) -> list[tuple[float, ...]]:
+    """``count`` 3-vectors (an array of arrays of 3 numbers), each within ``range_key``'s
+    physical range."""
+    what = f"{count} arrays of 3 numbers ({unit}), one per {each}"
+    if not isinstance(v, list) or not all(isinstance(x, list) for x in v):
+        t.fail(key, f"expected {what}, got {value_kind(v)}")
+    if len(v) != count:
+        t.fail(key, f"expected {what}, got {len(v)}")
+    r = RANGES[range_key]
+    out = []
+    for i, vec in enumerate(v):
+        if len(vec) != 3:
+            t.fail(key, f"expected {what}; at index {i} got {len(vec)} numbers")
+        xs = tuple(t._float(key, x, unit, f" at index {i}") for x in vec)
+        for x in xs:
+            if not r[0] <= x <= r[1]:
+                t.fail(key, f"{x!r} at index {i} is outside the physical range [{r[0]:g}, "
+                            f"{r[1]:g}] {r[2]} (docs/scenario.md, Physical ranges)")
+        out.append(xs)
+    return out
+
+
+def _check_end_effectors(t_task: _Table, t_plan: _Table, spec: RobotSpec, task: TaskSpec,
+                         planner: PlannerSpec) -> None:
+    """One displacement per end-effector; several end-effectors only where the planner and
+    its options handle them (docs/scenario.md, "Several end-effectors")."""
+    k = len(spec.ee_links)
+    if not k:
+        if task.ee_displacements_m:
+            t_task.fail("ee_displacement_mm", "one 3-vector per end-effector needs "
+                                              "robot.ee_links; give [x, y, z] (mm)")
+        return
+    if len(task.ee_displacements_m) != k:
+        got = (f"{len(task.ee_displacements_m)} vectors" if task.ee_displacements_m
+               else "one 3-vector")
+        t_task.fail("ee_displacement_mm", f"expected {k} arrays of 3 numbers (mm), one per "
+                                          f"end-effector of robot.ee_links "
+                                          f"{list(spec.ee_links)}, got {got}")
+    if k > 1:
+        why = several_ee_refusal(planner)
+        if why:
+            t_plan.fail(why[0], why[1])
+
+
+def several_ee_refusal(planner: PlannerSpec) -> tuple[str, str] | None:
+    """``(key, why)`` when the planner settings cannot serve several end-effectors, else
+    None: the local planners and the global planner's single-end-effector path tube."""
+    if planner.algorithm != "optimal":
+        return ("algorithm", f"{planner.algorithm!r} plans for one end-effector; this robot "
+                             "has several (robot.ee_links): use algorithm = \"optimal\"")
+    if planner.ee_path_tolerance_m is not None:
+        return ("ee_path_tolerance_mm", "the end-effector path tube is for one end-effector; "
+                                        "with several (robot.ee_links) remove it")
+    return None
 
 
 def _ignore_pairs(t: _Table) -> tuple[tuple[str, str], ...]:
@@ -696,7 +813,16 @@ def _parse_task(t: _Table) -> TaskSpec:
         t.fail("ramp_s", f"expected 0 < ramp_s <= duration_s / 2 = {duration / 2:g} s, "
                          f"got {ramp:g}")
     hold = t.number("hold_s", _d("task.hold_s"), "s", minimum=0.0)
-    disp = t.vector("ee_displacement_mm", 3, "mm", required=True)
+    raw_disp = t.get("ee_displacement_mm")
+    several: tuple[Vec3, ...] = ()
+    if isinstance(raw_disp, list) and raw_disp and all(isinstance(x, list) for x in raw_disp):
+        # one 3-vector per end-effector (robot.ee_links; the count is checked against it)
+        vecs = _vectors(t, "ee_displacement_mm", raw_disp, len(raw_disp), "mm",
+                        "task.ee_displacement_mm", "end-effector")
+        several = tuple(_vec3([v / 1000.0 for v in d]) for d in vecs)
+        disp = vecs[0]
+    else:
+        disp = t.vector("ee_displacement_mm", 3, "mm", required=True)
     att = t.vector("base_attitude_deg", 3, "deg")
     reactionless = t.boolean("reactionless", False)
     if reactionless and att is not None:
@@ -722,6 +848,7 @@ def _parse_task(t: _Table) -> TaskSpec:
         ee_tolerance_m=ee_tol / 1000.0,
         base_rate_rad_s=_vec3([math.radians(w) for w in rate]),
         base_velocity_m_s=_vec3(vel),
+        ee_displacements_m=several,
     )
 
 

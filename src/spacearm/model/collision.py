@@ -53,11 +53,16 @@ _WORLD, _BASE, _ARM = 0, 1, 2  # what a geometry moves with
 
 def arm_reach(robot) -> float:
     """The arm's reach (m): the lengths of the chain's links (joint origin to joint origin)
-    plus the end-effector point's offset from the last joint."""
+    plus the end-effector point's offset from the last joint; with several end-effectors the
+    longest of their chains (from the base to each)."""
     m = robot.model
-    total = sum(float(np.linalg.norm(m.jointPlacements[j].translation))
-                for j in range(3, m.njoints))
-    return total + float(np.linalg.norm(robot.ee_point_in_joint))
+    if len(robot.ee_frame_ids) == 1:
+        total = sum(float(np.linalg.norm(m.jointPlacements[j].translation))
+                    for j in range(3, m.njoints))
+        return total + float(np.linalg.norm(robot.ee_point_in_joint))
+    return max(sum(float(np.linalg.norm(m.jointPlacements[j].translation))
+                   for j in m.supports[pj] if m.parents[j] >= 2) + float(np.linalg.norm(pt))
+               for pj, pt in zip(robot.ee_parent_joints, robot.ee_points_in_joint, strict=True))
 
 
 def default_margin(robot) -> float:

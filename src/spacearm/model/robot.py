@@ -128,6 +128,8 @@ class SpaceRobot:
         q0: tuple[float, ...] | list[float] | None = None,
         name: str | None = None,
         locked_joints: dict[str, float] | None = None,
+        ee_links: tuple[str, ...] | list[str] | None = None,
+        ee_offsets: Any = None,
     ) -> None:
         base_dir = Path(urdf_path).parent if urdf_path else None
         report = tidy_urdf(urdf_text, source, base_dir)
@@ -141,9 +143,11 @@ class SpaceRobot:
             q0=None if q0 is None else tuple(q0),
             name=name,
             locked_joints=None if locked_joints is None else dict(locked_joints),
+            ee_links=None if ee_links is None else tuple(ee_links),
+            ee_offsets=None if ee_offsets is None else tuple(tuple(o) for o in ee_offsets),
         )
         self._build(report, source, urdf_path, base_link, ee_link, ee_offset, q0, name,
-                    locked_joints)
+                    locked_joints, ee_links, ee_offsets)
         self._frozen = True
 
     # -- construction -----------------------------------------------------------------------
@@ -157,13 +161,19 @@ class SpaceRobot:
         ee_offset: tuple[float, float, float] | list[float] = (0.0, 0.0, 0.0),
         q0: tuple[float, ...] | list[float] | None = None,
         locked_joints: dict[str, float] | None = None,
+        ee_links: tuple[str, ...] | list[str] | None = None,
+        ee_offsets: Any = None,
     ) -> SpaceRobot:
         """Load a URDF file (a path or ``package://PACKAGE/PATH``). ``base_link`` defaults to
         the URDF's root link, ``ee_link`` to the end of the arm
         (:func:`~spacearm.model.urdf.default_ee_link`); ``ee_offset`` (m) is the end-effector point
         in the ``ee_link`` frame; ``q0`` (rad) the reference joint angles (default: zeros,
         moved inside the joint limits with a note); ``locked_joints`` the values (rad or m)
-        at which joints off the arm's chain are locked (default 0)."""
+        at which joints off the arm's chain are locked (default 0). ``ee_links`` (exclusive
+        with ``ee_link``): several end-effectors, the arm's joints the union of the chains
+        from the base to each (nothing on them locked), ``ee_offsets`` one point (m) in each
+        link's frame (default zeros); the single-end-effector attributes (``ee_link``,
+        ``ee_frame_id``, ...) are those of the first."""
         text, p = read_urdf_file(path)
         return cls(
             text,
@@ -174,6 +184,8 @@ class SpaceRobot:
             ee_offset=ee_offset,
             q0=q0,
             locked_joints=locked_joints,
+            ee_links=ee_links,
+            ee_offsets=ee_offsets,
         )
 
     @classmethod
@@ -199,6 +211,8 @@ class SpaceRobot:
         q0: Any,
         name: str | None,
         locked_joints: dict[str, float] | None = None,
+        ee_links: Any = None,
+        ee_offsets: Any = None,
     ) -> None:
         links = report.links
         if base_link is None:
@@ -217,6 +231,24 @@ class SpaceRobot:
             )
         if not report.joint_info:
             raise InputError(f"{source}: the robot has no moving joints")
+        if ee_links is not None:
+            if ee_link is not None:
+                raise InputError(f"{source}: give either ee_link or ee_links, not both")
+            ee_links = list(ee_links)
+            if not ee_links or not all(isinstance(e, str) for e in ee_links):
+                raise InputError(f"{source}: ee_links must be a list of link names")
+            dup = sorted({e for e in ee_links if ee_links.count(e) > 1})
+            if dup:
+                raise InputError(f"{source}: ee_links names {dup} twice")
+            if ee_offsets is None:
+                ee_offsets = [(0.0, 0.0, 0.0)] * len(ee_links)
+            ee_offsets = list(ee_offsets)
+            if len(ee_offsets) != len(ee_links):
+                raise InputError(f"{source}: ee_offsets: expected {len(ee_links)} points (one "
+                                 f"per end-effector link), got {len(ee_offsets)}")
+            ee_link, ee_offset = ee_links[0], ee_offsets[0]
+        elif ee_offsets is not None:
+            raise InputError(f"{source}: ee_offsets needs ee_links")
         default_chain = ee_link is None
         if ee_link is None:
             ee_link, ee_notes = default_ee_link(report, source)
@@ -225,9 +257,18 @@ class SpaceRobot:
             raise InputError(
                 f"{source}: end-effector link '{ee_link}' is the URDF's massless root link, "
                 f"dropped when loading (the base is '{report.root_link}')")
-        if ee_link not in links:
-            raise InputError(f"{source}: unknown end-effector link '{ee_link}' (links: {links})")
-        text, chain, arm_notes = select_arm(report, source, base_link, ee_link, locked_joints)
+        ees = list(ee_links) if ee_links is not None else [ee_link]
+        offs = list(ee_offsets) if ee_links is not None else [ee_offset]
+        for e in ees:
+            if e is not None and e == report.dropped_root:
+                raise InputError(
+                    f"{source}: end-effector link '{e}' is the URDF's massless root link, "
+                    f"dropped when loading (the base is '{report.root_link}')")
+            if e not in links:
+                raise InputError(f"{source}: unknown end-effector link '{e}' (links: {links})")
+        text, chain, arm_notes = select_arm(report, source, base_link,
+                                            ees if ee_links is not None else ee_link,
+                                            locked_joints)
         if not chain:
             raise InputError(f"{source}: no moving joint between '{base_link}' and '{ee_link}'")
         with _captured_stderr() as said:
@@ -243,23 +284,35 @@ class SpaceRobot:
         if model.nq != 7 + n or model.nv != 6 + n:
             raise InputError(f"{source}: unexpected joint coordinates (nq={model.nq})")
         pin_names = [model.names[j] for j in range(2, model.njoints)]
+        if len(ees) > 1 and sorted(pin_names) == sorted(chain):
+            chain = pin_names   # several chains: Pinocchio's depth-first order of the tree
         if pin_names != chain:
             raise InputError(f"{source}: joint order {pin_names} differs from chain {chain}")
-        try:
-            off = np.array([float(v) for v in ee_offset], dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(f"{source}: ee_offset must be 3 numbers (m)") from None
-        if off.shape != (3,) or not np.all(np.isfinite(off)):
-            raise InputError(f"{source}: ee_offset must be 3 finite numbers (m)")
-        # by type: a joint and a link may share a name (z1's 'gripperStator')
-        if not model.existFrame(ee_link, pin.FrameType.BODY):
-            raise InputError(f"{source}: Pinocchio has no frame for link '{ee_link}'")
-        fid = model.getFrameId(ee_link, pin.FrameType.BODY)
-        link_frame = model.frames[fid]
-        placement = link_frame.placement * pin.SE3(np.eye(3), off)
-        ee_fid = model.addFrame(
-            pin.Frame(_EE_FRAME, link_frame.parentJoint, fid, placement, pin.FrameType.OP_FRAME)
-        )
+        ee_fids, ee_parents, ee_offs = [], [], []
+        for i, (e, o) in enumerate(zip(ees, offs, strict=True)):
+            key = "ee_offset" if len(ees) == 1 else f"ee_offsets[{i}]"
+            try:
+                off = np.array([float(v) for v in o], dtype=float)
+            except (TypeError, ValueError):
+                raise InputError(f"{source}: {key} must be 3 numbers (m)") from None
+            if off.shape != (3,) or not np.all(np.isfinite(off)):
+                raise InputError(f"{source}: {key} must be 3 finite numbers (m)")
+            # by type: a joint and a link may share a name (z1's 'gripperStator')
+            if not model.existFrame(e, pin.FrameType.BODY):
+                raise InputError(f"{source}: Pinocchio has no frame for link '{e}'")
+            fid = model.getFrameId(e, pin.FrameType.BODY)
+            link_frame = model.frames[fid]
+            if link_frame.parentJoint < 2:
+                raise InputError(f"{source}: end-effector link '{e}' is not below the base "
+                                 f"'{base_link}' (no moving joint between them)")
+            placement = link_frame.placement * pin.SE3(np.eye(3), off)
+            ee_fids.append(int(model.addFrame(
+                pin.Frame(_EE_FRAME if i == 0 else f"{_EE_FRAME}_{i + 1}",
+                          link_frame.parentJoint, fid, placement, pin.FrameType.OP_FRAME))))
+            ee_parents.append(int(link_frame.parentJoint))
+            ee_offs.append(off)
+        ee_fid, off = ee_fids[0], ee_offs[0]
+        link_frame = model.frames[model.frames[ee_fid].parentFrame]
         model.gravity = pin.Motion.Zero()
         lower = np.array(model.lowerPositionLimit[7:], dtype=float)
         upper = np.array(model.upperPositionLimit[7:], dtype=float)
@@ -297,6 +350,14 @@ class SpaceRobot:
         self.base_link = base_link
         self.ee_link = ee_link
         self.ee_offset = tuple(float(v) for v in off)
+        #: every end-effector link (one: ``(ee_link,)``), its point (m, in that link's frame)
+        #: and its frame in :attr:`model`; the single-end-effector attributes are the first's
+        self.ee_links = tuple(ees)
+        self.ee_offsets = tuple(tuple(float(v) for v in o) for o in ee_offs)
+        self.ee_frame_ids = tuple(ee_fids)
+        self.ee_parent_joints = tuple(ee_parents)
+        self.ee_points_in_joint = tuple(
+            tuple(float(v) for v in model.frames[f].placement.translation) for f in ee_fids)
         self.joint_names = tuple(chain)
         self.n = n
         self.q0 = tuple(float(v) for v in q0a)

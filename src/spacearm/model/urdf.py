@@ -593,25 +593,31 @@ def _lock_origin(j: ET.Element, jtype: str, value: float) -> None:
     org.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(M.rotation)))
 
 
-def select_arm(report: UrdfReport, source: str, base_link: str, ee_link: str,
+def select_arm(report: UrdfReport, source: str, base_link: str, ee_link: str | list[str],
                locked: dict[str, float] | None = None) -> tuple[str, list[str], list[str]]:
-    """The serial arm from ``base_link`` (the root) to ``ee_link``: every moving joint off
+    """The serial arm from ``base_link`` (the root) to ``ee_link`` (or the arms to each of a
+    list of end-effector links: the union of their chains): every moving joint off
     that chain, and every joint named in ``locked`` (which then leaves the chain), is made
     fixed at ``locked[name]`` (rad or m; default 0, or the nearest limit where 0 is outside)
     with a note. Returns (the URDF text with the locks, the chain's joint names in order, the
     notes). Refuses a prismatic or mimic joint on the chain, a lock value outside its joint's
     limits or naming no moving joint, and a chain joint below which no mass moves."""
     locked = dict(locked or {})
+    ee_list = [ee_link] if isinstance(ee_link, str) else list(ee_link)
     chain: list[str] = []
     on_path: set[str] = set()
-    lk = ee_link
-    while lk != base_link:
-        jname, jtype, parent = report.parent_of[lk]
-        if jtype != "fixed" and jname not in locked:   # a locked one leaves the chain
-            chain.append(jname)
-        on_path.add(jname)
-        lk = parent
-    chain.reverse()
+    for end in ee_list:
+        part: list[str] = []
+        lk = end
+        while lk != base_link:
+            jname, jtype, parent = report.parent_of[lk]
+            if jtype != "fixed" and jname not in locked:   # a locked one leaves the chain
+                part.append(jname)
+            on_path.add(jname)
+            lk = parent
+        part.reverse()
+        chain += [j for j in part if j not in chain]   # a shared trunk once, in order
+    ee_link = ee_list[0] if len(ee_list) == 1 else ", ".join(f"'{e}'" for e in ee_list)
     notes: list[str] = []
     for jname in chain:
         jtype = report.joint_info[jname][0]
@@ -656,7 +662,8 @@ def select_arm(report: UrdfReport, source: str, base_link: str, ee_link: str,
             for el in j.findall(tag):
                 j.remove(el)
         how = ("on the chain, listed in robot.locked_joints" if jname in on_path
-               else f"off the arm's chain to '{ee_link}'")
+               else (f"off the arm's chain to '{ee_link}'" if len(ee_list) == 1
+                     else f"off the arms' chains to {ee_link}"))
         notes.append(f"joint '{jname}' ({jtype}) is {how}: locked at {value:g} {unit}" + (
             f" (its nearest limit: 0 is outside [{lo:g}, {hi:g}]; choose with "
             "robot.locked_joints / --locked-joints)" if moved else ""))

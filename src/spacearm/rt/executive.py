@@ -59,7 +59,7 @@ from spacearm.rt.supervisor import (
     supervise,
     verdict,
 )
-from spacearm.runners.plan import open_run_log
+from spacearm.runners.plan import open_run_log, refuse_several_end_effectors
 from spacearm.runners.tasks import RowCompleter, default_params, plant_of
 from spacearm.telemetry import lifeline
 from spacearm.telemetry.bus import PROC_NAMES
@@ -116,6 +116,7 @@ def run_rt(
     say = say or (lambda msg: None)
     ctx = launcher.context()  # the fork server imports while we check the scenario
     plan = plan_run(cfg, out_csv)
+    refuse_several_end_effectors(plan.scen, "rt")
     cfg = check_watchdog(cfg, plan.scen)
     stats_path = check_outputs(plan, stats_path, monitor)
     scen, timing, robot = plan.scen, plan.timing, plan.robot

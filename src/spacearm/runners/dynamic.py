@@ -22,6 +22,7 @@ from spacearm.runners.plan import (
     finish_run,
     open_run_log,
     optimal_record,
+    refuse_several_end_effectors,
     timed,
 )
 from spacearm.runners.tasks import (
@@ -266,6 +267,7 @@ def simulate_dynamic(scenario: Scenario, out_csv: str | Path | None, *,
 
     if algorithm is not None:
         scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
+    refuse_several_end_effectors(scenario, "simulate --dynamic")
     robot = robot or scenario.build_robot()
     scenario = timed(scenario, robot)
     timing = Timing(scenario)

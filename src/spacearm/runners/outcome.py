@@ -94,8 +94,26 @@ def target_errors(robot: SpaceRobot, scenario: Scenario, state: State, ws) -> di
     q_target = quat_from_euler_zyx(*scenario.task.base_attitude_target_rad)
     ws.compute(state)
     _, ang = attitude_error(q_target, state.base_quat_wxyz)
-    return {"target_attitude_error_deg": math.degrees(float(ang)),
-            "target_ee_error_mm": float(np.linalg.norm(ws.p_ee_world - p_target)) * 1e3}
+    out: dict[str, Any] = {
+        "target_attitude_error_deg": math.degrees(float(ang)),
+        "target_ee_error_mm": float(np.linalg.norm(ws.p_ee_world - p_target)) * 1e3}
+    if len(robot.ee_links) > 1:  # every end-effector's (the first's is target_ee_error_mm)
+        start, end = ee_points_world(robot, s0), ee_points_world(robot, state)
+        disp = np.array(scenario.task.displacements_m, dtype=float)
+        out["target_ee_errors_mm"] = {
+            link: float(np.linalg.norm(end[i] - start[i] - disp[i])) * 1e3
+            for i, link in enumerate(robot.ee_links)}
+    return out
+
+
+def ee_points_world(robot: SpaceRobot, state: State) -> np.ndarray:
+    """Every end-effector point of ``robot`` (``robot.ee_links``, in order; k x 3, world, m)
+    at ``state``'s pose (Pinocchio's forward kinematics)."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.pin_q(state))
+    return np.array([data.oMf[f].translation for f in robot.ee_frame_ids])
 
 
 @dataclass
@@ -115,7 +133,7 @@ class RunFacts:
     interrupted: str = ""
     t_end_s: float = 0.0
     t_task_s: float = 0.0
-    targets: dict[str, float] | None = None
+    targets: dict[str, Any] | None = None
     outputs: list[str] = field(default_factory=list)
     lost: list[str] = field(default_factory=list)
     stalls: list[str] = field(default_factory=list)
@@ -164,7 +182,13 @@ def decide(facts: RunFacts, acceptance: Acceptance) -> Outcome:
     if not att <= acceptance.attitude_deg:
         missed.append(f"base attitude {att:.4g} deg from its target (tolerance "
                       f"{acceptance.attitude_deg:g} deg)")
-    if not ee <= acceptance.ee_mm:
+    hands = tg.get("target_ee_errors_mm")
+    if hands:  # several end-effectors: each judged, by name
+        for link, e in hands.items():
+            if not e <= acceptance.ee_mm:
+                missed.append(f"end-effector '{link}' {e:.4g} mm from its target (tolerance "
+                              f"{acceptance.ee_mm:g} mm)")
+    elif not ee <= acceptance.ee_mm:
         missed.append(f"end-effector {ee:.4g} mm from its target (tolerance "
                       f"{acceptance.ee_mm:g} mm)")
     target_missed = bool(missed)
@@ -190,9 +214,12 @@ def result_line(name: str, mode: str, algorithm: str, outcome: Outcome,
     if outcome.reason:
         head += f": {outcome.reason}"
     refs = "from the plan's path" if algorithm == "optimal" else "from the references"
+    hands = s.get("target_ee_errors_mm")
+    ee = (f"end-effector {s.get('target_ee_error_mm', math.nan):.3f} mm" if not hands else
+          "end-effectors " + ", ".join(f"'{k}' {v:.3f} mm" for k, v in hands.items()))
     line = (f"{head}; {mode}{algorithm}; from the targets: attitude "
             f"{s.get('target_attitude_error_deg', math.nan):.4f} deg (tolerance "
-            f"{acc.attitude_deg:g}), end-effector {s.get('target_ee_error_mm', math.nan):.3f} mm "
+            f"{acc.attitude_deg:g}), {ee} "
             f"(tolerance {acc.ee_mm:g}); {refs}: attitude "
             f"{s['final_attitude_error_deg']:.4f} deg (max {s['max_attitude_error_deg']:.4f}), "
             f"end-effector {s['final_ee_error_mm']:.3f} mm (max {s['max_ee_error_mm']:.3f}); "

@@ -12,8 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
-from spacearm.config.scenario import Scenario
+from spacearm.config.scenario import Scenario, several_ee_refusal
 from spacearm.control.central import CentralController, ControlGains, TaskConfig
 from spacearm.errors import InputError
 from spacearm.model.robot import SpaceRobot, State
@@ -62,18 +63,38 @@ class RunResult:
         return exit_status(self.status, self.reason)
 
 
+def refuse_several_end_effectors(scenario: Scenario, run: str = "") -> None:
+    """InputError (one line) when a scenario with several end-effectors (``robot.ee_links``)
+    asks what serves one: a local planner (``--algorithm`` included), the path tube, or a
+    ``run`` that is not the kinematic one (``run``: "simulate --dynamic", "rt": the drift
+    feedback and the per-step tasks hold one end-effector; docs/scenario.md, "Several
+    end-effectors")."""
+    if len(scenario.robot.ee_links) <= 1:
+        return
+    why = several_ee_refusal(scenario.planner)
+    if why is not None:
+        raise InputError(f"{scenario.path}: planner.{why[0]}: {why[1]}")
+    if run:
+        raise InputError(f"{scenario.path}: robot.ee_links: {run} runs one end-effector; a "
+                         "robot with several runs with `spacearm plan` / `spacearm simulate` "
+                         "(the kinematic run of the optimal planner's path)")
+
+
 def open_run_log(out_csv: str | Path | None, robot: SpaceRobot, scenario: Scenario, *,
                  dynamic: bool, meta: dict[str, Any]) -> RunLogWriter | MemoryRunLog:
     """The run log of a scenario run: the standard columns (+ ``q_ref, dq_ref, tau`` for the
     dynamic simulations) and a sidecar naming the robot, its joints and the scenario; in
     memory (:class:`~spacearm.telemetry.runlog.MemoryRunLog`) when ``out_csv`` is None."""
     row = schema.layout(robot.n, dynamic=dynamic)
-    extras = list(row.names[row.mandatory:])
+    more = more_ee_columns(robot)
+    extras = list(row.names[row.mandatory:]) + more
     meta = {**meta, "robot": {**robot_meta(robot),
                               "collision": collision_model(scenario, robot).describe()}}
     kw = dict(robot_urdf_text=robot.urdf_text, base_link=robot.base_link,
               ee_link=robot.ee_link, ee_offset=robot.ee_offset, joints=robot.joint_names,
               algorithm=scenario.planner.algorithm, scenario=scenario.to_dict(), meta=meta)
+    if more:
+        kw["extra_units"] = dict.fromkeys(more, "m")
     if out_csv is None:
         return MemoryRunLog(robot.n, extras, **kw)
     out_csv = Path(out_csv)
@@ -81,11 +102,21 @@ def open_run_log(out_csv: str | Path | None, robot: SpaceRobot, scenario: Scenar
     return RunLogWriter(out_csv, robot.n, extras, **kw)
 
 
+def more_ee_columns(robot: SpaceRobot) -> list[str]:
+    """The log's columns of the end-effectors after the first (``robot.ee_links``): ``ee2_x,
+    ee2_y, ee2_z``, ``ee3_x``, ... (world, m; docs/log-format.md); none for one."""
+    return [f"ee{i}_{c}" for i in range(2, len(robot.ee_links) + 1) for c in "xyz"]
+
+
 def robot_meta(robot: SpaceRobot) -> dict[str, Any]:
     """The sidecar's ``robot``: the loader's notes (what was read as massless, locked, ...),
     the URDF joint limits (rad) and the declared joint damping/friction with whether the
     forward dynamics model them (they do not)."""
+    several = {} if len(robot.ee_links) == 1 else {
+        "ee_links": list(robot.ee_links),
+        "ee_offsets_m": [list(o) for o in robot.ee_offsets]}
     return {
+        **several,
         "name": robot.name,
         "notes": list(robot.notes),
         "lower_limits_rad": list(robot.lower_limits),
@@ -283,8 +314,11 @@ def _solve(scenario: Scenario, robot: SpaceRobot) -> tuple:
     if not task.at_rest:  # the initial momentum (the model's), conserved: the path's
         P, L = robot.workspace().momentum(scenario.initial_state(robot))
         start = PathStart(L=L, v_g=P / robot.total_mass)
+    # several end-effectors: one displacement per end-effector, (k, 3)
+    disp = (task.ee_displacement_m if len(robot.ee_links) == 1
+            else np.array(task.displacements_m, dtype=float))
     problem, sol, traj = solve_task(
-        robot, ee_displacement_m=task.ee_displacement_m, base_attitude_rad=task.base_attitude_rad,
+        robot, ee_displacement_m=disp, base_attitude_rad=task.base_attitude_rad,
         reactionless=task.reactionless, duration_s=task.duration_s,
         rate_limit=scenario.robot.joint_rate_limit_rad_s, options=opts, step_s=0.5 * p.dt_s,
         start=start, collision=collision_model(scenario, robot), progress=settings.progress,
@@ -331,6 +365,11 @@ class RowBuilder:
         self.width = len(self.columns) + extra
         self.row = np.zeros(self.width)
         self._m3 = np.zeros(3)
+        #: the end-effectors after the first: their points go to the row's last columns
+        #: (:func:`more_ee_columns`, after ``extra``'s others)
+        self._robot = robot
+        self._more = len(robot.ee_links) - 1
+        self._data = robot.model.createData() if self._more else None
 
     def fill(self, t: float, state: State, ctrl: CentralController) -> np.ndarray:
         r, ws, L = self.row, ctrl.ws, self.layout
@@ -349,6 +388,12 @@ class RowBuilder:
         ctrl.write_result(r, L)
         ws.momentum_into(state.base_vel_world, state.base_omega_world, state.dq,
                          r[L["mom_P"]], r[L["mom_L"]], self._m3)
+        if self._more:
+            rob, d = self._robot, self._data
+            pin.framesForwardKinematics(rob.model, d, rob.pin_q(state))
+            k0 = self.width - 3 * self._more
+            for i, f in enumerate(rob.ee_frame_ids[1:]):
+                r[k0 + 3 * i:k0 + 3 * i + 3] = d.oMf[f].translation
         return r
 
 
@@ -364,11 +409,12 @@ def plan_scenario(
     with ``memory`` the log kept in memory: :attr:`RunResult.log`)."""
     if algorithm is not None and algorithm != scenario.planner.algorithm:
         scenario = replace(scenario, planner=replace(scenario.planner, algorithm=algorithm))
+    refuse_several_end_effectors(scenario)
     robot = robot or scenario.build_robot()
     scenario = timed(scenario, robot)
     ctrl = build_controller(scenario, robot, drift_feedback=False)
     state = scenario.initial_state(robot)
-    rows = RowBuilder(robot)
+    rows = RowBuilder(robot, extra=len(more_ee_columns(robot)))
     stats = RunSummary(robot.n, "kinematic")
     writer = None
     record = optimal_record(ctrl)

@@ -67,12 +67,19 @@ class OptimalPlanner(Planner):
         self.sigma_thr = 0.0
         #: G's smallest singular value at the last step (m/rad)
         self.sigma_min = np.inf
+        self.several = False
 
     def attach(self, problem, solution, trajectory) -> None:
         """The path to follow (from :func:`spacearm.planners.optimal.solve_task`)."""
         self.problem, self.solution, self.trajectory = problem, solution, trajectory
         self.length_m = problem.L
         self.sigma_thr = float(getattr(problem, "sigma_thr", 0.0))
+        #: several end-effectors: the path is followed as planned (the feedback below and
+        #: the task-singularity flag hold one end-effector's G; the plan's own check keeps
+        #: the stacked G above its bound, docs/optimal.md)
+        self.several = getattr(problem, "k", 1) > 1
+        if self.several:
+            self.sigma_thr = 0.0
 
     def _task_matrix(self, ws) -> np.ndarray:
         G = self._G
@@ -93,6 +100,8 @@ class OptimalPlanner(Planner):
         if tr is None:
             raise RuntimeError("the optimal planner has no path (attach one first)")
         dq = tr.dq(t)
+        if self.several:
+            return dq, False
         d = self._d
         L = self.length_m
         if L0 is self._zero3 and x0_dot is self._zero3 and not tr.momentum:  # at rest (eq. 6)

@@ -97,7 +97,7 @@ class OptimalTrajectory:
         for k in range(N + 1):
             R = ev.R[k]
             G = zm.generalized(q[k])
-            d = zm.ee_offset(q[k], jac=False)
+            d = zm.ee_offset(q[k], jac=False)[:3]  # the first end-effector's: the log's
             self.p[k] = rg[k] + R @ d if moving else pr.r_g0 + R @ d
             self.w[k] = R @ (G[0:3] @ dq[k])
             self.v[k] = R @ (G[3:6] @ dq[k])
@@ -106,7 +106,7 @@ class OptimalTrajectory:
                 w = R @ zm.body_rate(q[k], dq[k], R)
                 self.w[k] = w
                 self.v[k] = pr.v_g + np.cross(w - self.wj[k], R @ d) + self.vj[k]
-        self.p_start = pr.p0
+        self.p_start = pr.p0[:3]  # the first end-effector's (the log's)
         self._skew = skew
 
     # -- joint path ------------------------------------------------------------------------

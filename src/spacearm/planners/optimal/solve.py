@@ -279,21 +279,29 @@ class OptimalProblem:
             raise ValueError("the time objective plans from rest with zero momentum (a start "
                              "in motion or a nonzero momentum depends on the free duration)")
         self.zm = self.path(options.intervals)
+        #: end-effectors (``robot.ee_links``): the end-effector quantities stack one 3-block
+        #: per end-effector (``ee_displacement_m``: (3,) for one, (k, 3) for k)
+        self.k = len(robot.ee_frame_ids)
         d0 = self.zm.ee_offset(self.q0, jac=False).copy()
         self.zm._set_q(self.q0)
         if st.r_g is None:
             self.r_g0 = pin.centerOfMass(robot.model, self.zm.data, self.zm._qpin, False).copy()
         else:
             self.r_g0 = np.asarray(st.r_g, dtype=float).copy()
-        self.p0 = self.r_g0 + self.R0 @ d0
-        self.D = np.asarray(ee_displacement_m, dtype=float)
-        self.p_target = self.p0 + self.D if p_target is None else np.asarray(p_target,
-                                                                             dtype=float)
+        self.p0 = self.points(self.r_g0, self.R0, d0)
+        self.D = np.asarray(ee_displacement_m, dtype=float).reshape(-1)
+        if self.D.shape != (3 * self.k,):
+            raise ValueError(f"ee_displacement_m: expected {self.k} 3-vectors (one per "
+                             f"end-effector), got {self.D.size} numbers")
+        self.p_target = self.p0 + self.D if p_target is None else np.asarray(
+            p_target, dtype=float).reshape(-1)
         self.seg0 = self.p0 if segment_start is None else np.asarray(segment_start, dtype=float)
         self.seg_d = self.p_target - self.seg0
         self.target_wxyz = np.asarray(attitude_target_wxyz, dtype=float)
         self.R_target = quat_to_matrix(self.target_wxyz)
-        self.L = max(float(np.linalg.norm(d0)), 0.1)  # a length scale of the arm (m)
+        # a length scale of the arm (m): the farthest end-effector's distance from the CoM
+        self.L = max(max(float(np.linalg.norm(d0[i:i + 3])) for i in range(0, d0.size, 3)),
+                     0.1)
         H = self.basis.smoothness_hessian()
         self.Hx = np.kron(H, np.eye(n))
         self.Hv = np.kron(self.basis.velocity_hessian(), np.eye(n))
@@ -341,7 +349,10 @@ class OptimalProblem:
         self._gws = robot.workspace()
         self._gstate = robot.state()
         #: the C++ twin of :meth:`task_matrices` (None: the Python reference)
-        self._gpinfast = native_twin(robot, self._gws)
+        self._gpinfast = native_twin(robot, self._gws) if self.k == 1 else None
+        #: several end-effectors: the stacked G from the Pinocchio quantities of a path of its
+        #: own (the C++ twin and the Workspace hold one end-effector)
+        self._gzm = self.path(1) if self.k > 1 else None
         self.sigma0 = (self.sigma_min(self.q0)[0] if conditioning_reference is None
                        else float(conditioning_reference))
         self.sigma_thr = options.conditioning_margin * self.sigma0
@@ -356,6 +367,32 @@ class OptimalProblem:
         self._cache: dict = {}
         self._gkey: bytes | None = None
         self._gcache: dict = {}
+
+    # -- end-effector blocks ------------------------------------------------------------------
+    def points(self, r_g: np.ndarray, R: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """The end-effector points ``r_g + R d_i`` (world, m; 3 k) of the stacked ``d``."""
+        if self.k == 1:
+            return r_g + R @ d
+        return (np.asarray(r_g) + d.reshape(self.k, 3) @ R.T).reshape(-1)
+
+    def rotated(self, R: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """``R`` applied to every 3-row block of ``J`` (3 k x c)."""
+        if self.k == 1:
+            return R @ J
+        return np.einsum("ab,kbc->kac", R, J.reshape(self.k, 3, -1)).reshape(J.shape)
+
+    def cross_rows(self, Rd: np.ndarray, dphi: np.ndarray) -> np.ndarray:
+        """``-[Rd_i]x dphi`` per end-effector (3 k x c): the points' motion with the rotation
+        ``dphi`` of the whole system about its CoM (``Rd``: the points from the CoM)."""
+        if self.k == 1:
+            return -skew(Rd) @ dphi
+        return np.vstack([-skew(Rd[i:i + 3]) @ dphi for i in range(0, 3 * self.k, 3)])
+
+    def hand_norms(self, E: np.ndarray) -> np.ndarray:
+        """The norm of each end-effector's 3-block of ``E`` (3 k,) or (P, 3 k): (k,) or
+        (P, k)."""
+        E = np.asarray(E)
+        return np.linalg.norm(E.reshape(*E.shape[:-1], self.k, 3), axis=-1)
 
     # -- variables -------------------------------------------------------------------------
     def split(self, xf: np.ndarray) -> tuple[np.ndarray, float]:
@@ -413,10 +450,11 @@ class OptimalProblem:
         RT = ev.R[-1]
         e_att = so3_log(RT @ self.R_target.T)
         J_att = so3_left_jacobian_inv(e_att) @ ev.dphi[-1]
-        p_T = self.r_g(1.0, T) + RT @ ev.d_T
+        p_T = self.points(self.r_g(1.0, T), RT, ev.d_T)
         e_ee = p_T - self.p_target
         BT = self.basis.values([1.0])[0]
-        J_ee = -skew(RT @ ev.d_T) @ ev.dphi[-1] + np.kron(BT, RT @ ev.J_d_T)
+        J_ee = (self.cross_rows(self.rotated(RT, ev.d_T), ev.dphi[-1])
+                + np.kron(BT, self.rotated(RT, ev.J_d_T)))
         out["e_att"], out["e_ee"] = e_att, e_ee
         out["eq"] = np.concatenate([e_att, e_ee / self.L])
         out["eq_jac"] = self._full(np.vstack([J_att, J_ee / self.L]))
@@ -460,11 +498,20 @@ class OptimalProblem:
                 Jd.append(J)
             else:
                 d = self.zm.ee_offset(qs[k], jac=False)
-            P.append(self.r_g(s[k]) + R[k] @ d)
+            P.append(self.points(self.r_g(s[k]), R[k], d))
         return np.array(P), Jd
 
     def _segment(self, P: np.ndarray) -> np.ndarray:
-        """Vectors from the straight segment (its start -> p_target) to the points ``P`` (m)."""
+        """Vectors from the straight segment (its start -> p_target) to the points ``P`` (m;
+        several end-effectors: each from its own segment)."""
+        if self.k > 1:
+            out = np.empty_like(P)
+            for i in range(0, 3 * self.k, 3):
+                D, rel = self.seg_d[i:i + 3], P[:, i:i + 3] - self.seg0[i:i + 3]
+                dd = float(D @ D)
+                u = np.clip(rel @ D / dd, 0.0, 1.0) if dd > 0 else np.zeros(len(P))
+                out[:, i:i + 3] = rel - u[:, None] * D
+            return out
         D = self.seg_d
         dd = float(D @ D)
         rel = P - self.seg0
@@ -523,6 +570,10 @@ class OptimalProblem:
         """``G`` with the attitude rows times ``L`` (m/rad; the base at the identity, so base
         and world axes coincide; :mod:`spacearm.model.conditioning`, through the momentum
         quantities of :class:`~spacearm.model.momentum.Workspace`)."""
+        if self.k > 1:  # the stacked task (base rate; every end-effector), base axes
+            G = self._gzm.generalized(q)
+            G[0:3] *= self.L
+            return G
         st = self._gstate
         st.q[:] = q
         self._gws.compute(st)
@@ -545,10 +596,11 @@ class OptimalProblem:
         the C++ twin when it is in use (``use_native=False``: the Python reference)."""
         qs = np.ascontiguousarray(qs, dtype=float)
         P, n = len(qs), self.n
-        G = np.empty((P, 6, n))
+        r = 3 + 3 * self.k
+        G = np.empty((P, r, n))
         plus = minus = None
         if eps is not None:
-            plus, minus = np.empty((P, n, 6, n)), np.empty((P, n, 6, n))
+            plus, minus = np.empty((P, n, r, n)), np.empty((P, n, r, n))
         nat = None if use_native is False else self._gpinfast
         if nat is not None:
             nat.task_matrices(P, qs, self.L, 0.0 if eps is None else eps, G, plus, minus)
@@ -804,10 +856,14 @@ class OptimalProblem:
         ev = fine.evaluate(C, derivs=False)
         RT = ev.R[-1]
         e_att = so3_log(RT @ self.R_target.T)
-        e_ee = self.r_g(1.0, T) + RT @ ev.d_T - self.p_target
+        e_ee = self.points(self.r_g(1.0, T), RT, ev.d_T) - self.p_target
         s = fine.s_nodes
         out = {"e_att": float(np.linalg.norm(e_att)), "e_ee": float(np.linalg.norm(e_ee)),
                "integrations": 1, "T": T}
+        if self.k > 1:  # each end-effector's error (m); "e_ee" the largest
+            each = self.hand_norms(e_ee)
+            out["e_ee_each"] = [float(v) for v in each]
+            out["e_ee"] = float(each.max())
         dq = fine.joint_path(C, s, 1)
         q = fine.joint_path(C, s, 0)
         out["rate_ratio"] = (float(np.max(np.abs(dq) / self.vlim))
@@ -816,10 +872,15 @@ class OptimalProblem:
         out["limit_margin"] = float(np.min(margin))
         P, _ = self.ee_positions(C, ev.R, s, jac=False)
         E = self.path_error(P, s)
-        dev = np.linalg.norm(E, axis=1)
+        if self.k == 1:
+            dev = np.linalg.norm(E, axis=1)
+            out["reach"] = float(np.max(np.linalg.norm(P - self.r_g(s, T), axis=1)))
+        else:  # the largest of the end-effectors' (each from its own segment)
+            dev = self.hand_norms(E).max(axis=1)
+            out["reach"] = float(np.max(self.hand_norms(P - np.tile(self.r_g(s, T),
+                                                                     self.k))))
         out["path_dev"] = float(np.max(dev))
         out["path_dev_t"] = self.t0 + float(s[int(np.argmax(dev))] * T)
-        out["reach"] = float(np.max(np.linalg.norm(P - self.r_g(s, T), axis=1)))
         # the attitude's largest excursion: from the hold (the target) of a reactionless task,
         # else from the path's start
         ref = self.R_target if self.reactionless else self.R0
@@ -1046,7 +1107,7 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None, *, T0: float |
         problems.append("the joint-rate limits bind: the motion may be too large for the "
                         "duration and the limits")
     if not ok and chk["e_ee"] > opt.ee_tolerance_m:
-        reach = float(np.linalg.norm(pr.p_target - pr.r_g(1.0)))
+        reach = float(np.max(pr.hand_norms(pr.p_target - np.tile(pr.r_g(1.0), pr.k))))
         farthest = chk["reach"]
         if reach > farthest + opt.ee_tolerance_m:
             problems.append(f"the end-effector target is {reach:.3f} m from the system CoM, the "
@@ -1075,6 +1136,8 @@ def _solve(problem: OptimalProblem, C0: np.ndarray | None = None, *, T0: float |
         max_path_deviation_m=chk["path_dev"], max_attitude_deviation_rad=chk["att_dev"],
         peak_rate_ratio=chk["rate_ratio"], joint_limit_margin_rad=chk["limit_margin"],
         message=str(res.message), stopped_by=stopped, rounds=rounds, duration_s=T, check=chk,
+        extra=({"final_ee_errors_mm": [v * 1e3 for v in chk["e_ee_each"]],
+                "ee_links": list(pr.robot.ee_links)} if "e_ee_each" in chk else {}),
     )
 
 

@@ -2,7 +2,9 @@
 
 With zero total momentum the system CoM stays where it started and the base angular velocity
 follows from the joint rates alone (paper eq. 6, L0 = 0). In the *base* frame (base link at
-the identity pose, so Pinocchio's local and world axes coincide; docs/model.md):
+the identity pose, so Pinocchio's local and world axes coincide; docs/model.md; with several
+end-effectors, ``robot.ee_links``, ``d`` and its Jacobian stack one 3-row block per
+end-effector, in their order, and nothing else changes):
 
 * ``I_S(q) w_b + I_M(q) dq = 0`` (eq. 4, base-frame axes) gives the base angular velocity
   ``w_b = -I_S^-1 I_M dq`` (rad/s, base frame), and the attitude obeys ``dR/dt = R [w_b]x``
@@ -123,7 +125,8 @@ def so3_left_jacobian_inv(v: np.ndarray) -> np.ndarray:
 class PathEval:
     """A path integrated on ``N`` intervals: attitudes ``R`` (N+1, 3, 3, world from base) at
     the interval ends, the attitude Jacobians ``dphi`` (N+1, 3, m*n: world rotation vector per
-    coefficient, rad/rad), and at the final time ``d`` (3, m), ``J_d`` (3, n, m/rad)."""
+    coefficient, rad/rad), and at the final time ``d`` (3 k, m), ``J_d`` (3 k, n, m/rad), one
+    3-row block per end-effector (``k = len(robot.ee_frame_ids)``, in their order)."""
 
     R: np.ndarray
     dphi: np.ndarray
@@ -180,6 +183,8 @@ class ZeroMomentumPath:
         self._a = np.zeros(self.model.nv)
         self.integrations = 0
         self.fid = robot.ee_frame_id
+        #: every end-effector's frame (the first is ``fid``): ``d`` stacks one block per frame
+        self.fids = tuple(robot.ee_frame_ids)
         #: the C++ twin (None: the Python reference)
         self.pinfast = None if use_native is False else native_twin(robot)
         self.uses_native = self.pinfast is not None
@@ -217,29 +222,42 @@ class ZeroMomentumPath:
         return w, S_q, S_dq
 
     def ee_offset(self, q: np.ndarray, jac: bool = True):
-        """``d(q)`` (3, m: end-effector from the system CoM, base axes) and its Jacobian."""
+        """``d(q)`` (3 k, m: each end-effector from the system CoM, base axes; k = 1 for one
+        end-effector) and its Jacobian (3 k, n)."""
         m, d = self.model, self.data
         qp = self._set_q(q)
         if not jac:
             pin.framesForwardKinematics(m, d, qp)
             com = pin.centerOfMass(m, d, qp, False)
-            return d.oMf[self.fid].translation - com
+            if len(self.fids) == 1:
+                return d.oMf[self.fid].translation - com
+            return np.concatenate([d.oMf[f].translation - com for f in self.fids])
         Jc = pin.jacobianCenterOfMass(m, d, qp, False)
         pin.computeJointJacobians(m, d, qp)
         pin.updateFramePlacements(m, d)
-        J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL_WORLD_ALIGNED)
-        dd = d.oMf[self.fid].translation - d.com[0]
-        return dd.copy(), (J[0:3, 6:] - Jc[:, 6:]).copy()
+        if len(self.fids) == 1:
+            J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL_WORLD_ALIGNED)
+            dd = d.oMf[self.fid].translation - d.com[0]
+            return dd.copy(), (J[0:3, 6:] - Jc[:, 6:]).copy()
+        dds, Js = [], []
+        for f in self.fids:
+            J = pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED)
+            dds.append(d.oMf[f].translation - d.com[0])
+            Js.append(J[0:3, 6:] - Jc[:, 6:])
+        return np.concatenate(dds), np.vstack(Js)
 
     def generalized(self, q: np.ndarray):
-        """The 6 x n task matrix ``[S_dq; J_G^b]`` (base axes): base angular velocity and
-        end-effector velocity per joint rate at zero momentum."""
+        """The (3 + 3 k) x n task matrix ``[S_dq; J_G^b]`` (base axes): base angular velocity
+        and each end-effector's velocity per joint rate at zero momentum."""
         m, d = self.model, self.data
         qp = self._set_q(q)
         Ag = pin.computeCentroidalMap(m, d, qp)
         S_dq = -np.linalg.solve(Ag[3:6, 3:6], Ag[3:6, 6:])
         dd, Jd = self.ee_offset(q)
-        return np.vstack([S_dq, Jd - skew(dd) @ S_dq])
+        if len(self.fids) == 1:
+            return np.vstack([S_dq, Jd - skew(dd) @ S_dq])
+        return np.vstack([S_dq] + [Jd[3 * i:3 * i + 3] - skew(dd[3 * i:3 * i + 3]) @ S_dq
+                                   for i in range(len(self.fids))])
 
     # -- the path --------------------------------------------------------------------------
     def joint_path(self, C: np.ndarray, s: np.ndarray, order: int = 0) -> np.ndarray:
