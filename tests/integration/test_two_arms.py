@@ -6,6 +6,7 @@ of several end-effectors stop bad input at the edge."""
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -115,6 +116,61 @@ def test_each_hand_reaches_its_target_recomputed_from_the_log(run):
     assert math.degrees(float(ang)) < scen.planner.attitude_tolerance_deg
     _, moved = attitude_error(log.base_quat[0], log.base_quat[-1])
     assert math.degrees(float(moved)) > 2.9   # the base did turn (3 deg of yaw)
+
+
+def _mujoco_of(robot):
+    """MuJoCo's model of the run's robot (tests/helpers/mjharness.py: free-floating, zero
+    gravity, the URDF's inertias verbatim) without geometry and transmissions (Baxter's meshes
+    are not MuJoCo's formats; its <transmission> elements name joints too), and the qpos
+    index of each of the robot's joints, by name (MuJoCo keeps the file's order)."""
+    import mujoco
+    from helpers.mjharness import mujoco_model_from_urdf
+
+    text = robot.urdf_text
+    for tag in ("collision", "visual", "transmission"):
+        text = re.sub(rf"<{tag}\b.*?</{tag}>", "", text, flags=re.S)
+    model = mujoco_model_from_urdf(text, base=robot.base_link)
+    adr = [int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)])
+           for j in robot.joint_names]
+    return mujoco, model, np.array(adr)
+
+
+def test_the_log_momentum_is_zero_in_mujoco(run):
+    """MuJoCo, an independent engine, on every logged row: the total momentum (linear, and
+    angular about the CoM, world) is zero and each hand's final point is the target's."""
+    scen, _, log = run
+    robot = scen.build_robot()
+    mujoco, model, adr = _mujoco_of(robot)
+    from helpers.mjharness import quat_to_matrix, total_momentum_world
+
+    data = mujoco.MjData(model)
+    assert float(model.body_subtreemass[1]) == pytest.approx(robot.total_mass, rel=1e-12)
+    worst, arms = 0.0, 0.0
+    for k in range(len(log)):
+        R = quat_to_matrix(log.base_quat[k])
+        data.qpos[0:3], data.qpos[3:7] = log.base_pos[k], log.base_quat[k]
+        data.qpos[adr] = log.q[k]
+        data.qvel[0:3], data.qvel[3:6] = log.base_vel[k], R.T @ log.base_omega[k]
+        data.qvel[adr - 1] = log.dq[k]   # a hinge's dof address is its qpos address - 1
+        mujoco.mj_forward(model, data)
+        P, L = total_momentum_world(model, data)
+        worst = max(worst, float(np.linalg.norm(P)), float(np.linalg.norm(L)))
+        data.qvel[0:6] = 0.0
+        mujoco.mj_forward(model, data)
+        arms = max(arms, float(np.linalg.norm(total_momentum_world(model, data)[1])))
+    assert arms > 1e-3
+    assert worst < 1e-9, worst
+    def hands(k):  # MuJoCo's bodies of the end-effector links (zero offsets), row k
+        data.qpos[0:3], data.qpos[3:7] = log.base_pos[k], log.base_quat[k]
+        data.qpos[adr] = log.q[k]
+        mujoco.mj_kinematics(model, data)
+        return [data.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, h)].copy()
+                for h in HANDS]
+
+    start, end = hands(0), hands(len(log) - 1)
+    for i in range(2):
+        err = np.linalg.norm(end[i] - start[i] - np.array(scen.task.displacements_m[i]))
+        assert err * 1e3 < scen.planner.ee_tolerance_mm, (HANDS[i], err)
 
 
 def test_one_hand_off_its_target_is_missed_by_name():
