@@ -281,3 +281,37 @@ def test_ee_offsets_place_each_point(tmp_path):
     np.testing.assert_allclose(b.translation, a.act(np.array([0.0, 0.0, 0.1])), atol=1e-12)
     np.testing.assert_allclose(d1.oMf[robot.ee_frame_ids[0]].translation,
                                d0.oMf[base.ee_frame_ids[0]].translation, atol=1e-15)
+
+
+def test_stacked_final_constraints_match_central_differences():
+    """The global planner's final equalities of two hands (attitude, then each hand's point)
+    and their exact Jacobian (the stacked ``d_T`` / ``J_d_T``) against central differences;
+    the C++ twin of the integration gives the same stacked end points as the reference."""
+    from spacearm.planners.optimal import OptimalOptions, OptimalProblem
+
+    robot = load_scenario(SCENARIO).build_robot()
+    disp = np.array([[0.06, 0.04, 0.03], [0.06, -0.04, -0.02]])
+    pr = OptimalProblem(robot, robot.q0, disp, quat_from_euler_zyx(0.0, 0.0, 0.05), 10.0, None,
+                        OptimalOptions(intervals=20))
+    assert pr.k == 2 and pr.p_target.shape == (6,)
+    rng = np.random.default_rng(7)
+    x = 0.05 * rng.standard_normal(pr.nvar)
+    ev = pr._eval(x)
+    eq, J = ev["eq"].copy(), ev["eq_jac"].copy()
+    assert eq.shape == (9,) and J.shape == (9, pr.nvar)
+    eps = 1e-6
+    fd = np.empty_like(J)
+    for j in range(pr.nvar):
+        xp, xm = x.copy(), x.copy()
+        xp[j] += eps
+        xm[j] -= eps
+        fd[:, j] = (pr._eval(xp)["eq"] - pr._eval(xm)["eq"]) / (2 * eps)
+    scale = np.abs(fd).max(axis=1, keepdims=True)
+    assert np.all(scale[3:] > 1e-3)   # both hands' rows move with the path
+    np.testing.assert_allclose(J / scale, fd / scale, atol=2e-6)
+    C = x.reshape(pr.m, pr.n)
+    a, b = pr.zm.evaluate(C), pr.zm.evaluate_reference(C)
+    assert a.d_T.shape == (6,) and a.J_d_T.shape == (6, robot.n)
+    np.testing.assert_allclose(a.R, b.R, atol=1e-12)
+    np.testing.assert_allclose(a.dphi, b.dphi, atol=1e-10)
+    np.testing.assert_allclose(a.d_T, b.d_T, atol=0.0)
