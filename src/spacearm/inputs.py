@@ -60,6 +60,8 @@ PLAN_EE_FRACTION = 0.1
 
 INPUTS: tuple[Input, ...] = (
     _i("robot.ee_offset_m", -100.0, 100.0, "m", "a point on the last link, within 100 m", 0.0),
+    _i("robot.ee_offsets_m", -100.0, 100.0, "m", "each a point on its end-effector link, "
+       "within 100 m", derived="[0, 0, 0] for every link of robot.ee_links"),
     _i("robot.q0_deg", -3600.0, 3600.0, "deg", "ten turns either way", derived="the robot's"),
     _i("robot.joint_rate_limit_rad_s", 0.0, 1e10, "rad/s", "1e10 is a URDF's 'unlimited'",
        derived="the URDF's velocity limits"),

@@ -489,6 +489,7 @@ def test_every_scenario_number_has_a_range():
     numeric = {"robot": S._ROBOT_KEYS, "task": S._TASK_KEYS, "planner": S._PLANNER_KEYS,
                "simulation": S._SIM_KEYS, "servo": S._SERVO_KEYS, "plant": S._PLANT_KEYS}
     not_numbers = {"plant.links", "robot.builtin", "robot.urdf", "robot.base_link", "robot.ee_link",
+                   "robot.ee_links",
                    "task.reactionless", "planner.algorithm", "planner.inverse",
                    "simulation.integrator", "simulation.kinematic", "simulation.on_stall",
                    "robot.on_joint_limit", "robot.ignore_collisions", "planner.ee_path",

@@ -671,7 +671,7 @@ def _ee_links(t: _Table) -> tuple[list[str] | None, list[tuple[float, ...]] | No
         t.fail("ee_links", f"names {', '.join(repr(x) for x in dup)} twice")
     if offs is None:
         return list(links), [(0.0, 0.0, 0.0)] * len(links)
-    return list(links), _vectors(t, "ee_offsets_m", offs, len(links), "m", "robot.ee_offset_m",
+    return list(links), _vectors(t, "ee_offsets_m", offs, len(links), "m", "robot.ee_offsets_m",
                                  "end-effector link")
 
 
