@@ -6,6 +6,7 @@ of several end-effectors stop bad input at the edge."""
 from __future__ import annotations
 
 import math
+import pickle
 import re
 from pathlib import Path
 
@@ -51,6 +52,9 @@ def test_the_robot_has_both_arms():
     # nothing on either chain is locked; what is off both (head, fingers) is
     locked = " ".join(n for n in robot.notes if "locked at" in n)
     assert "'head_pan'" in locked and "'left_s0'" not in locked and "'right_w2'" not in locked
+    again = pickle.loads(pickle.dumps(robot))   # rebuilt from its arguments (other processes)
+    assert again.ee_links == HANDS and again.joint_names == robot.joint_names
+    assert again.ee_frame_ids == robot.ee_frame_ids and again.q0 == robot.q0
 
 
 def test_both_hands_and_the_attitude_are_met(run):
