@@ -178,9 +178,9 @@ assert len(_BY_KEY) == len(INPUTS), "an input declared twice"
 @dataclass(frozen=True)
 class Text:
     """One input that is not a number: ``kind`` ``"choice"`` (one of ``choices``),
-    ``"boolean"``, ``"string"`` (a path, a link's or an obstacle's name) or ``"pairs"`` (an
-    array of pairs of names). The names a choice allows are :attr:`choices` where this module
-    owns them, else :attr:`choices_from` names their one source (``"module:NAME"``, a tuple
+    ``"boolean"``, ``"string"`` (a path, a link's or an obstacle's name), ``"names"`` (an
+    array of link names) or ``"pairs"`` (an array of pairs of names). The names a choice
+    allows are :attr:`choices` where this module owns them, else :attr:`choices_from` names their one source (``"module:NAME"``, a tuple
     in a layer below the scenario's, e.g. the planner registry), which
     :func:`spacearm.config.ranges.choices` reads. ``default`` is ``None`` where the key is
     required (``required``), optional or derived (``derived`` says how)."""
@@ -220,6 +220,8 @@ TEXTS: tuple[Text, ...] = (
     Text("robot.base_link", "string", "the free-floating base", derived="the URDF's root link"),
     Text("robot.ee_link", "string", "link carrying the end-effector point",
          derived="the end of the arm"),
+    Text("robot.ee_links", "names", "links of several end-effectors (two arms)",
+         derived="none: one end-effector, ee_link"),
     _c("robot.on_joint_limit", "what a run does at a URDF position limit", "stop",
        choices=ON_JOINT_LIMIT, noun="joint-limit policy"),
     Text("robot.ignore_collisions", "pairs", "pairs of names whose clearance is not checked",

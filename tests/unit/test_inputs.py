@@ -198,7 +198,7 @@ def test_the_parser_refuses_zero_where_declared_positive(tmp_path, key):
 TEXT_ROWS = scenario_doc.every_row()
 #: the docs' type cell of each kind of text input
 TYPE_WORD = {"choice": "string", "string": "string", "boolean": "boolean",
-             "pairs": "array of pairs of names"}
+             "names": "array of link names", "pairs": "array of pairs of names"}
 
 
 @pytest.mark.parametrize("t", inputs.TEXTS, ids=[t.key for t in inputs.TEXTS])
