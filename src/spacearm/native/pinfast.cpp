@@ -927,7 +927,10 @@ PyObject * Momentum_new(PyTypeObject * type, PyObject * args, PyObject *)
   return reinterpret_cast<PyObject *>(self);
 }
 
-void Momentum_dealloc(MomentumObject * self)
+// tp_dealloc of the fused types: each object owns its core (a C++ struct holding the bound
+// arrays' buffers, released by its destructor)
+template <class Obj>
+void core_dealloc(Obj * self)
 {
   delete self->core;
   self->core = nullptr;
@@ -1073,13 +1076,6 @@ PyObject * Tprns_new(PyTypeObject * type, PyObject * args, PyObject *)
     return nullptr;
   }
   return reinterpret_cast<PyObject *>(self);
-}
-
-void Tprns_dealloc(TprnsObject * self)
-{
-  delete self->core;
-  self->core = nullptr;
-  Py_TYPE(self)->tp_free(reinterpret_cast<PyObject *>(self));
 }
 
 PyObject * tprns_finish(Tprns & c, int rc)
@@ -1482,13 +1478,6 @@ PyObject * Central_new(PyTypeObject * type, PyObject * args, PyObject *)
   return reinterpret_cast<PyObject *>(self);
 }
 
-void Central_dealloc(CentralObject * self)
-{
-  delete self->core;
-  self->core = nullptr;
-  Py_TYPE(self)->tp_free(reinterpret_cast<PyObject *>(self));
-}
-
 PyObject * code_result(int code)
 {
   if (code == -2)
@@ -1677,13 +1666,6 @@ PyObject * Joint_new(PyTypeObject * type, PyObject * args, PyObject *)
   return reinterpret_cast<PyObject *>(self);
 }
 
-void Joint_dealloc(JointObject * self)
-{
-  delete self->core;
-  self->core = nullptr;
-  Py_TYPE(self)->tp_free(reinterpret_cast<PyObject *>(self));
-}
-
 // step(tick) -> 0 or -1 (BAIL: run this tick through JointTask.step)
 PyObject * Joint_step(JointObject * self, PyObject * const * args, Py_ssize_t nargs)
 {
@@ -1792,13 +1774,6 @@ PyObject * Loop_new(PyTypeObject * type, PyObject * args, PyObject *)
     return nullptr;
   }
   return reinterpret_cast<PyObject *>(self);
-}
-
-void Loop_dealloc(LoopObject * self)
-{
-  delete self->core;
-  self->core = nullptr;
-  Py_TYPE(self)->tp_free(reinterpret_cast<PyObject *>(self));
 }
 
 // run(k, last, rows) -> (tick, task, code): from the completed tick k, ticks k+1 .. last in
@@ -1988,13 +1963,6 @@ PyObject * ZeroMomentum_new(PyTypeObject * type, PyObject * args, PyObject *)
   return reinterpret_cast<PyObject *>(self);
 }
 
-void ZeroMomentum_dealloc(ZeroMomentumObject * self)
-{
-  delete self->core;
-  self->core = nullptr;
-  Py_TYPE(self)->tp_free(reinterpret_cast<PyObject *>(self));
-}
-
 // integrate(N, m, h, qg, dqg, B0g, B1g, R0, R, W, dphi, dW): the attitude along the path whose
 // joint angles and rates at the 2N Gauss points are qg, dqg (2N x n; rad, rad/s), from R0
 // (world from base) with intervals of h (s): R (N+1 x 3 x 3) at the interval ends, W (2N x 3)
@@ -2152,6 +2120,41 @@ inline void task_matrix_at(ZeroMomentum & z, const double * q, double L, double 
   std::memcpy(out + 3 * n, c.JG, sizeof(double) * static_cast<size_t>(3 * n));
 }
 
+// G at each of the P joint vectors qs (P x n, rad) and, with fd, at q + eps e_j then q - eps e_j
+// for every joint j (the reference's central differences: the same q[j] + eps, q[j] - eps):
+// where(p, j, s) gives the 6 n doubles to write G into (j = -1, s = 0: at q itself; s = +-1),
+// done(p, j, s, G) is called once each is written
+template <class Where, class Done>
+void each_task_matrix(
+  ZeroMomentum & z, const double * qs, long P, double L, double eps, bool fd, Where && where,
+  Done && done)
+{
+  const int n = z.mom->n;
+  std::vector<double> q(static_cast<size_t>(n));
+  for (long p = 0; p < P; ++p)
+  {
+    const double * qp = qs + p * n;
+    double * G = where(p, -1, 0);
+    task_matrix_at(z, qp, L, G);
+    done(p, -1, 0, G);
+    if (!fd)
+      continue;
+    for (int j = 0; j < n; ++j)
+    {
+      std::copy(qp, qp + n, q.begin());
+      q[j] += eps;
+      G = where(p, j, 1);
+      task_matrix_at(z, q.data(), L, G);
+      done(p, j, 1, G);
+      q[j] = qp[j];
+      q[j] -= eps;
+      G = where(p, j, -1);
+      task_matrix_at(z, q.data(), L, G);
+      done(p, j, -1, G);
+    }
+  }
+}
+
 // task_matrices(P, qs, L, eps, G, plus, minus): G (P x 6 x n) at the P joint vectors qs
 // (P x n, rad); with plus and minus (P x n x 6 x n, or None) also at q +- eps e_j
 PyObject * ZeroMomentum_task_matrices(ZeroMomentumObject * self, PyObject * const * args, Py_ssize_t nargs)
@@ -2174,25 +2177,16 @@ PyObject * ZeroMomentum_task_matrices(ZeroMomentumObject * self, PyObject * cons
     || (fd && (!get_buf(args[5], bp, P * n * 6 * n, true, "plus")
                || !get_buf(args[6], bm, P * n * 6 * n, true, "minus"))))
     return nullptr;
-  std::vector<double> q(static_cast<size_t>(n));
   try
   {
-    for (Py_ssize_t p = 0; p < P; ++p)
-    {
-      const double * qp = bq.ptr() + p * n;
-      task_matrix_at(z, qp, L, bG.ptr() + p * 6 * n);
-      if (!fd)
-        continue;
-      for (int j = 0; j < n; ++j)
-      {
-        std::copy(qp, qp + n, q.begin());
-        q[j] += eps;
-        task_matrix_at(z, q.data(), L, bp.ptr() + (p * n + j) * 6 * n);
-        q[j] = qp[j];
-        q[j] -= eps;
-        task_matrix_at(z, q.data(), L, bm.ptr() + (p * n + j) * 6 * n);
-      }
-    }
+    double *G = bG.ptr(), *Gp = fd ? bp.ptr() : nullptr, *Gm = fd ? bm.ptr() : nullptr;
+    each_task_matrix(
+      z, bq.ptr(), P, L, eps, fd,
+      [&](long p, int j, int s) {
+        const long at = 6 * n * (j < 0 ? p : p * n + j);
+        return j < 0 ? G + at : (s > 0 ? Gp : Gm) + at;
+      },
+      [](long, int, int, const double *) {});
   }
   catch (const std::exception & ex)
   {
@@ -2248,28 +2242,15 @@ PyObject * ZeroMomentum_task_logdets(ZeroMomentumObject * self, PyObject * const
     || (fd && (!get_buf(args[5], bp, P * n, true, "plus")
                || !get_buf(args[6], bm, P * n, true, "minus"))))
     return nullptr;
-  std::vector<double> q(static_cast<size_t>(n)), G(static_cast<size_t>(6 * n));
+  std::vector<double> G(static_cast<size_t>(6 * n));
   try
   {
-    for (Py_ssize_t p = 0; p < P; ++p)
-    {
-      const double * qp = bq.ptr() + p * n;
-      task_matrix_at(z, qp, L, G.data());
-      bl.ptr()[p] = neg_logdet_gram(G.data(), n);
-      if (!fd)
-        continue;
-      for (int j = 0; j < n; ++j)
-      {
-        std::copy(qp, qp + n, q.begin());
-        q[j] += eps;
-        task_matrix_at(z, q.data(), L, G.data());
-        bp.ptr()[p * n + j] = neg_logdet_gram(G.data(), n);
-        q[j] = qp[j];
-        q[j] -= eps;
-        task_matrix_at(z, q.data(), L, G.data());
-        bm.ptr()[p * n + j] = neg_logdet_gram(G.data(), n);
-      }
-    }
+    double *ld = bl.ptr(), *lp = fd ? bp.ptr() : nullptr, *lm = fd ? bm.ptr() : nullptr;
+    each_task_matrix(
+      z, bq.ptr(), P, L, eps, fd, [&](long, int, int) { return G.data(); },
+      [&](long p, int j, int s, const double * g) {
+        (j < 0 ? ld[p] : (s > 0 ? lp : lm)[p * n + j]) = neg_logdet_gram(g, n);
+      });
   }
   catch (const std::exception & ex)
   {
@@ -2468,25 +2449,25 @@ PyMODINIT_FUNC PyInit__pinfast(void)
     return nullptr;
   if (
     !ready_type(MomentumType, "spacearm.native._pinfast.Momentum", sizeof(MomentumObject),
-                Momentum_new, reinterpret_cast<destructor>(Momentum_dealloc), Momentum_methods,
+                Momentum_new, reinterpret_cast<destructor>(core_dealloc<MomentumObject>), Momentum_methods,
                 "Momentum(urdf_xml, ee_joint, ee_offset, mask, total_mass, arrays): the momentum "
                 "quantities of a Workspace in one pass.")
     || !ready_type(TprnsType, "spacearm.native._pinfast.Tprns", sizeof(TprnsObject), Tprns_new,
-                   reinterpret_cast<destructor>(Tprns_dealloc), Tprns_methods,
+                   reinterpret_cast<destructor>(core_dealloc<TprnsObject>), Tprns_methods,
                    "Tprns(momentum, sigma0_I, sigma0_J, nu, reactionless, params, result, "
                    "arrays): TP-RNS with SVF fused with the momentum quantities.")
     || !ready_type(CentralType, "spacearm.native._pinfast.Central", sizeof(CentralObject),
-                   Central_new, reinterpret_cast<destructor>(Central_dealloc), Central_methods,
+                   Central_new, reinterpret_cast<destructor>(core_dealloc<CentralObject>), Central_methods,
                    "Central(momentum, ct_engine, planner, plan_cb, arrays, settings): the central "
                    "task's cycle.")
     || !ready_type(JointType, "spacearm.native._pinfast.Joint", sizeof(JointObject), Joint_new,
-                   reinterpret_cast<destructor>(Joint_dealloc), Joint_methods,
+                   reinterpret_cast<destructor>(core_dealloc<JointObject>), Joint_methods,
                    "Joint(momentum, shared, arrays, settings): the joint task's tick.")
     || !ready_type(LoopType, "spacearm.native._pinfast.Loop", sizeof(LoopObject), Loop_new,
-                   reinterpret_cast<destructor>(Loop_dealloc), Loop_methods,
+                   reinterpret_cast<destructor>(core_dealloc<LoopObject>), Loop_methods,
                    "Loop(engine, central, joint, arrays, settings): the offline ticks.")
     || !ready_type(ZeroMomentumType, "spacearm.native._pinfast.ZeroMomentum", sizeof(ZeroMomentumObject),
-                   ZeroMomentum_new, reinterpret_cast<destructor>(ZeroMomentum_dealloc), ZeroMomentum_methods,
+                   ZeroMomentum_new, reinterpret_cast<destructor>(core_dealloc<ZeroMomentumObject>), ZeroMomentum_methods,
                    "ZeroMomentum(momentum): the global planner's zero-momentum path integration "
                    "and task matrices over a Momentum's model."))
     return nullptr;
