@@ -192,13 +192,17 @@ def random_state(rng: np.random.Generator, n: int) -> dict:
     }
 
 
-def random_scenario(directory: Path, seed: int) -> Path:
-    """A scenario file (and its URDF) in ``directory``: the global planner's random 7-DOF task
-    (tests/integration/test_optimal.py, benchmarks/global_planner.py ``--random``) on the
-    random robot of ``seed``."""
-    urdf = directory / f"random-{seed}.urdf"
+def random_scenario(directory: Path, seed: int, *, name: str | None = None,
+                    ee_displacement_mm=(20.0, -10.0, 15.0), base_attitude_deg=(1.0, -1.0, 0.5),
+                    algorithm: str = "optimal") -> Path:
+    """A scenario file ``NAME.toml`` (and its URDF) in ``directory`` (``name`` default
+    ``random-SEED``): a 4 s task from q0 = (10, 20, ..., 70) deg on the random 7-joint robot of
+    ``seed``; by default the global planner's random 7-DOF task
+    (tests/integration/test_optimal.py, benchmarks/global_planner.py ``--random``)."""
+    name = name or f"random-{seed}"
+    urdf = directory / f"{name}.urdf"
     urdf.write_text(random_robot_urdf(seed, n_joints=7), encoding="utf-8")
-    path = directory / f"random-{seed}.toml"
+    path = directory / f"{name}.toml"
     path.write_text(
         f"""[robot]
 urdf = "{urdf.as_posix()}"
@@ -208,11 +212,11 @@ q0_deg = [10, 20, 30, 40, 50, 60, 70]
 [task]
 duration_s = 4.0
 ramp_s = 1.0
-ee_displacement_mm = [20.0, -10.0, 15.0]
-base_attitude_deg = [1.0, -1.0, 0.5]
+ee_displacement_mm = [{", ".join(f"{v:.1f}" for v in ee_displacement_mm)}]
+base_attitude_deg = [{", ".join(f"{v:.1f}" for v in base_attitude_deg)}]
 
 [planner]
-algorithm = "optimal"
+algorithm = "{algorithm}"
 dt_s = 0.01
 """, encoding="utf-8")
     return path

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.robotgen import random_robot_urdf
+from helpers.robotgen import random_scenario
 
 from spacearm.config.scenario import load_scenario
 from spacearm.planners.optimal import OptimalOptions, solve_task
@@ -140,23 +140,8 @@ def test_a_met_plan_at_a_joint_limit_does_not_fail_for_rounding(tmp_path):
 
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_random_robots_never_exit_0_off_target(tmp_path, seed):
-    urdf = tmp_path / f"r{seed}.urdf"
-    urdf.write_text(random_robot_urdf(seed, 7))
-    p = tmp_path / f"r{seed}.toml"
-    p.write_text(f"""[robot]
-urdf = "{urdf.as_posix()}"
-ee_link = "ee_link"
-q0_deg = [10, 20, 30, 40, 50, 60, 70]
-
-[task]
-duration_s = 4.0
-ramp_s = 1.0
-ee_displacement_mm = [60.0, -40.0, 30.0]
-base_attitude_deg = [2.0, -1.0, 1.0]
-
-[planner]
-algorithm = "tprns"
-""")
+    p = random_scenario(tmp_path, seed, name=f"r{seed}", ee_displacement_mm=(60.0, -40.0, 30.0),
+                        base_attitude_deg=(2.0, -1.0, 1.0), algorithm="tprns")
     seen = set()
     for alg in ("tprns", "ctp", "rns"):
         for mode in (["plan"], ["simulate", "--dynamic"]):
